@@ -1,0 +1,311 @@
+"""The cell configuration: one YAML file, validated on load, errors naming the key.
+
+Every tunable of the cell lives here (the model manifest holds the learned ones). The schema is
+the dataclasses below; :func:`load_config` checks types, ranges and unknown keys and raises
+:class:`ConfigError` with a one-line message such as
+``cell.yaml: camera.fx: must be > 0, got -3.0``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+FORMAT_VERSION = 1
+
+
+class ConfigError(ValueError):
+    """A cell config that cannot be used; the message names the file and the key."""
+
+
+def _positive(v: float) -> str | None:
+    return None if v > 0 else f"must be > 0, got {v!r}"
+
+
+def _probability(v: float) -> str | None:
+    return None if 0.0 <= v <= 1.0 else f"must be within [0, 1], got {v!r}"
+
+
+def _non_negative(v: float) -> str | None:
+    return None if v >= 0 else f"must be >= 0, got {v!r}"
+
+
+def _range(lo: float, hi: float):
+    def check(v: float) -> str | None:
+        return None if lo <= v <= hi else f"must be within [{lo}, {hi}], got {v!r}"
+
+    return check
+
+
+def _ordered(v: tuple[float, float]) -> str | None:
+    return None if v[0] < v[1] else f"must be [low, high] with low < high, got {list(v)!r}"
+
+
+def _f(default=dataclasses.MISSING, check=None, doc: str = ""):
+    md = {"check": check, "doc": doc}
+    if default is dataclasses.MISSING:
+        return field(metadata=md)
+    return field(default=default, metadata=md)
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    width: int = _f(check=_positive)
+    height: int = _f(check=_positive)
+    fx: float = _f(check=_positive)
+    fy: float = _f(check=_positive)
+    cx: float = _f()
+    cy: float = _f()
+    position_m: tuple[float, float, float] = _f()
+    tilt_deg: float = _f(0.0, _range(-10.0, 10.0))
+    yaw_deg: float = _f(0.0, _range(-180.0, 180.0))
+    fps: float = _f(15.0, _positive)
+    min_range_m: float = _f(0.5, _positive)
+    max_range_m: float = _f(4.5, _positive)
+
+    def at_resolution(self, width: int, height: int) -> "CameraConfig":
+        """The same camera delivering (width, height) frames (intrinsics scaled)."""
+        sx, sy = width / self.width, height / self.height
+        return dataclasses.replace(
+            self,
+            width=width,
+            height=height,
+            fx=self.fx * sx,
+            fy=self.fy * sy,
+            cx=(self.cx + 0.5) * sx - 0.5,
+            cy=(self.cy + 0.5) * sy - 0.5,
+        )
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    top_height_m: float = _f(check=_range(0.5, 1.3))
+    x_range_m: tuple[float, float] = _f(check=_ordered)
+    y_range_m: tuple[float, float] = _f(check=_ordered)
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    right_claw_m: tuple[float, float, float] = _f()
+    left_claw_m: tuple[float, float, float] = _f()
+    base_xy_m: tuple[float, float] = _f()
+    reload_s: float = _f(2.5, _positive)
+
+
+@dataclass(frozen=True)
+class BoxConfig:
+    centre_m: tuple[float, float, float] = _f()
+    size_m: tuple[float, float, float] = _f()
+
+
+@dataclass(frozen=True)
+class WorkspaceConfig:
+    x_range_m: tuple[float, float] = _f(check=_ordered)
+    y_range_m: tuple[float, float] = _f(check=_ordered)
+    min_height_above_bench_m: float = _f(0.04, _non_negative)
+    max_height_m: float = _f(2.2, _positive)
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    jump_limit_mm: int = _f(60, _positive)
+    head_top_fraction: float = _f(0.10, _probability)
+    hand_far_fraction: float = _f(0.06, _probability)
+    head_to_shoulder_drop_m: float = _f(0.25, _positive)
+    step_weight_mm_per_px: int = _f(0, _non_negative)
+
+
+@dataclass(frozen=True)
+class ImuConfig:
+    sample_rate_hz: float = _f(100.0, _positive)
+    accel_range_g: float = _f(4.0, _positive)
+    gyro_range_dps: float = _f(500.0, _positive)
+
+
+@dataclass(frozen=True)
+class InterlockConfig:
+    interlock_radius_m: float = _f(0.12, _positive)
+    max_frame_age_s: float = _f(0.15, _positive)
+
+
+@dataclass(frozen=True)
+class BoardConfig:
+    port: str = _f("")
+    baudrate: int = _f(115200, _positive)
+    heartbeat_period_s: float = _f(0.1, _positive)
+    ack_timeout_s: float = _f(0.05, _positive)
+
+
+@dataclass(frozen=True)
+class DepthNoiseConfig:
+    axial_a_m: float = _f(0.0012, _non_negative)
+    axial_b_per_m: float = _f(0.0019, _non_negative)
+    axial_c_m: float = _f(0.4, _non_negative)
+    disparity_step_m_per_m2: float = _f(0.0028, _non_negative)
+    lateral_sigma_px: float = _f(0.5, _non_negative)
+    edge_dropout_prob: float = _f(0.35, _probability)
+    edge_jump_mm: int = _f(50, _positive)
+    random_dropout_prob: float = _f(0.004, _probability)
+    flying_pixel_prob: float = _f(0.3, _probability)
+    dropped_frame_prob: float = _f(0.0, _probability)
+
+
+@dataclass(frozen=True)
+class ImuNoiseConfig:
+    accel_sigma_mps2: float = _f(0.04, _non_negative)
+    gyro_sigma_rps: float = _f(0.0015, _non_negative)
+    accel_bias_sigma_mps2: float = _f(0.25, _non_negative)
+    gyro_bias_sigma_rps: float = _f(0.05, _non_negative)
+    clock_offset_max_s: float = _f(50.0, _non_negative)
+    clock_drift_max_ppm: float = _f(60.0, _non_negative)
+    receive_jitter_s: float = _f(0.004, _non_negative)
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    nominal_share: float = _f(0.55, _probability)
+    swapped_share_of_nominal: float = _f(0.45, _probability)
+    case2_gun_move_share: float = _f(0.15, _probability)
+    knock_share: float = _f(0.3, _probability)
+
+
+@dataclass(frozen=True)
+class VirtualCellConfig:
+    depth_noise: DepthNoiseConfig = _f(DepthNoiseConfig())
+    imu_noise: ImuNoiseConfig = _f(ImuNoiseConfig())
+    session: SessionConfig = _f(SessionConfig())
+
+
+@dataclass(frozen=True)
+class CellConfig:
+    format_version: int = _f()
+    name: str = _f()
+    camera: CameraConfig = _f()
+    bench: BenchConfig = _f()
+    robot: RobotConfig = _f()
+    box: BoxConfig = _f()
+    gun_rest_m: tuple[float, float, float] = _f()
+    workspace: WorkspaceConfig = _f()
+    perception: PerceptionConfig = _f(PerceptionConfig())
+    imu: ImuConfig = _f(ImuConfig())
+    interlock: InterlockConfig = _f(InterlockConfig())
+    board: BoardConfig = _f(BoardConfig())
+    virtual_cell: VirtualCellConfig = _f(VirtualCellConfig())
+
+    def with_camera(self, camera: CameraConfig) -> "CellConfig":
+        return dataclasses.replace(self, camera=camera)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (lists, not tuples) that :func:`config_from_dict` reads back."""
+
+        def conv(v):
+            if dataclasses.is_dataclass(v):
+                return {f.name: conv(getattr(v, f.name)) for f in dataclasses.fields(v)}
+            if isinstance(v, tuple):
+                return [conv(x) for x in v]
+            return v
+
+        return conv(self)
+
+
+def _convert(tp, value, key: str):
+    """Convert ``value`` to the annotated type ``tp`` or raise ConfigError naming ``key``."""
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, key)
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)) or len(value) != len(args):
+            raise ConfigError(f"{key}: must be a list of {len(args)} numbers, got {value!r}")
+        return tuple(_convert(a, v, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: must be true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: must be an integer, got {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{key}: must be a finite number, got {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: must be a string, got {value!r}")
+        return value
+    raise TypeError(f"unsupported config type {tp!r} at {key}")  # a bug in the schema
+
+
+def _build(cls, data, prefix: str):
+    where = prefix or "the top level"
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: must be a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ConfigError(f"{_join(prefix, unknown[0])}: unknown key")
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        key = _join(prefix, f.name)
+        if f.name not in data:
+            if f.default is dataclasses.MISSING:
+                raise ConfigError(f"{key}: missing")
+            continue
+        value = _convert(hints[f.name], data[f.name], key)
+        check = f.metadata.get("check")
+        if check is not None:
+            problem = check(value)
+            if problem:
+                raise ConfigError(f"{key}: {problem}")
+        kwargs[f.name] = value
+    return cls(**kwargs)
+
+
+def _join(prefix: str, name: str) -> str:
+    return f"{prefix}.{name}" if prefix else name
+
+
+def config_from_dict(data: Any) -> CellConfig:
+    """Validate a parsed config mapping; raises :class:`ConfigError`."""
+    cfg = _build(CellConfig, data, "")
+    if cfg.format_version != FORMAT_VERSION:
+        raise ConfigError(
+            f"format_version: unsupported version {cfg.format_version} (this agent reads {FORMAT_VERSION})"
+        )
+    cam = cfg.camera
+    if cam.min_range_m >= cam.max_range_m:
+        raise ConfigError("camera.min_range_m: must be below camera.max_range_m")
+    if not cam.max_range_m * 1000 < 65535:
+        raise ConfigError("camera.max_range_m: depth must fit uint16 millimetres")
+    if cam.position_m[2] <= cfg.bench.top_height_m:
+        raise ConfigError("camera.position_m: the camera must be above the bench top")
+    return cfg
+
+
+def load_config(path: str | Path | None = None) -> CellConfig:
+    """Load and validate a cell config (default: the bundled ``models/cell.yaml``)."""
+    from agent import default_config_path
+
+    path = Path(path) if path is not None else default_config_path()
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}:{where} not valid YAML") from None
+    try:
+        return config_from_dict(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path.name}: {exc}") from None

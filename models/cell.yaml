@@ -1,0 +1,104 @@
+# gesture-agent cell configuration (format_version 1).
+#
+# One file describes one work cell: where the camera is, where the bench, claws, box and gun rest
+# are, the worker's workspace, and every tunable of the runtime stages. Units are in the key
+# names (_m metres, _mm millimetres, _deg degrees, _s seconds, _hz hertz).
+#
+# Cell frame: origin on the floor under the middle of the bench's worker-side edge; x to the
+# worker's right, y from the worker towards the robot, z up. "right claw" is the claw on the
+# worker's right-hand side (the robot's own left), the one the worker takes with the right hand.
+format_version: 1
+name: virtual-workcell
+
+camera:
+  # Intrinsics at (width, height); other resolutions scale them (CameraConfig.at_resolution).
+  width: 320
+  height: 240
+  fx: 285.0
+  fy: 285.0
+  cx: 159.5
+  cy: 119.5
+  position_m: [0.0, 0.20, 2.80]
+  tilt_deg: 0.0      # optical axis tipped towards +y (the robot) by this angle
+  yaw_deg: 0.0       # image rotated about the optical axis
+  fps: 15.0
+  min_range_m: 0.5
+  max_range_m: 4.5
+
+bench:
+  top_height_m: 0.92
+  x_range_m: [-0.80, 0.80]
+  y_range_m: [0.0, 0.80]
+
+robot:
+  # Points under each claw where a hand takes the part.
+  right_claw_m: [0.36, 0.60, 1.16]
+  left_claw_m: [-0.36, 0.60, 1.16]
+  base_xy_m: [0.0, 1.20]
+  reload_s: 2.5        # time the robot needs to put a new part in an emptied claw
+
+box:
+  centre_m: [-0.62, 0.22, 0.92]
+  size_m: [0.30, 0.34, 0.14]
+
+gun_rest_m: [0.24, 0.12, 0.92]
+
+workspace:
+  # The worker's region of the cell: perception ignores everything outside it (the robot's arms
+  # and body stay at y > y_range_m[1] except for the claw tips).
+  x_range_m: [-0.85, 0.85]
+  y_range_m: [-0.75, 0.62]
+  min_height_above_bench_m: 0.04
+  max_height_m: 2.20
+
+perception:
+  jump_limit_mm: 60
+  head_top_fraction: 0.10
+  hand_far_fraction: 0.06
+  head_to_shoulder_drop_m: 0.25
+  step_weight_mm_per_px: 0   # 0 = the paper's |delta depth| only; >0 adds an in-plane step cost
+
+imu:
+  sample_rate_hz: 100.0
+  accel_range_g: 4.0
+  gyro_range_dps: 500.0
+
+interlock:
+  interlock_radius_m: 0.12
+  max_frame_age_s: 0.15
+
+board:
+  port: ""            # empty = virtual board
+  baudrate: 115200
+  heartbeat_period_s: 0.1
+  ack_timeout_s: 0.05
+
+# Only the built-in virtual cell reads this section (agent/sim); a real cell may omit it.
+virtual_cell:
+  depth_noise:
+    # Axial noise of a structured-light sensor, Nguyen, Izadi & Lovell (2012):
+    # sigma_z(z) = a + b (z - c)^2 metres, z in metres.
+    axial_a_m: 0.0012
+    axial_b_per_m: 0.0019
+    axial_c_m: 0.4
+    # Disparity quantisation: depth steps of disparity_step_m_per_m2 * z^2.
+    disparity_step_m_per_m2: 0.0028
+    lateral_sigma_px: 0.5
+    edge_dropout_prob: 0.35      # missing readings on the far side of depth jumps
+    edge_jump_mm: 50
+    random_dropout_prob: 0.004
+    flying_pixel_prob: 0.30      # share of depth-jump pixels given an in-between depth
+    dropped_frame_prob: 0.0
+  imu_noise:
+    accel_sigma_mps2: 0.04       # MPU-6050: 400 ug/sqrt(Hz) over ~44 Hz bandwidth
+    gyro_sigma_rps: 0.0015
+    accel_bias_sigma_mps2: 0.25
+    gyro_bias_sigma_rps: 0.05
+    clock_offset_max_s: 50.0
+    clock_drift_max_ppm: 60.0
+    receive_jitter_s: 0.004
+  session:
+    nominal_share: 0.55          # (G1 G2 | G2 G1) G3 G4 G2 G3 G4 G5
+    swapped_share_of_nominal: 0.45   # G2 before G1 in the opening takes
+    case2_gun_move_share: 0.15   # cycles where the gun is moved without screwing
+    knock_share: 0.3             # cycles with a knock on the bench near the resting gun
