@@ -1,0 +1,338 @@
+"""The claw interlock: the one place that decides whether a claw may open. Default deny.
+
+A claw opens only when every condition of :data:`CONDITIONS` holds for it, on the current
+frame. For the right claw (the left one is the mirror image, with G2 and the left hand):
+
+``gesture``
+    the current hypothesis is G1 (recognised or in progress) with confidence
+    >= ``min_take_confidence``;
+``gesture_current``
+    that hypothesis was computed on a frame at most ``max_frame_age_s`` old;
+``frame_current``
+    the perception result is at most ``max_frame_age_s`` old (and not from the future);
+``hand_found``
+    perception found the right hand (flag set, position finite);
+``hands_distinct``
+    the hands are two separate blobs (merged hands report one point for both, so which hand
+    is which is unknown);
+``hand_at_claw``
+    the right hand is within ``interlock_radius_m`` of the right claw point;
+``link_healthy``, ``board_armed``
+    the board link is up (handshake done, heartbeat answered) and the board is armed;
+``claw_loaded``
+    the right claw holds a part;
+``claw_closed``
+    the right claw is closed and no open command is in flight.
+
+:meth:`Interlock.decide` is a pure function of plain values: no state, no I/O, so it is tested
+exhaustively. Anything unusual (NaN, a missing hand, a clock running backwards, a confidence
+out of range) fails a condition, never raises and never opens. The decision names every
+condition that failed, the first of them in ``denied_by``, for the log.
+
+Only G1 can open the right claw and only G2 the left one, and the hypothesis is a single
+label, so one decision never opens both claws.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from agent.records import NO_GESTURE, N_GESTURES
+
+#: The conditions, in the order they are reported.
+CONDITIONS = (
+    "gesture",
+    "gesture_current",
+    "frame_current",
+    "hand_found",
+    "hands_distinct",
+    "hand_at_claw",
+    "link_healthy",
+    "board_armed",
+    "claw_loaded",
+    "claw_closed",
+)
+
+CLAWS = ("right", "left")
+
+#: The take gesture that may open each claw (G1 right, G2 left).
+TAKE_LABEL = {"right": 1, "left": 2}
+
+
+def _flag(name: str, value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name}: must be a bool, got {type(value).__name__}")
+    return bool(value)
+
+
+def _point(name: str, value: Any) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim != 1 or arr.shape[0] != 3:
+        raise ValueError(f"{name}: must have shape (3,), got {arr.shape}")
+    arr = arr.copy()
+    arr.setflags(write=False)
+    return arr
+
+
+def _number(name: str, value: Any) -> float:
+    # NaN and infinities are allowed through: they fail the conditions that read them.
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name}: must be a number, got {type(value).__name__}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class HandsObservation:
+    """What perception found in one frame, as far as the interlock cares.
+
+    Parameters
+    ----------
+    t : float
+        Capture time of the frame (host clock, seconds).
+    right_hand_m, left_hand_m : (3,) float
+        Hand positions in the cell frame, metres; NaN when not found.
+    right_found, left_found : bool
+        Perception's found flags.
+    hands_merged : bool
+        Both hands in one blob (both positions are that blob's point).
+    """
+
+    t: float
+    right_hand_m: np.ndarray
+    left_hand_m: np.ndarray
+    right_found: bool
+    left_found: bool
+    hands_merged: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "t", _number("t", self.t))
+        object.__setattr__(self, "right_hand_m", _point("right_hand_m", self.right_hand_m))
+        object.__setattr__(self, "left_hand_m", _point("left_hand_m", self.left_hand_m))
+        for name in ("right_found", "left_found", "hands_merged"):
+            object.__setattr__(self, name, _flag(name, getattr(self, name)))
+
+    @classmethod
+    def from_posture(cls, posture) -> "HandsObservation":
+        """From an :class:`agent.records.Posture`."""
+        return cls(
+            t=posture.t,
+            right_hand_m=posture.right_hand_m,
+            left_hand_m=posture.left_hand_m,
+            right_found=bool(posture.right_found),
+            left_found=bool(posture.left_found),
+            hands_merged=bool(posture.hands_merged),
+        )
+
+
+@dataclass(frozen=True)
+class TakeHypothesis:
+    """The recogniser's current gesture, recognised or still in progress.
+
+    Parameters
+    ----------
+    label : int
+        0 = none, 1..5 = G1..G5; only 1 (right claw) and 2 (left claw) can open anything.
+    confidence : float
+        In [0, 1]; anything else (NaN included) denies.
+    t : float
+        Capture time of the frame the hypothesis was computed on.
+    """
+
+    label: int
+    confidence: float
+    t: float
+
+    def __post_init__(self) -> None:
+        if isinstance(self.label, (bool, np.bool_)) or not isinstance(self.label, (int, np.integer)):
+            raise TypeError(f"label: must be an integer label, got {type(self.label).__name__}")
+        object.__setattr__(self, "label", int(self.label))
+        object.__setattr__(self, "confidence", _number("confidence", self.confidence))
+        object.__setattr__(self, "t", _number("t", self.t))
+
+    @classmethod
+    def none(cls, t: float) -> "TakeHypothesis":
+        return cls(NO_GESTURE, 0.0, t)
+
+
+@dataclass(frozen=True)
+class BoardState:
+    """The board link's view of the board and the claws.
+
+    ``right_open`` / ``left_open``: the claw is open, or an open command has been sent and not
+    yet confirmed closed again (``*_commanded``). Either one denies another open.
+    """
+
+    link_healthy: bool
+    armed: bool
+    right_open: bool = False
+    left_open: bool = False
+    right_commanded: bool = False
+    left_commanded: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("link_healthy", "armed", "right_open", "left_open", "right_commanded", "left_commanded"):
+            object.__setattr__(self, name, _flag(name, getattr(self, name)))
+
+
+@dataclass(frozen=True)
+class ClawDecision:
+    """The interlock's answer for one claw."""
+
+    claw: str
+    open: bool
+    failed: tuple[str, ...]  # conditions that did not hold, in CONDITIONS order
+    distance_m: float  # hand to claw point (NaN if the hand has no finite position)
+    frame_age_s: float
+
+    @property
+    def denied_by(self) -> str | None:
+        """The first failed condition (None when the claw opens)."""
+        return self.failed[0] if self.failed else None
+
+    def to_dict(self) -> dict[str, Any]:
+        def num(v: float) -> float | None:
+            return round(v, 6) if math.isfinite(v) else None
+
+        return {
+            "claw": self.claw,
+            "open": self.open,
+            "denied_by": self.denied_by,
+            "failed": list(self.failed),
+            "distance_m": num(self.distance_m),
+            "frame_age_s": num(self.frame_age_s),
+        }
+
+
+@dataclass(frozen=True)
+class InterlockDecision:
+    """Both claws' answers for one frame."""
+
+    t: float
+    right: ClawDecision
+    left: ClawDecision
+
+    @property
+    def open_claws(self) -> tuple[str, ...]:
+        return tuple(d.claw for d in (self.right, self.left) if d.open)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"t": self.t, "right": self.right.to_dict(), "left": self.left.to_dict()}
+
+
+@dataclass(frozen=True)
+class InterlockTunables:
+    """Tunables of the interlock that are not (yet) in the cell config.
+
+    Parameters
+    ----------
+    min_take_confidence : float
+        Lowest confidence of a G1/G2 hypothesis that may open a claw, in (0, 1]. Default 0.5.
+    """
+
+    min_take_confidence: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.min_take_confidence) and 0 < self.min_take_confidence <= 1):
+            raise ValueError(f"min_take_confidence: must be within (0, 1], got {self.min_take_confidence!r}")
+
+
+class Interlock:
+    """Default-deny claw-open decision.
+
+    Parameters
+    ----------
+    right_claw_m, left_claw_m : (3,) float
+        Points under the claws where a hand takes the part (``cfg.robot``).
+    interlock_radius_m : float
+        A hand farther than this from the claw point denies (``cfg.interlock``).
+    max_frame_age_s : float
+        Older perception or gesture results deny (``cfg.interlock``).
+    tunables : InterlockTunables, optional
+        ``min_take_confidence``.
+    """
+
+    def __init__(
+        self,
+        right_claw_m,
+        left_claw_m,
+        interlock_radius_m: float,
+        max_frame_age_s: float,
+        tunables: InterlockTunables | None = None,
+    ) -> None:
+        self.claw_m = {"right": _point("right_claw_m", right_claw_m), "left": _point("left_claw_m", left_claw_m)}
+        for claw, p in self.claw_m.items():
+            if not np.all(np.isfinite(p)):
+                raise ValueError(f"{claw}_claw_m: must be finite, got {p.tolist()}")
+        for name, v in (("interlock_radius_m", interlock_radius_m), ("max_frame_age_s", max_frame_age_s)):
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
+        self.interlock_radius_m = float(interlock_radius_m)
+        self.max_frame_age_s = float(max_frame_age_s)
+        self.tunables = tunables if tunables is not None else InterlockTunables()
+
+    @classmethod
+    def from_config(cls, cfg, tunables: InterlockTunables | None = None) -> "Interlock":
+        """From an :class:`agent.config.CellConfig` (``robot`` claw points, ``interlock``)."""
+        return cls(
+            cfg.robot.right_claw_m,
+            cfg.robot.left_claw_m,
+            cfg.interlock.interlock_radius_m,
+            cfg.interlock.max_frame_age_s,
+            tunables,
+        )
+
+    def decide(
+        self,
+        now: float,
+        hands: HandsObservation,
+        gesture: TakeHypothesis,
+        board: BoardState,
+        right_loaded: bool,
+        left_loaded: bool,
+    ) -> InterlockDecision:
+        """Decide both claws for the current instant ``now`` (host clock, seconds)."""
+        now = _number("now", now)
+        loaded = {"right": _flag("right_loaded", right_loaded), "left": _flag("left_loaded", left_loaded)}
+        right, left = (self._decide_claw(c, now, hands, gesture, board, loaded[c]) for c in CLAWS)
+        return InterlockDecision(now, right, left)
+
+    def _fresh(self, now: float, t: float) -> bool:
+        age = now - t
+        # written so that NaN fails
+        return bool(age >= 0.0 and age <= self.max_frame_age_s)
+
+    def _decide_claw(
+        self, claw: str, now: float, hands: HandsObservation, gesture: TakeHypothesis, board: BoardState, loaded: bool
+    ) -> ClawDecision:
+        hand = hands.right_hand_m if claw == "right" else hands.left_hand_m
+        found = hands.right_found if claw == "right" else hands.left_found
+        is_open = board.right_open if claw == "right" else board.left_open
+        commanded = board.right_commanded if claw == "right" else board.left_commanded
+        distance = float(np.linalg.norm(hand - self.claw_m[claw])) if np.all(np.isfinite(hand)) else math.nan
+        conf = gesture.confidence
+        holds = {
+            "gesture": gesture.label == TAKE_LABEL[claw]
+            and 1 <= gesture.label <= N_GESTURES
+            and bool(conf >= self.tunables.min_take_confidence and conf <= 1.0),
+            "gesture_current": self._fresh(now, gesture.t),
+            "frame_current": self._fresh(now, hands.t),
+            "hand_found": found and bool(np.all(np.isfinite(hand))),
+            "hands_distinct": not hands.hands_merged,
+            "hand_at_claw": bool(distance <= self.interlock_radius_m),
+            "link_healthy": board.link_healthy,
+            "board_armed": board.armed,
+            "claw_loaded": loaded,
+            "claw_closed": not is_open and not commanded,
+        }
+        failed = tuple(name for name in CONDITIONS if holds[name] is not True)
+        return ClawDecision(
+            claw=claw,
+            open=not failed,
+            failed=failed,
+            distance_m=distance,
+            frame_age_s=now - hands.t,
+        )
