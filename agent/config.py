@@ -148,7 +148,6 @@ class DepthNoiseConfig:
     axial_b_per_m: float = _f(0.0019, _non_negative)
     axial_c_m: float = _f(0.4, _non_negative)
     disparity_step_m_per_m2: float = _f(0.0028, _non_negative)
-    lateral_sigma_px: float = _f(0.5, _non_negative)
     edge_dropout_prob: float = _f(0.35, _probability)
     edge_jump_mm: int = _f(50, _positive)
     random_dropout_prob: float = _f(0.004, _probability)

@@ -32,8 +32,8 @@ bench:
 
 robot:
   # Points under each claw where a hand takes the part.
-  right_claw_m: [0.36, 0.60, 1.16]
-  left_claw_m: [-0.36, 0.60, 1.16]
+  right_claw_m: [0.34, 0.46, 1.12]
+  left_claw_m: [-0.34, 0.46, 1.12]
   base_xy_m: [0.0, 1.20]
   reload_s: 2.5        # time the robot needs to put a new part in an emptied claw
 
@@ -83,7 +83,6 @@ virtual_cell:
     axial_c_m: 0.4
     # Disparity quantisation: depth steps of disparity_step_m_per_m2 * z^2.
     disparity_step_m_per_m2: 0.0028
-    lateral_sigma_px: 0.5
     edge_dropout_prob: 0.35      # missing readings on the far side of depth jumps
     edge_jump_mm: 50
     random_dropout_prob: 0.004
