@@ -11,7 +11,7 @@ from agent.config import CellConfig
 from agent.geometry import Camera
 from agent.records import DepthFrame, FrameTruth, ImuBatch, SourceItem
 from agent.sim.body import N_PART_IDS, PART_IDS, Skeleton, solve_skeleton, torso_angle
-from agent.sim.depth_kernels import apply_depth_noise
+from agent.sim.depth_kernels import NORMAL_TABLE, apply_depth_noise
 from agent.sim.imu import gun_pose, synthesize_imu
 from agent.sim.render_kernels import part_statistics, render_plane, render_primitives
 from agent.sim.scene import (ASSEMBLY_RADIUS_M, PART_RADIUS_M, Prims, add_gun, add_robot_arm, add_worker,
@@ -34,6 +34,7 @@ class VirtualCell:
                  resolution: tuple[int, int] | None = None):
         cam_cfg = cfg.camera if resolution is None else cfg.camera.at_resolution(*resolution)
         self.cfg = cfg.with_camera(cam_cfg)
+        self.camera_config = cam_cfg
         self.camera = Camera.from_config(cam_cfg)
         self.worker = worker
         self.seed = int(seed)
@@ -57,6 +58,11 @@ class VirtualCell:
             "imu_board_offset_s": self.imu.board_offset_s,
             "imu_board_drift_ppm": self.imu.board_drift_ppm,
         }
+
+    @property
+    def segments(self):
+        """Ground-truth gesture segments (label, t_start, t_end, cycle, gun_moved)."""
+        return self.script.segments
 
     # ------------------------------------------------------------------ rendering
     def _render_static(self):
@@ -115,7 +121,7 @@ class VirtualCell:
         return apply_depth_noise(
             depth_m, frame_seed, n.axial_a_m, n.axial_b_per_m, n.axial_c_m, n.disparity_step_m_per_m2,
             n.edge_dropout_prob, n.edge_jump_mm / 1000.0, n.random_dropout_prob, n.flying_pixel_prob,
-            c.min_range_m, c.max_range_m,
+            c.min_range_m, c.max_range_m, NORMAL_TABLE,
         )
 
     def empty_frame(self, index: int = 0) -> np.ndarray:

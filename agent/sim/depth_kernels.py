@@ -1,56 +1,78 @@
-"""numba depth-sensor noise model (no I/O); see agent/sim/depth_noise.py for the model."""
+"""numba depth-sensor noise model (no I/O); the model is described in docs/virtual-cell.md."""
 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, uint64
+
+#: Standard-normal draws looked up by a fast per-pixel generator (a table keeps the per-pixel
+#: cost to a few integer operations; 2^16 values are plenty for sensor noise).
+NORMAL_TABLE = np.random.default_rng(20140812).standard_normal(1 << 16)
+
+
+@njit(cache=True, inline="always")
+def _next(state):
+    # xorshift64*: a tiny, well-mixed generator; the state lives in a 1-element array
+    x = state[0]
+    x ^= x >> uint64(12)
+    x ^= x << uint64(25)
+    x ^= x >> uint64(27)
+    state[0] = x
+    return x * uint64(2685821657736338717)
+
+
+@njit(cache=True, inline="always")
+def _uniform(state):
+    return (_next(state) >> uint64(11)) * (1.0 / 9007199254740992.0)
 
 
 @njit(cache=True)
 def apply_depth_noise(
     depth_m, seed, axial_a, axial_b, axial_c, disparity_step, edge_dropout_prob, edge_jump_m,
-    random_dropout_prob, flying_pixel_prob, min_range_m, max_range_m,
+    random_dropout_prob, flying_pixel_prob, min_range_m, max_range_m, normal_table,
 ):
     """Noise-free depth (H, W) metres (inf = nothing) -> (H, W) uint16 millimetres, 0 = no reading."""
-    np.random.seed(seed)
+    state = np.empty(1, np.uint64)
+    state[0] = uint64(seed) * uint64(0x9E3779B97F4A7C15) + uint64(0x632BE59BD9B4E019)
+    if state[0] == 0:
+        state[0] = uint64(1)
+    mask = uint64(normal_table.shape[0] - 1)
     height, width = depth_m.shape
     out = np.zeros((height, width), np.uint16)
     for v in range(height):
         for u in range(width):
             z = depth_m[v, u]
-            if not np.isfinite(z):
-                continue
-            # Far side of a depth jump: the projector's shadow (projector on the left of the
-            # lens, so shadows fall right of near edges) or a "flying" mixed reading.
+            if z > max_range_m * 2.0:
+                continue  # nothing there (inf) or far beyond range
+            # Far side of a depth jump: the projector's shadow (projector left of the lens, so
+            # shadows fall right of near edges) or a "flying" mixed reading.
             nearest = z
             shadow = False
             if u > 0:
                 zl = depth_m[v, u - 1]
                 if z - zl > edge_jump_m:
                     shadow = True
-                    nearest = min(nearest, zl)
-            if u < width - 1:
-                nearest = min(nearest, depth_m[v, u + 1])
-            if v > 0:
-                nearest = min(nearest, depth_m[v - 1, u])
-            if v < height - 1:
-                nearest = min(nearest, depth_m[v + 1, u])
+                    nearest = zl
+            if u < width - 1 and depth_m[v, u + 1] < nearest:
+                nearest = depth_m[v, u + 1]
+            if v > 0 and depth_m[v - 1, u] < nearest:
+                nearest = depth_m[v - 1, u]
+            if v < height - 1 and depth_m[v + 1, u] < nearest:
+                nearest = depth_m[v + 1, u]
             if z - nearest > edge_jump_m:
-                if shadow and np.random.random() < edge_dropout_prob:
+                if shadow and _uniform(state) < edge_dropout_prob:
                     continue
-                if np.random.random() < flying_pixel_prob:
-                    w = 0.2 + 0.6 * np.random.random()
+                if _uniform(state) < flying_pixel_prob:
+                    w = 0.2 + 0.6 * _uniform(state)
                     z = w * z + (1.0 - w) * nearest
-            if np.random.random() < random_dropout_prob:
+            r = _next(state)
+            if (r >> uint64(11)) * (1.0 / 9007199254740992.0) < random_dropout_prob:
                 continue
             dz = z - axial_c
-            sigma = axial_a + axial_b * dz * dz
-            z = z + sigma * np.random.standard_normal()
+            z = z + (axial_a + axial_b * dz * dz) * normal_table[(r >> uint64(3)) & mask]
             if disparity_step > 0.0:
                 # structured light measures disparity ~ 1/z in fixed steps
-                inv = 1.0 / z
-                q = disparity_step
-                z = 1.0 / (np.floor(inv / q + 0.5) * q)
+                z = 1.0 / (np.floor(1.0 / (z * disparity_step) + 0.5) * disparity_step)
             if z < min_range_m or z > max_range_m:
                 continue
             out[v, u] = np.uint16(z * 1000.0 + 0.5)
