@@ -312,7 +312,8 @@ class Interlock:
         found = hands.right_found if claw == "right" else hands.left_found
         is_open = board.right_open if claw == "right" else board.left_open
         commanded = board.right_commanded if claw == "right" else board.left_commanded
-        distance = float(np.linalg.norm(hand - self.claw_m[claw])) if np.all(np.isfinite(hand)) else math.nan
+        # math.dist on Python floats: huge coordinates give inf, never an overflow warning
+        distance = math.dist(hand.tolist(), self.claw_m[claw].tolist()) if np.all(np.isfinite(hand)) else math.nan
         conf = gesture.confidence
         holds = {
             "gesture": gesture.label == TAKE_LABEL[claw]
