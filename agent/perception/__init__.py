@@ -1,0 +1,9 @@
+"""Depth perception (paper IV-A): head top, torso angle and hands from the top-view depth map.
+
+Main entry point: ``Perceiver(cfg).process(frame) -> Posture``. Calibration of the bench plane:
+:func:`fit_bench_plane` and :func:`calibrated_config`. Conventions: docs/perception.md.
+"""
+
+from agent.perception.perceiver import PerceptionDebug, Perceiver
+
+__all__ = ["Perceiver", "PerceptionDebug"]

@@ -1,0 +1,88 @@
+"""Blob labelling and top-fraction thresholds (wrappers over :mod:`blob_kernels`, plus references)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agent.perception.blob_kernels import label8, top_fraction_threshold
+
+
+def _check_mask(mask, name="mask"):
+    if not isinstance(mask, np.ndarray):
+        raise ValueError(f"{name}: must be a numpy array, got {type(mask).__name__}")
+    if mask.ndim != 2:
+        raise ValueError(f"{name}: must be 2-D (H, W), got ndim={mask.ndim}")
+    if mask.dtype not in (np.bool_, np.uint8):
+        raise ValueError(f"{name}: dtype must be bool or uint8, got {mask.dtype}")
+    m = np.ascontiguousarray(mask)
+    return m.view(np.uint8) if m.dtype == np.bool_ else m
+
+
+def label_blobs(mask) -> tuple[np.ndarray, np.ndarray]:
+    """8-connected components of ``mask``; with a uint8 class image, of each class separately.
+
+    Returns
+    -------
+    labels : (H, W) int32, 0 = background, blobs numbered 1..n in raster order of first pixel.
+    sizes : (n + 1,) int32, ``sizes[k]`` pixel count of blob k (``sizes[0]`` = 0).
+    """
+    m = _check_mask(mask)
+    h, w = m.shape
+    labels = np.empty(h * w, np.int32)
+    sizes = np.zeros(h * w + 1, np.int32)
+    n = label8(m, labels, sizes)
+    return labels.reshape(h, w), sizes[: n + 1].copy()
+
+
+def label_blobs_reference(mask) -> tuple[np.ndarray, int]:
+    """``scipy.ndimage.label`` with the 3x3 structure, run per class value (tests only)."""
+    from scipy import ndimage
+
+    m = np.asarray(mask)
+    out = np.zeros(m.shape, np.int32)
+    n_total = 0
+    for cls in np.unique(m[m != 0]):
+        lab, n = ndimage.label(m == cls, structure=np.ones((3, 3), int))
+        out[lab > 0] = lab[lab > 0] + n_total
+        n_total += int(n)
+    return out, n_total
+
+
+def top_threshold(values, mask, lo: int, hi: int, fraction: float) -> tuple[int, int]:
+    """Integer threshold ``t`` keeping (about) the ``fraction`` largest masked values (``>= t``).
+
+    ``t`` is the smallest value with at most ``ceil(fraction * n)`` masked values ``>= t``, unless
+    the largest value alone is more frequent, in which case it is kept whole. Values are clipped to
+    ``[lo, hi]``. Returns ``(t, n_kept)``; ``n_kept = 0`` when nothing is masked.
+    """
+    m = _check_mask(mask)
+    if not isinstance(values, np.ndarray) or values.ndim != 2:
+        raise ValueError("values: must be a 2-D numpy array")
+    if values.shape != m.shape:
+        raise ValueError(f"values: shape {values.shape} differs from mask shape {m.shape}")
+    if values.dtype != np.int32:
+        raise ValueError(f"values: dtype must be int32, got {values.dtype}")
+    if not (0.0 < fraction <= 1.0):
+        raise ValueError(f"fraction: must be within (0, 1], got {fraction!r}")
+    lo, hi = int(lo), int(hi)
+    if hi < lo or hi - lo > 10_000_000:
+        raise ValueError(f"lo, hi: need lo <= hi and a range of at most 1e7, got [{lo}, {hi}]")
+    t, n = top_fraction_threshold(np.ascontiguousarray(values), m, lo, hi, float(fraction))
+    return int(t), int(n)
+
+
+def top_threshold_reference(values, mask, lo: int, hi: int, fraction: float) -> tuple[int, int]:
+    """Plain-numpy version of :func:`top_threshold` (tests only)."""
+    x = np.clip(values[np.asarray(mask, bool)].astype(np.int64), lo, hi)
+    if x.size == 0:
+        return hi + 1, 0
+    k = max(1, int(np.ceil(fraction * x.size)))
+    top = int(x.max())
+    n_top = int((x == top).sum())
+    if n_top > k:
+        return top, n_top
+    too_many = np.unique(x)[[int((x >= t).sum()) > k for t in np.unique(x)]]
+    if too_many.size == 0:
+        return lo, int(x.size)
+    t = int(too_many.max()) + 1
+    return t, int((x >= t).sum())

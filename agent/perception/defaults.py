@@ -1,0 +1,54 @@
+"""Perception tunables that the cell config (``PerceptionConfig``) does not have (yet).
+
+Kept here, in one place, with units in their names, until they move into ``agent/config.py``
+(see docs/perception.md, "Tunables not in the config"). Values were chosen on the virtual cell
+(tools/bench_perception.py) and anatomical considerations; the reasons sit next to each.
+"""
+
+#: A pixel of the upper body needs this many of its 8 neighbours in the mask within the jump
+#: limit of its own depth; drops flying pixels and speckle but keeps 2-pixel-wide fingers/edges.
+SUPPORT_MIN_NEIGHBOURS = 2
+
+#: Fewer upper-body pixels than this area (m^2, summed pixel footprints) = nobody there.
+BODY_MIN_AREA_M2 = 0.02
+
+#: The head-top blob must cover at least this area (m^2): a head seen from above is ~0.03 m^2,
+#: its top 10 % of the upper body a few 0.001 m^2; speckle and claw tips are smaller.
+HEAD_MIN_AREA_M2 = 0.0015
+
+#: The head top must be at least this far above the bench (a bent-over worker still clears it).
+HEAD_MIN_ABOVE_BENCH_M = 0.35
+
+#: The head top may be at most this far beyond the bench's worker-side edge (towards the robot):
+#: a worker leaning over to reach a claw; anything farther is the robot, not a head.
+HEAD_MAX_OVER_BENCH_M = 0.30
+
+#: Shoulder band: pixels within this half-thickness (m) of the shoulder level ...
+SHOULDER_BAND_HALF_M = 0.035
+#: ... and within this horizontal radius (m) of the head top.
+SHOULDER_RADIUS_M = 0.32
+#: Fewer band pixels than this area (m^2) = torso angle not measured.
+SHOULDER_MIN_AREA_M2 = 0.004
+
+#: A geodesic is attributed to an arm once it is this far below the shoulder level (m) ...
+SIDE_BELOW_SHOULDER_M = 0.06
+#: ... and this far (m) to the side of the torso's mid-plane.
+SIDE_DEAD_ZONE_M = 0.07
+
+#: A hand blob must cover at least this area (m^2); a hand from above is ~0.008 m^2.
+HAND_MIN_AREA_M2 = 0.001
+#: Area (m^2) at which a hand blob gets confidence 1.
+HAND_FULL_AREA_M2 = 0.004
+
+#: Hand point = mean 3-D point of the geodesically farthest share of the hand blob:
+#: 1.0 = the blob's centroid, -> 0 = its single farthest pixel (see docs/perception.md).
+HAND_TIP_FRACTION = 1.0
+
+#: "per_side": farthest pixels of each arm separately (default, see docs/perception.md);
+#: "paper": the two largest blobs among the farthest pixels of the whole body.
+HAND_STRATEGY = "per_side"
+
+#: Relabel left/right only when swapping matches the previous frame better by this much (m).
+SWAP_MARGIN_M = 0.05
+#: Tracks older than this (s) are forgotten.
+TRACK_MAX_GAP_S = 0.5

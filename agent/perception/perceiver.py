@@ -1,0 +1,385 @@
+"""The perception stage: DepthFrame -> Posture (paper IV-A), stateful for left/right tracking.
+
+Steps (each a small function on arrays, kernels behind validating wrappers):
+upper body (:mod:`segment`) -> head-top blob (:mod:`blobs`) -> shoulder band and torso angle
+-> geodesic field from the head (:mod:`geodesic`) -> arm side of every geodesic
+(:mod:`tree_kernels`) -> hand blobs among the farthest pixels -> left/right, kept stable over
+time. Conventions (torso-angle sign, left/right, which point) are in docs/perception.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agent.config import CellConfig
+from agent.geometry import Camera
+from agent.perception import defaults as D
+from agent.perception.blobs import label_blobs, top_threshold
+from agent.perception.geodesic import GeodesicField, geodesic_field
+from agent.perception.segment import UpperBody, UpperBodySegmenter, check_depth_image, workspace_box_mm
+from agent.perception.tree_kernels import LEFT, RIGHT, propagate_sides
+from agent.records import DepthFrame, Posture
+
+_NAN3 = (math.nan, math.nan, math.nan)
+
+
+@dataclass
+class PerceptionDebug:
+    """Intermediate results of the last frame (for figures and evaluation, not for the agent)."""
+
+    body: UpperBody | None = None
+    head_px: tuple[int, int] | None = None
+    geodesic: GeodesicField | None = None
+    side: np.ndarray | None = None  # (H, W) int8, 0 undecided, 1 left, 2 right (reached pixels)
+    far_px: np.ndarray | None = None  # (n,) flat indices of the hand candidates
+    hand_px: dict = field(default_factory=dict)  # "left"/"right" -> (u, v) of the hand point
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class _Hand:
+    point_m: np.ndarray  # (3,)
+    px: tuple[float, float]
+    area_m2: float
+    side: int
+    purity: float  # share of the blob's decided pixels on its side
+
+
+class Perceiver:
+    """Finds head, torso angle and hands in the frames of one camera.
+
+    Parameters
+    ----------
+    cfg : CellConfig
+        Its camera must have the frames' resolution (``cfg.with_camera(cfg.camera.at_resolution(w, h))``).
+    hand_strategy : {"per_side", "paper"}, optional (default :data:`defaults.HAND_STRATEGY`)
+    hand_tip_fraction : float in (0, 1], optional (default :data:`defaults.HAND_TIP_FRACTION`)
+    step_weight_mm_per_px : int, optional, overrides ``cfg.perception.step_weight_mm_per_px``.
+    keep_debug : bool, keep the intermediate results of the last frame in ``self.debug``.
+    """
+
+    def __init__(
+        self,
+        cfg: CellConfig,
+        *,
+        hand_strategy: str | None = None,
+        hand_tip_fraction: float | None = None,
+        step_weight_mm_per_px: int | None = None,
+        keep_debug: bool = False,
+    ):
+        self.cfg = cfg
+        self.camera = Camera.from_config(cfg.camera)
+        p = cfg.perception
+        ws = cfg.workspace
+        self.jump_limit_mm = int(p.jump_limit_mm)
+        self.step_weight_mm_per_px = int(p.step_weight_mm_per_px if step_weight_mm_per_px is None else step_weight_mm_per_px)
+        if self.step_weight_mm_per_px < 0:
+            raise ValueError(f"step_weight_mm_per_px: must be >= 0, got {self.step_weight_mm_per_px}")
+        self.hand_strategy = D.HAND_STRATEGY if hand_strategy is None else hand_strategy
+        if self.hand_strategy not in ("per_side", "paper"):
+            raise ValueError(f"hand_strategy: must be 'per_side' or 'paper', got {self.hand_strategy!r}")
+        self.hand_tip_fraction = float(D.HAND_TIP_FRACTION if hand_tip_fraction is None else hand_tip_fraction)
+        if not 0.0 < self.hand_tip_fraction <= 1.0:
+            raise ValueError(f"hand_tip_fraction: must be within (0, 1], got {self.hand_tip_fraction}")
+        self.bench_top_mm = cfg.bench.top_height_m * 1000.0
+        self._box = workspace_box_mm(
+            cfg.bench.top_height_m, ws.min_height_above_bench_m, ws.max_height_m, ws.x_range_m, ws.y_range_m
+        )
+        self._h_lo = int(math.floor(self._box[4]))
+        self._h_hi = int(math.ceil(self._box[5]))
+        self.segmenter = UpperBodySegmenter(self.camera, self._box, self.jump_limit_mm, D.SUPPORT_MIN_NEIGHBOURS)
+        self.shape = self.segmenter.shape
+        # pixel footprint (m^2 per pixel per m^2 of depth) for areas
+        self._area_per_mm2 = 1e-6 / (self.camera.fx * self.camera.fy)
+        self.keep_debug = keep_debug
+        self.debug = PerceptionDebug()
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget the left/right tracks (a new worker, a new session)."""
+        self._prev_t = -math.inf
+        self._prev = {LEFT: None, RIGHT: None}
+
+    # ------------------------------------------------------------------ main
+    def process(self, frame: DepthFrame) -> Posture:
+        """One frame -> Posture. Raises ValueError for a malformed frame, never for its content."""
+        if not isinstance(frame, DepthFrame):
+            raise ValueError(f"frame: must be an agent.records.DepthFrame, got {type(frame).__name__}")
+        check_depth_image(frame.depth_mm, self.shape)
+        t = float(frame.t)
+        if not math.isfinite(t):
+            raise ValueError(f"frame.t: must be finite, got {frame.t!r}")
+        if t - self._prev_t > D.TRACK_MAX_GAP_S or t < self._prev_t:
+            self.reset()
+        self._prev_t = t
+        dbg = PerceptionDebug() if self.keep_debug else None
+        posture = self._process(frame.depth_mm, t, dbg)
+        if dbg is not None:
+            self.debug = dbg
+        return posture
+
+    def _absent(self, t: float, dbg, reason: str, head=None) -> Posture:
+        if dbg is not None:
+            dbg.reason = reason
+        self._prev = {LEFT: None, RIGHT: None}
+        found = head is not None
+        return Posture(
+            t=t,
+            present=found,
+            head_m=np.array(head if found else _NAN3),
+            left_hand_m=np.array(_NAN3),
+            right_hand_m=np.array(_NAN3),
+            torso_angle_rad=math.nan,
+            head_found=found,
+            confidence=np.array([1.0 if found else 0.0, 0.0, 0.0]),
+        )
+
+    def _process(self, depth: np.ndarray, t: float, dbg) -> Posture:
+        h, w = self.shape
+        body = self.segmenter(depth)
+        if dbg is not None:
+            dbg.body = body
+        if body.n_pixels == 0:
+            return self._absent(t, dbg, "no upper-body pixels")
+        idx = np.flatnonzero(body.mask)
+        d_b = depth.ravel()[idx].astype(np.float64)
+        area_px = d_b * d_b * self._area_per_mm2  # (n,) m^2 per pixel
+        if area_px.sum() < D.BODY_MIN_AREA_M2:
+            return self._absent(t, dbg, "upper body too small")
+        x_b = body.x_mm.ravel()[idx]
+        y_b = body.y_mm.ravel()[idx]
+        z_b = body.h_mm.ravel()[idx]
+
+        # ---- head top: largest blob among the highest pixels (paper IV-A 1)
+        thr, _ = top_threshold(body.h_mm, body.mask, self._h_lo, self._h_hi, self.cfg.perception.head_top_fraction)
+        is_top = z_b >= thr
+        top_img = np.zeros(h * w, np.uint8)
+        top_idx = idx[is_top]
+        top_img[top_idx] = 1
+        labels, sizes = label_blobs(top_img.reshape(h, w))
+        top_lab = labels.ravel()[top_idx]
+        head_area = np.bincount(top_lab, weights=area_px[is_top], minlength=sizes.shape[0])
+        k = int(np.argmax(head_area))
+        if head_area[k] < D.HEAD_MIN_AREA_M2:
+            return self._absent(t, dbg, "no head-sized blob among the highest pixels")
+        in_head = top_lab == k
+        hpix = top_idx[in_head]
+        hu, hv = hpix % w, hpix // w
+        cu, cv = hu.mean(), hv.mean()
+        src = int(hpix[np.argmin((hu - cu) ** 2 + (hv - cv) ** 2)])
+        head_m = np.array(
+            [body.x_mm.flat[src], body.y_mm.flat[src], body.h_mm.flat[src]], np.float64
+        ) / 1000.0
+        if head_m[2] * 1000.0 < self.bench_top_mm + D.HEAD_MIN_ABOVE_BENCH_M * 1000.0:
+            return self._absent(t, dbg, "highest blob too low to be a head")
+        if head_m[1] > self.cfg.bench.y_range_m[0] + D.HEAD_MAX_OVER_BENCH_M:
+            return self._absent(t, dbg, "highest blob is over the bench (robot side), not a head")
+        if dbg is not None:
+            dbg.head_px = (src % w, src // w)
+
+        # ---- shoulders and torso angle (paper IV-A 1)
+        shoulder_mm = head_m[2] * 1000.0 - self.cfg.perception.head_to_shoulder_drop_m * 1000.0
+        torso, shoulders, axis, origin = self._shoulders(x_b, y_b, z_b, area_px, head_m, shoulder_mm)
+
+        # ---- geodesics from the head top (paper IV-A 2-3)
+        fld = geodesic_field(depth, body.mask, (src % w, src // w), self.jump_limit_mm, self.step_weight_mm_per_px)
+        side = np.zeros(h * w, np.int8)
+        propagate_sides(
+            fld.order,
+            fld.parent.ravel(),
+            body.x_mm.ravel(),
+            body.y_mm.ravel(),
+            body.h_mm.ravel(),
+            shoulder_mm - D.SIDE_BELOW_SHOULDER_M * 1000.0,
+            origin[0],
+            origin[1],
+            axis[0],
+            axis[1],
+            D.SIDE_DEAD_ZONE_M * 1000.0,
+            side,
+        )
+        if dbg is not None:
+            dbg.geodesic = fld
+            dbg.side = side.reshape(h, w)
+
+        # ---- hands: blobs among the geodesically farthest pixels
+        hands, merged, far = self._hands(fld, side, depth, body)
+        if dbg is not None:
+            dbg.far_px = far
+        hands = self._track(hands)
+        left, right = hands.get(LEFT), hands.get(RIGHT)
+        if dbg is not None:
+            for name, hd in (("left", left), ("right", right)):
+                if hd is not None:
+                    dbg.hand_px[name] = hd.px
+        conf_head = float(min(1.0, head_area[k] / (2 * D.HEAD_MIN_AREA_M2)))
+        return Posture(
+            t=t,
+            present=True,
+            head_m=head_m,
+            left_hand_m=left.point_m.copy() if left is not None else np.array(_NAN3),
+            right_hand_m=right.point_m.copy() if right is not None else np.array(_NAN3),
+            torso_angle_rad=torso,
+            head_found=True,
+            left_found=left is not None,
+            right_found=right is not None,
+            hands_merged=bool(merged and left is not None and right is not None),
+            confidence=np.array(
+                [
+                    conf_head,
+                    0.0 if left is None else min(1.0, left.area_m2 / D.HAND_FULL_AREA_M2) * left.purity,
+                    0.0 if right is None else min(1.0, right.area_m2 / D.HAND_FULL_AREA_M2) * right.purity,
+                ]
+            ),
+            shoulders_m=shoulders,
+        )
+
+    # ------------------------------------------------------------------ parts
+    def _shoulders(self, x_b, y_b, z_b, area_px, head_m, shoulder_mm):
+        """Torso angle, (2, 3) shoulders, unit axis left->right and origin (mm) of the torso frame.
+
+        The shoulder band is the upper-body slice at the anatomical drop below the head top,
+        within a radius of the head; its principal horizontal axis is the shoulder line.
+        """
+        half = D.SHOULDER_BAND_HALF_M * 1000.0
+        r2 = (D.SHOULDER_RADIUS_M * 1000.0) ** 2
+        hx, hy = head_m[0] * 1000.0, head_m[1] * 1000.0
+        sel = (np.abs(z_b - shoulder_mm) <= half) & ((x_b - hx) ** 2 + (y_b - hy) ** 2 <= r2)
+        fallback = (math.nan, np.full((2, 3), math.nan), (1.0, 0.0), (hx, hy))
+        if area_px[sel].sum() < D.SHOULDER_MIN_AREA_M2:
+            return fallback
+        wts = area_px[sel]
+        xs = x_b[sel].astype(np.float64)
+        ys = y_b[sel].astype(np.float64)
+        mx, my = np.average(xs, weights=wts), np.average(ys, weights=wts)
+        cxx = np.average((xs - mx) ** 2, weights=wts)
+        cyy = np.average((ys - my) ** 2, weights=wts)
+        cxy = np.average((xs - mx) * (ys - my), weights=wts)
+        evals, evecs = np.linalg.eigh(np.array([[cxx, cxy], [cxy, cyy]]))
+        ax, ay = evecs[0, 1], evecs[1, 1]
+        if ax < 0 or (ax == 0 and ay < 0):
+            ax, ay = -ax, -ay
+        angle = math.atan2(ay, ax)  # in (-pi/2, pi/2]: the worker faces the robot's half-plane
+        half_len = math.sqrt(3.0 * max(evals[1], 0.0))  # a uniform strip of length L has var L^2/12
+        zs = float(np.average(z_b[sel], weights=wts))
+        shoulders = np.array(
+            [[mx - ax * half_len, my - ay * half_len, zs], [mx + ax * half_len, my + ay * half_len, zs]]
+        ) / 1000.0
+        return angle, shoulders, (ax, ay), (mx, my)
+
+    def _hands(self, fld: GeodesicField, side, depth, body: UpperBody):
+        """Hand blobs among the geodesically farthest pixels -> ({side: _Hand}, merged, candidates)."""
+        h, w = self.shape
+        order = fld.order
+        n = order.shape[0]
+        frac = self.cfg.perception.hand_far_fraction
+        cls = np.zeros(h * w, np.uint8)
+        if self.hand_strategy == "per_side":
+            s_ord = side[order]
+            k = max(1, int(math.ceil(0.5 * frac * n)))
+            cands = []
+            for s in (LEFT, RIGHT):
+                c = order[s_ord == s][-k:]
+                cls[c] = s
+                cands.append(c)
+            far = np.sort(np.concatenate(cands))  # any order: per-blob dist ranks come from fld.dist
+        else:
+            k = max(1, int(math.ceil(frac * n)))
+            far = order[-k:]
+            cls[far] = 1
+        if far.size == 0:
+            return {}, False, far
+        labels, sizes = label_blobs(cls.reshape(h, w))
+        lab_flat = labels.ravel()
+        far_lab = lab_flat[far]
+        d_far = depth.ravel()[far].astype(np.float64)
+        a_far = d_far * d_far * self._area_per_mm2
+        area = np.bincount(far_lab, weights=a_far, minlength=sizes.shape[0])
+        s_far = side[far]
+        n_l = np.bincount(far_lab, weights=(s_far == LEFT), minlength=sizes.shape[0])
+        n_r = np.bincount(far_lab, weights=(s_far == RIGHT), minlength=sizes.shape[0])
+        dist_far = fld.dist.ravel()[far]
+
+        def make(lab: int, s: int) -> _Hand:
+            sel = far_lab == lab
+            px = far[sel]
+            if self.hand_tip_fraction < 1.0:
+                m = max(1, int(math.ceil(self.hand_tip_fraction * px.size)))
+                px = px[np.argsort(dist_far[sel], kind="stable")[-m:]]
+            pts = np.stack([body.x_mm.ravel()[px], body.y_mm.ravel()[px], body.h_mm.ravel()[px]], 1)
+            decided = n_l[lab] + n_r[lab]
+            purity = (n_l[lab] if s == LEFT else n_r[lab]) / decided if decided else 0.5
+            return _Hand(
+                pts.mean(0) / 1000.0,
+                (float((px % w).mean()), float((px // w).mean())),
+                float(area[lab]),
+                s,
+                float(purity),
+            )
+
+        hands: dict[int, _Hand] = {}
+        big = [lab for lab in np.argsort(area)[::-1] if lab != 0 and area[lab] >= D.HAND_MIN_AREA_M2]
+        if self.hand_strategy == "per_side":
+            chosen = {}
+            for s in (LEFT, RIGHT):
+                mine = [lab for lab in big if cls[far[np.argmax(far_lab == lab)]] == s]
+                if mine:
+                    chosen[s] = mine[0]
+                    hands[s] = make(mine[0], s)
+            merged = len(chosen) == 2 and _touching(lab_flat, chosen[LEFT], chosen[RIGHT], far, far_lab, w, h)
+            return hands, merged, far
+        # paper: the two largest blobs, sides by the arms their geodesics came down
+        two = big[:2]
+        merged = False
+        if len(two) == 1:
+            lab = two[0]
+            if min(n_l[lab], n_r[lab]) >= 0.25 * max(1.0, n_l[lab] + n_r[lab]):
+                merged = True
+                hands[LEFT] = make(lab, LEFT)
+                hands[RIGHT] = make(lab, RIGHT)
+            else:
+                s = LEFT if n_l[lab] >= n_r[lab] else RIGHT
+                hands[s] = make(lab, s)
+        elif len(two) == 2:
+            a, b = two
+            # the assignment that puts more pixels on their own side
+            if n_l[a] + n_r[b] >= n_r[a] + n_l[b]:
+                hands[LEFT], hands[RIGHT] = make(a, LEFT), make(b, RIGHT)
+            else:
+                hands[LEFT], hands[RIGHT] = make(b, LEFT), make(a, RIGHT)
+        return hands, merged, far
+
+    def _track(self, hands: dict) -> dict:
+        """Keep left/right stable: swap when the previous frame's tracks say so by a clear margin."""
+        pl, pr = self._prev[LEFT], self._prev[RIGHT]
+        if LEFT in hands and RIGHT in hands and pl is not None and pr is not None:
+            l, r = hands[LEFT].point_m, hands[RIGHT].point_m
+            straight = np.linalg.norm(l - pl) + np.linalg.norm(r - pr)
+            swapped = np.linalg.norm(l - pr) + np.linalg.norm(r - pl)
+            if swapped + D.SWAP_MARGIN_M < straight:
+                hands = {LEFT: _relabel(hands[RIGHT], LEFT), RIGHT: _relabel(hands[LEFT], RIGHT)}
+        self._prev = {s: (hands[s].point_m if s in hands else None) for s in (LEFT, RIGHT)}
+        return hands
+
+
+def _relabel(hd: _Hand, s: int) -> _Hand:
+    return _Hand(hd.point_m, hd.px, hd.area_m2, s, hd.purity)
+
+
+def _touching(lab_flat, a: int, b: int, far, far_lab, w: int, h: int) -> bool:
+    """True if a pixel of blob ``a`` has an 8-neighbour in blob ``b``."""
+    px = far[far_lab == a]
+    u, v = px % w, px // w
+    for dv in (-1, 0, 1):
+        for du in (-1, 0, 1):
+            if du == 0 and dv == 0:
+                continue
+            uu, vv = u + du, v + dv
+            ok = (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
+            if np.any(lab_flat[vv[ok] * w + uu[ok]] == b):
+                return True
+    return False

@@ -1,0 +1,145 @@
+"""Upper-body segmentation (paper IV-A 1): pixels above the bench, inside the worker's workspace.
+
+:class:`UpperBodySegmenter` precomputes the per-pixel ray directions of a camera and runs the
+numba kernel (:mod:`segment_kernels`); :func:`upper_body_reference` is the plain-numpy version.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.geometry import Camera
+from agent.perception.segment_kernels import upper_body
+
+
+@dataclass(frozen=True)
+class UpperBody:
+    mask: np.ndarray  # (H, W) uint8, 1 = upper-body pixel
+    x_mm: np.ndarray  # (H, W) int32 cell x of every pixel with a reading (0 where none)
+    y_mm: np.ndarray  # (H, W) int32 cell y
+    h_mm: np.ndarray  # (H, W) int32 cell z (height above the floor)
+    n_pixels: int
+
+
+def ray_directions(camera: Camera) -> np.ndarray:
+    """(3, H, W) cell-frame direction per metre of camera depth: point = position + depth * dir."""
+    dirs = camera.rays() @ camera.rotation.T  # (H, W, 3)
+    return np.ascontiguousarray(np.moveaxis(dirs, -1, 0))
+
+
+def workspace_box_mm(bench_top_m, min_above_bench_m, max_height_m, x_range_m, y_range_m) -> np.ndarray:
+    """(6,) x_lo, x_hi, y_lo, y_hi, h_lo, h_hi in mm, the kernel's box."""
+    return np.array(
+        [
+            x_range_m[0] * 1000.0,
+            x_range_m[1] * 1000.0,
+            y_range_m[0] * 1000.0,
+            y_range_m[1] * 1000.0,
+            (bench_top_m + min_above_bench_m) * 1000.0,
+            max_height_m * 1000.0,
+        ]
+    )
+
+
+class UpperBodySegmenter:
+    """Segments frames of one camera.
+
+    Parameters
+    ----------
+    camera : Camera
+    box_mm : (6,) see :func:`workspace_box_mm`.
+    jump_limit_mm : int, depth step above which two neighbours do not support each other.
+    min_support : int in 0..8, neighbours needed to keep a pixel (0 disables the filter).
+    """
+
+    def __init__(self, camera: Camera, box_mm, jump_limit_mm: int, min_support: int):
+        if not 0 <= int(min_support) <= 8:
+            raise ValueError(f"min_support: must be within [0, 8], got {min_support!r}")
+        box = np.asarray(box_mm, dtype=np.float64)
+        if box.shape != (6,) or not np.all(np.isfinite(box)):
+            raise ValueError(f"box_mm: must be 6 finite numbers, got shape {box.shape}")
+        if not (box[0] < box[1] and box[2] < box[3] and box[4] < box[5]):
+            raise ValueError("box_mm: each (low, high) pair must have low < high")
+        self.camera = camera
+        self.shape = (camera.height, camera.width)
+        d = ray_directions(camera)
+        self._dx, self._dy, self._dz = d[0].copy(), d[1].copy(), d[2].copy()
+        self._pos_mm = np.asarray(camera.position, np.float64) * 1000.0
+        self._box = box
+        self.jump_limit_mm = int(jump_limit_mm)
+        self.min_support = int(min_support)
+
+    def __call__(self, depth_mm: np.ndarray) -> UpperBody:
+        check_depth_image(depth_mm, self.shape)
+        h, w = self.shape
+        mask = np.empty((h, w), np.uint8)
+        x = np.empty((h, w), np.int32)
+        y = np.empty((h, w), np.int32)
+        z = np.empty((h, w), np.int32)
+        n = upper_body(
+            np.ascontiguousarray(depth_mm),
+            self._dx,
+            self._dy,
+            self._dz,
+            self._pos_mm,
+            self._box,
+            self.jump_limit_mm,
+            self.min_support,
+            mask,
+            x,
+            y,
+            z,
+        )
+        return UpperBody(mask, x, y, z, int(n))
+
+    def reference(self, depth_mm: np.ndarray) -> UpperBody:
+        return upper_body_reference(
+            depth_mm, self.camera, self._box, self.jump_limit_mm, self.min_support
+        )
+
+
+def check_depth_image(depth_mm, shape: tuple[int, int]) -> None:
+    """Raise ValueError naming the problem unless ``depth_mm`` is an (H, W) uint16 array."""
+    if not isinstance(depth_mm, np.ndarray):
+        raise ValueError(f"depth_mm: must be a numpy array, got {type(depth_mm).__name__}")
+    if depth_mm.ndim != 2:
+        raise ValueError(f"depth_mm: must be 2-D (H, W), got ndim={depth_mm.ndim}")
+    if depth_mm.dtype != np.uint16:
+        raise ValueError(
+            f"depth_mm: dtype must be uint16 millimetres (0 = no reading), got {depth_mm.dtype}"
+            " (float depth is rejected: convert, with NaN -> 0, before perception)"
+        )
+    if depth_mm.shape != tuple(shape):
+        raise ValueError(
+            f"depth_mm: shape {depth_mm.shape} does not match the camera's (H, W) = {tuple(shape)}"
+        )
+
+
+def upper_body_reference(depth_mm, camera: Camera, box_mm, jump_limit_mm: int, min_support: int) -> UpperBody:
+    """Plain-numpy version of the segmentation kernel (tests only)."""
+    d = depth_mm.astype(np.float64)
+    dirs = ray_directions(camera)
+    pos = np.asarray(camera.position, np.float64) * 1000.0
+    x = pos[0] + d * dirs[0]
+    y = pos[1] + d * dirs[1]
+    z = pos[2] + d * dirs[2]
+    has = depth_mm > 0
+    b = box_mm
+    m = has & (x >= b[0]) & (x <= b[1]) & (y >= b[2]) & (y <= b[3]) & (z > b[4]) & (z <= b[5])
+    xi, yi, zi = (np.where(has, np.round(a), 0).astype(np.int32) for a in (x, y, z))
+    if min_support > 0:
+        h, w = m.shape
+        mp = np.pad(m, 1)
+        dp = np.pad(depth_mm.astype(np.int64), 1)
+        count = np.zeros((h, w), np.int64)
+        for dv in (-1, 0, 1):
+            for du in (-1, 0, 1):
+                if du == 0 and dv == 0:
+                    continue
+                mn = mp[1 + dv : 1 + dv + h, 1 + du : 1 + du + w]
+                dn = dp[1 + dv : 1 + dv + h, 1 + du : 1 + du + w]
+                count += mn & (np.abs(dn - depth_mm.astype(np.int64)) <= jump_limit_mm)
+        m = m & (count >= min_support)
+    return UpperBody(m.astype(np.uint8), xi, yi, zi, int(m.sum()))

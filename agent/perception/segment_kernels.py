@@ -1,0 +1,98 @@
+"""numba kernel: the upper-body mask (pixels above the bench inside the workspace) and per-pixel
+cell coordinates. No I/O, no validation: call through :mod:`agent.perception.segment`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def upper_body(
+    depth,
+    dir_x,
+    dir_y,
+    dir_z,
+    pos_mm,
+    box_mm,
+    jump_limit,
+    min_support,
+    mask,
+    x_mm,
+    y_mm,
+    h_mm,
+):
+    """Segment the upper body and compute cell coordinates of every pixel with a reading.
+
+    A pixel is kept when its reading is non-zero, its cell point lies in the workspace box
+    ``x in [box[0], box[1]]``, ``y in [box[2], box[3]]``, height in ``(box[4], box[5]]`` (mm),
+    and at least ``min_support`` of its 8 neighbours are kept too with a depth within
+    ``jump_limit`` of its own. The support test drops flying pixels (in-between readings on
+    depth edges) and speckle, which would otherwise bridge body parts in the graph.
+
+    Parameters
+    ----------
+    depth : (H, W) uint16 mm.
+    dir_x, dir_y, dir_z : (H, W) float64, cell-frame ray direction per metre of camera depth.
+    pos_mm : (3,) float64, camera centre in the cell frame, mm.
+    box_mm : (6,) float64, x_lo, x_hi, y_lo, y_hi, h_lo, h_hi in mm.
+    jump_limit : int mm; min_support : int in 0..8.
+    mask : (H, W) uint8 out.  x_mm, y_mm, h_mm : (H, W) int32 out (0 where no reading).
+
+    Returns
+    -------
+    n_kept : int
+    """
+    h, w = depth.shape
+    for v in range(h):
+        for u in range(w):
+            d = depth[v, u]
+            if d == 0:
+                mask[v, u] = 0
+                x_mm[v, u] = 0
+                y_mm[v, u] = 0
+                h_mm[v, u] = 0
+                continue
+            x = pos_mm[0] + d * dir_x[v, u]
+            y = pos_mm[1] + d * dir_y[v, u]
+            z = pos_mm[2] + d * dir_z[v, u]
+            x_mm[v, u] = np.int32(np.round(x))
+            y_mm[v, u] = np.int32(np.round(y))
+            h_mm[v, u] = np.int32(np.round(z))
+            inside = x >= box_mm[0] and x <= box_mm[1] and y >= box_mm[2] and y <= box_mm[3]
+            mask[v, u] = 1 if (inside and z > box_mm[4] and z <= box_mm[5]) else 0
+    if min_support <= 0:
+        n = 0
+        for v in range(h):
+            for u in range(w):
+                n += mask[v, u]
+        return n
+    # support pass: decide on the first-pass mask, write the result in a second sweep
+    keep = np.zeros((h, w), np.uint8)
+    n = 0
+    for v in range(h):
+        for u in range(w):
+            if mask[v, u] == 0:
+                continue
+            d0 = np.int64(depth[v, u])
+            count = 0
+            for dv in range(-1, 2):
+                vv = v + dv
+                if vv < 0 or vv >= h:
+                    continue
+                for du in range(-1, 2):
+                    uu = u + du
+                    if (du == 0 and dv == 0) or uu < 0 or uu >= w:
+                        continue
+                    if mask[vv, uu] != 0:
+                        dd = np.int64(depth[vv, uu]) - d0
+                        if -jump_limit <= dd <= jump_limit:
+                            count += 1
+            if count >= min_support:
+                keep[v, u] = 1
+                n += 1
+    for v in range(h):
+        for u in range(w):
+            mask[v, u] = keep[v, u]
+    return n
