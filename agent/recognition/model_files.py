@@ -1,0 +1,430 @@
+"""Model directories: ``manifest.yaml`` + ``arrays.npz``, never pickle.
+
+Layout (format version 1, documented in ``docs/recognition.md``)::
+
+    MODEL_DIR/
+      manifest.yaml   format, format_version, classes, n_features, hyperparameters,
+                      provenance, arrays_sha256, extras
+      arrays.npz      scaler_mean (D,), scaler_scale (D,), cluster_centers (K, D),
+                      startprob (C, N), transmat (C, N, N), emissionprob (C, N, K)
+
+The manifest is read with ``yaml.safe_load`` and the arrays with ``np.load(allow_pickle=False)``
+only after their sha256 matches the manifest. Anything wrong raises :class:`ModelFileError`
+with one line naming the directory and the problem.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import math
+import os
+import re
+import zipfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .classifier import SequenceClassifier
+from .hmm import ROW_SUM_ATOL, DiscreteHMM, topology_masks
+
+FORMAT = "gesture-agent/recognition-model"
+FORMAT_VERSION = 1
+MANIFEST_NAME = "manifest.yaml"
+ARRAYS_NAME = "arrays.npz"
+
+_MANIFEST_KEYS = ("format", "format_version", "classes", "n_features", "hyperparameters",
+                  "provenance", "arrays_sha256", "extras")
+_PROVENANCE_KEYS = ("dataset_id", "dataset_sha256", "training_config", "code_commit", "created")
+_ARRAY_KEYS = ("scaler_mean", "scaler_scale", "cluster_centers", "startprob", "transmat",
+               "emissionprob")
+_SHA256 = re.compile(r"^[0-9a-f]{64}$")
+
+
+class ModelFileError(ValueError):
+    """A model directory that cannot be used; the message is one line naming the problem."""
+
+
+@dataclass(frozen=True)
+class ModelProvenance:
+    """How a model was made; every field is given by the caller (the training tool).
+
+    Attributes
+    ----------
+    dataset_id : name of the training data, e.g. ``"workcell-7"``
+    dataset_sha256 : 64 lowercase hex digits identifying the exact data
+    training_config : the training tool's configuration (YAML-safe mapping)
+    code_commit : the code revision that trained the model
+    created : ISO-8601 date or date-time of training, e.g. ``"2025-01-31T12:00:00+00:00"``
+    """
+
+    dataset_id: str
+    dataset_sha256: str
+    training_config: dict = field(default_factory=dict)
+    code_commit: str = ""
+    created: str = ""
+
+
+@dataclass(frozen=True)
+class LoadedModel:
+    """A validated model directory.
+
+    Attributes
+    ----------
+    classifier : the fitted :class:`SequenceClassifier`
+    provenance : :class:`ModelProvenance`
+    extras : learned values of later stages (``extras`` key of the manifest), e.g.
+        ``{"fusion": {"g4_log_likelihood_per_frame_min": -2.5}, "features": {"name": "paper"}}``
+    path : the directory
+    """
+
+    classifier: SequenceClassifier
+    provenance: ModelProvenance
+    extras: dict
+    path: Path
+
+
+def _fail(path, message: str) -> ModelFileError:
+    return ModelFileError(f"{path}: {message}")
+
+
+def _yaml_safe(where: str, value) -> Any:
+    """``value`` as plain YAML types (numpy scalars converted); raises ValueError naming ``where``."""
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, int) and not isinstance(value, bool):
+        return int(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            raise ValueError(f"{where} is NaN")
+        return float(value)
+    if isinstance(value, dict):
+        out = {}
+        for k, v in value.items():
+            if not isinstance(k, str):
+                raise ValueError(f"{where} has a non-string key {k!r}")
+            out[k] = _yaml_safe(f"{where}.{k}", v)
+        return out
+    if isinstance(value, (list, tuple)):
+        return [_yaml_safe(f"{where}[{i}]", v) for i, v in enumerate(value)]
+    raise ValueError(f"{where} has a value of type {type(value).__name__}, not storable in YAML")
+
+
+def _check_provenance(prov: ModelProvenance) -> dict:
+    if not isinstance(prov, ModelProvenance):
+        raise ValueError(f"provenance must be a ModelProvenance, got {type(prov).__name__}")
+    for name in ("dataset_id", "code_commit", "created"):
+        v = getattr(prov, name)
+        if not isinstance(v, str) or not v.strip():
+            raise ValueError(f"provenance.{name} must be a non-empty string, got {v!r}")
+    if not isinstance(prov.dataset_sha256, str) or not _SHA256.match(prov.dataset_sha256):
+        raise ValueError(f"provenance.dataset_sha256 must be 64 lowercase hex digits, "
+                         f"got {prov.dataset_sha256!r}")
+    _check_created(prov.created)
+    if not isinstance(prov.training_config, dict):
+        raise ValueError(f"provenance.training_config must be a mapping, got "
+                         f"{type(prov.training_config).__name__}")
+    return _yaml_safe("provenance", asdict(prov))
+
+
+def _check_created(created: str) -> None:
+    try:
+        _dt.datetime.fromisoformat(created)
+    except ValueError:
+        raise ValueError(f"provenance.created must be an ISO-8601 date, got {created!r}") from None
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def save_model(path, classifier: SequenceClassifier, provenance: ModelProvenance, *,
+               extras: dict | None = None, overwrite: bool = False) -> Path:
+    """Write a fitted classifier to the model directory ``path`` (created if missing).
+
+    Parameters
+    ----------
+    path : directory
+    classifier : fitted :class:`SequenceClassifier`
+    provenance : how it was made
+    extras : learned values of later stages, stored under the manifest's ``extras`` key; a
+        mapping of YAML-safe values (str keys; str, int, float, bool, None, lists, mappings)
+    overwrite : replace an existing model in ``path``
+
+    Files are written under temporary names and renamed, so an interrupted save never leaves a
+    manifest pointing at other arrays.
+    """
+    if not isinstance(classifier, SequenceClassifier) or not hasattr(classifier, "bank_"):
+        raise ValueError("classifier must be a fitted SequenceClassifier")
+    prov = _check_provenance(provenance)
+    extras = _yaml_safe("extras", {} if extras is None else extras)
+    if not isinstance(extras, dict):
+        raise ValueError(f"extras must be a mapping, got {type(extras).__name__}")
+    path = Path(path)
+    manifest_path = path / MANIFEST_NAME
+    if manifest_path.exists() and not overwrite:
+        raise FileExistsError(f"{path}: a model already exists (pass overwrite=True)")
+    path.mkdir(parents=True, exist_ok=True)
+
+    clf = classifier
+    n_states = clf.bank_.n_states
+    arrays = {
+        "scaler_mean": clf.scaler_mean_,
+        "scaler_scale": clf.scaler_scale_,
+        "cluster_centers": clf.kmeans_.cluster_centers_,
+        "startprob": np.stack([h.startprob for h in clf.hmms_]),
+        "transmat": np.stack([h.transmat for h in clf.hmms_]),
+        "emissionprob": np.stack([h.emissionprob for h in clf.hmms_]),
+    }
+    if any(h.n_states != n_states for h in clf.hmms_):
+        raise ValueError("every class HMM must have the same n_states to be saved")
+    tmp_arrays = path / (ARRAYS_NAME + ".tmp")
+    with open(tmp_arrays, "wb") as f:
+        np.savez(f, **{k: np.ascontiguousarray(v, dtype=np.float64) for k, v in arrays.items()})
+    digest = _sha256_file(tmp_arrays)
+    manifest = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "classes": _yaml_safe("classes", clf.classes_.tolist()),
+        "n_features": int(clf.n_features_in_),
+        "hyperparameters": _yaml_safe("hyperparameters", clf.get_params()),
+        "provenance": prov,
+        "arrays_sha256": digest,
+        "extras": extras,
+    }
+    tmp_manifest = path / (MANIFEST_NAME + ".tmp")
+    tmp_manifest.write_text(yaml.safe_dump(manifest, sort_keys=False), encoding="utf-8")
+    os.replace(tmp_arrays, path / ARRAYS_NAME)
+    os.replace(tmp_manifest, manifest_path)
+    return path
+
+
+def _read_manifest(path: Path) -> dict:
+    if not path.exists():
+        raise _fail(path, "model directory does not exist")
+    if not path.is_dir():
+        raise _fail(path, "not a directory (a model is a directory with manifest.yaml and "
+                          "arrays.npz)")
+    mpath = path / MANIFEST_NAME
+    if not mpath.is_file():
+        raise _fail(path, f"missing file {MANIFEST_NAME}")
+    try:
+        manifest = yaml.safe_load(mpath.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise _fail(path, f"{MANIFEST_NAME} is not UTF-8 text") from None
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise _fail(path, f"{MANIFEST_NAME} is not valid YAML{where}") from None
+    if not isinstance(manifest, dict):
+        raise _fail(path, f"{MANIFEST_NAME} must be a mapping, got {type(manifest).__name__}")
+    if manifest.get("format") != FORMAT:
+        if "format" not in manifest:
+            raise _fail(path, f"{MANIFEST_NAME}: missing key 'format'")
+        raise _fail(path, f"{MANIFEST_NAME}: format is {manifest['format']!r}, expected {FORMAT!r}")
+    if "format_version" not in manifest:
+        raise _fail(path, f"{MANIFEST_NAME}: missing key 'format_version'")
+    version = manifest["format_version"]
+    if version != FORMAT_VERSION or isinstance(version, bool):
+        raise _fail(path, f"{MANIFEST_NAME}: unknown format_version {version!r} "
+                          f"(this agent reads {FORMAT_VERSION})")
+    for key in _MANIFEST_KEYS:
+        if key not in manifest:
+            raise _fail(path, f"{MANIFEST_NAME}: missing key {key!r}")
+    for key in manifest:
+        if key not in _MANIFEST_KEYS:
+            raise _fail(path, f"{MANIFEST_NAME}: unknown key {key!r} (learned values of later "
+                              f"stages go under 'extras')")
+    return manifest
+
+
+def _check_manifest_values(path: Path, m: dict):
+    classes = m["classes"]
+    if not isinstance(classes, list) or not classes:
+        raise _fail(path, f"{MANIFEST_NAME}: classes must be a non-empty list")
+    if all(isinstance(c, int) and not isinstance(c, bool) for c in classes):
+        classes_arr = np.array(classes, dtype=np.int64)
+    elif all(isinstance(c, str) for c in classes):
+        classes_arr = np.array(classes)
+    else:
+        raise _fail(path, f"{MANIFEST_NAME}: classes must be all integers or all strings")
+    if len(set(classes)) != len(classes) or classes != sorted(classes):
+        raise _fail(path, f"{MANIFEST_NAME}: classes must be sorted and distinct, got {classes}")
+    n_features = m["n_features"]
+    if isinstance(n_features, bool) or not isinstance(n_features, int) or n_features < 1:
+        raise _fail(path, f"{MANIFEST_NAME}: n_features must be an integer >= 1, "
+                          f"got {n_features!r}")
+    hp = m["hyperparameters"]
+    if not isinstance(hp, dict):
+        raise _fail(path, f"{MANIFEST_NAME}: hyperparameters must be a mapping")
+    for key in SequenceClassifier._PARAM_NAMES:
+        if key not in hp:
+            raise _fail(path, f"{MANIFEST_NAME}: missing key 'hyperparameters.{key}'")
+    for key in hp:
+        if key not in SequenceClassifier._PARAM_NAMES:
+            raise _fail(path, f"{MANIFEST_NAME}: unknown key 'hyperparameters.{key}'")
+    try:
+        SequenceClassifier(**hp)._check_params()
+    except ValueError as e:
+        raise _fail(path, f"{MANIFEST_NAME}: hyperparameters.{e}") from None
+    prov = m["provenance"]
+    if not isinstance(prov, dict):
+        raise _fail(path, f"{MANIFEST_NAME}: provenance must be a mapping")
+    for key in _PROVENANCE_KEYS:
+        if key not in prov:
+            raise _fail(path, f"{MANIFEST_NAME}: missing key 'provenance.{key}'")
+    for key in prov:
+        if key not in _PROVENANCE_KEYS:
+            raise _fail(path, f"{MANIFEST_NAME}: unknown key 'provenance.{key}'")
+    if isinstance(prov["created"], (_dt.date, _dt.datetime)):
+        prov = dict(prov, created=prov["created"].isoformat())  # an unquoted date, hand-edited
+    try:
+        provenance = ModelProvenance(**{k: prov[k] for k in _PROVENANCE_KEYS})
+        _check_provenance(provenance)
+    except ValueError as e:
+        raise _fail(path, f"{MANIFEST_NAME}: {e}") from None
+    digest = m["arrays_sha256"]
+    if not isinstance(digest, str) or not _SHA256.match(digest):
+        raise _fail(path, f"{MANIFEST_NAME}: arrays_sha256 must be 64 lowercase hex digits")
+    extras = m["extras"]
+    if not isinstance(extras, dict):
+        raise _fail(path, f"{MANIFEST_NAME}: extras must be a mapping, got "
+                          f"{type(extras).__name__}")
+    return classes_arr, n_features, hp, provenance, extras
+
+
+def _load_arrays(path: Path, expected_sha256: str) -> dict[str, np.ndarray]:
+    apath = path / ARRAYS_NAME
+    if not apath.is_file():
+        raise _fail(path, f"missing file {ARRAYS_NAME}")
+    actual = _sha256_file(apath)
+    if actual != expected_sha256:
+        raise _fail(path, f"{ARRAYS_NAME}: checksum mismatch (manifest says sha256 "
+                          f"{expected_sha256[:12]}..., file has {actual[:12]}...)")
+    try:
+        with np.load(apath, allow_pickle=False) as npz:
+            names = list(npz.files)
+            for key in _ARRAY_KEYS:
+                if key not in names:
+                    raise _fail(path, f"{ARRAYS_NAME}: missing array {key!r}")
+            for key in names:
+                if key not in _ARRAY_KEYS:
+                    raise _fail(path, f"{ARRAYS_NAME}: unknown array {key!r}")
+            arrays = {key: npz[key] for key in _ARRAY_KEYS}
+    except ModelFileError:
+        raise
+    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as e:
+        raise _fail(path, f"{ARRAYS_NAME}: unreadable ({str(e).splitlines()[0]})") from None
+    for key, arr in arrays.items():
+        if arr.dtype.kind not in "fiu":
+            raise _fail(path, f"{ARRAYS_NAME}: {key} has dtype {arr.dtype}, expected float64")
+        arrays[key] = np.ascontiguousarray(arr, dtype=np.float64)
+        if not np.isfinite(arrays[key]).all():
+            raise _fail(path, f"{ARRAYS_NAME}: {key} has a NaN or infinite value")
+    return arrays
+
+
+def _check_shapes(path: Path, arrays: dict, n_classes: int, n_features: int, n_clusters: int,
+                  n_states: int) -> None:
+    expected = {
+        "scaler_mean": (n_features,),
+        "scaler_scale": (n_features,),
+        "cluster_centers": (n_clusters, n_features),
+        "startprob": (n_classes, n_states),
+        "transmat": (n_classes, n_states, n_states),
+        "emissionprob": (n_classes, n_states, n_clusters),
+    }
+    for key, shape in expected.items():
+        if arrays[key].shape != shape:
+            raise _fail(path, f"{ARRAYS_NAME}: {key} has shape {arrays[key].shape}, the manifest "
+                              f"implies {shape}")
+
+
+def _check_probabilities(path: Path, arrays: dict, topology: str, n_states: int) -> None:
+    if (arrays["scaler_scale"] <= 0).any():
+        i = int(np.argmax(arrays["scaler_scale"] <= 0))
+        raise _fail(path, f"{ARRAYS_NAME}: scaler_scale[{i}] is {arrays['scaler_scale'][i]!r}, "
+                          f"must be > 0")
+    for key in ("startprob", "transmat", "emissionprob"):
+        arr = arrays[key]
+        if (arr < 0).any():
+            idx = [int(i) for i in np.argwhere(arr < 0)[0]]
+            raise _fail(path, f"{ARRAYS_NAME}: {key}{idx} is negative ({arr[tuple(idx)]!r})")
+        sums = arr.sum(axis=-1)
+        bad = np.abs(sums - 1.0) > ROW_SUM_ATOL
+        if bad.any():
+            idx = [int(i) for i in np.argwhere(bad)[0]]
+            raise _fail(path, f"{ARRAYS_NAME}: {key} row {idx} sums to "
+                              f"{float(sums[tuple(idx)]):.9g}, not 1")
+    em = arrays["emissionprob"]
+    if (em == 0).any():
+        idx = [int(i) for i in np.argwhere(em == 0)[0]]
+        raise _fail(path, f"{ARRAYS_NAME}: emissionprob{idx} is 0, so that symbol would make "
+                          f"every sequence containing it impossible (-inf)")
+    start_mask, trans_mask = topology_masks(topology, n_states)
+    forbidden_start = (arrays["startprob"] > 0) & ~start_mask
+    if forbidden_start.any():
+        c, i = (int(v) for v in np.argwhere(forbidden_start)[0])
+        raise _fail(path, f"{ARRAYS_NAME}: startprob[{c}, {i}] > 0 but topology {topology!r} "
+                          f"starts in state 0")
+    forbidden = (arrays["transmat"] > 0) & ~trans_mask
+    if forbidden.any():
+        c, i, j = (int(v) for v in np.argwhere(forbidden)[0])
+        raise _fail(path, f"{ARRAYS_NAME}: transmat[{c}, {i}, {j}] > 0 but topology "
+                          f"{topology!r} forbids {i} -> {j}")
+
+
+def load_model(path) -> LoadedModel:
+    """Read and validate a model directory written by :func:`save_model`.
+
+    Raises
+    ------
+    ModelFileError
+        Missing file or key, unknown format version, checksum mismatch, wrong shapes, NaN or
+        negative probabilities, rows not summing to 1, zero emission probabilities, transitions
+        the topology forbids.
+    """
+    path = Path(path)
+    m = _read_manifest(path)
+    classes, n_features, hp, provenance, extras = _check_manifest_values(path, m)
+    arrays = _load_arrays(path, m["arrays_sha256"])
+    _check_shapes(path, arrays, len(classes), n_features, hp["n_clusters"], hp["n_states"])
+    _check_probabilities(path, arrays, hp["topology"], hp["n_states"])
+    sp, tm, em = arrays["startprob"], arrays["transmat"], arrays["emissionprob"]
+    hmms = [DiscreteHMM(sp[c], tm[c], em[c]) for c in range(len(classes))]
+    clf = SequenceClassifier.from_fitted(hp, classes, arrays["scaler_mean"],
+                                         arrays["scaler_scale"], arrays["cluster_centers"], hmms)
+    return LoadedModel(clf, provenance, extras, path)
+
+
+def check_model_dir(path) -> str:
+    """Validate a model directory; the one-line summary for ``gesture-agent check --model DIR``.
+
+    Returns
+    -------
+    summary : e.g. ``"models/default: OK, 5 classes [1, 2, 3, 4, 5], 10 features, K=15,
+        4-state ergodic HMMs; trained on workcell-7 (sha256 3f2a...), commit 1a2b3c4,
+        created 2025-01-31"``
+
+    Raises
+    ------
+    ModelFileError
+        With the one-line reason (the CLI prints it and exits 1).
+    """
+    model = load_model(path)
+    clf = model.classifier
+    p = model.provenance
+    extras = f"; extras: {', '.join(sorted(model.extras))}" if model.extras else ""
+    return (f"{model.path}: OK, {len(clf.classes_)} classes {clf.classes_.tolist()}, "
+            f"{clf.n_features_in_} features, K={clf.n_clusters}, {clf.n_states}-state "
+            f"{clf.topology} HMMs; trained on {p.dataset_id} (sha256 {p.dataset_sha256[:12]}...), "
+            f"commit {p.code_commit}, created {p.created}{extras}")
