@@ -82,7 +82,12 @@ TRANSITIONS: list[dict[str, Any]] = [
     {"trigger": "screw", "source": "rejoined_unscrewed", "dest": "rejoined_screwed_once", **_STEP},
     # both orders: the last screwing, then the box
     {"trigger": "screw", "source": "rejoined_screwed_once", "dest": "rejoined_screwed_twice", **_STEP},
-    {"trigger": "box", "source": "rejoined_screwed_twice", "dest": "idle", "after": ["report_progress", "complete_cycle"]},
+    {
+        "trigger": "box",
+        "source": "rejoined_screwed_twice",
+        "dest": "idle",
+        "after": ["report_progress", "complete_cycle"],
+    },
     # anomalies that end the cycle
     {"trigger": "box", "source": _BEFORE_BOTH_SCREWINGS, "dest": "idle", "after": "box_unscrewed_part"},
     {"trigger": "time_out", "source": _IN_CYCLE, "dest": "idle", "after": "abandon_cycle"},

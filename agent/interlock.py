@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from agent.records import NO_GESTURE, N_GESTURES
+from agent.records import NO_GESTURE
 
 #: The conditions, in the order they are reported.
 CONDITIONS = (
@@ -317,7 +317,6 @@ class Interlock:
         conf = gesture.confidence
         holds = {
             "gesture": gesture.label == TAKE_LABEL[claw]
-            and 1 <= gesture.label <= N_GESTURES
             and bool(conf >= self.tunables.min_take_confidence and conf <= 1.0),
             "gesture_current": self._fresh(now, gesture.t),
             "frame_current": self._fresh(now, hands.t),

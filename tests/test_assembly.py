@@ -460,6 +460,7 @@ def test_any_gesture_that_breaks_a_valid_cycle_is_reported(cycle, where, label):
     if label in expected_after(prefix):
         assert not anomalies(events)
     elif label == 5:
-        assert [a.details["code"] for a in anomalies(events)] == (["out_of_order"] if where == 0 else ["unscrewed_part_boxed"])
+        code = "out_of_order" if where == 0 else "unscrewed_part_boxed"  # nothing in hand at step 0
+        assert [a.details["code"] for a in anomalies(events)] == [code]
     else:
         assert [a.details["code"] for a in anomalies(events)] == ["out_of_order"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 import math
@@ -65,7 +66,14 @@ def inputs(claw: str, **fail: bool) -> dict:
         left_open=f["claw_closed"] and claw == "left",
     )
     loaded = {claw: not f["claw_loaded"], OTHER[claw]: True}
-    return dict(now=NOW, hands=observation, gesture=gesture, board=board, right_loaded=loaded["right"], left_loaded=loaded["left"])
+    return dict(
+        now=NOW,
+        hands=observation,
+        gesture=gesture,
+        board=board,
+        right_loaded=loaded["right"],
+        left_loaded=loaded["left"],
+    )
 
 
 def decide(**kw):
@@ -73,8 +81,7 @@ def decide(**kw):
 
 
 def replace(kw: dict, **changes) -> dict:
-    import dataclasses
-
+    """``kw`` with fields of its records (dict values) or whole entries replaced."""
     out = dict(kw)
     for key, value in changes.items():
         if isinstance(value, dict):
@@ -178,7 +185,15 @@ def test_merged_hands_under_the_claw_deny(claw):
 @pytest.mark.parametrize("claw", CLAWS)
 @pytest.mark.parametrize(
     ("age_s", "opens"),
-    [(0.0, True), (MAX_AGE * 0.999, True), (MAX_AGE * 1.001, False), (5.0, False), (-1e-3, False), (math.nan, False), (math.inf, False)],
+    [
+        (0.0, True),
+        (MAX_AGE * 0.999, True),
+        (MAX_AGE * 1.001, False),
+        (5.0, False),
+        (-1e-3, False),  # a frame from the future: the clocks disagree
+        (math.nan, False),
+        (math.inf, False),
+    ],
 )
 def test_frame_age_limits(claw, age_s, opens):
     kw = inputs(claw)
@@ -190,7 +205,10 @@ def test_frame_age_limits(claw, age_s, opens):
 
 
 @pytest.mark.parametrize("claw", CLAWS)
-@pytest.mark.parametrize(("age_s", "opens"), [(MAX_AGE * 0.999, True), (MAX_AGE * 1.001, False), (-0.01, False), (math.nan, False)])
+@pytest.mark.parametrize(
+    ("age_s", "opens"),
+    [(MAX_AGE * 0.999, True), (MAX_AGE * 1.001, False), (-0.01, False), (math.nan, False)],
+)
 def test_a_stale_gesture_hypothesis_denies(claw, age_s, opens):
     kw = replace(inputs(claw), gesture={"t": NOW - age_s})
     decision = getattr(decide(**kw), claw)
@@ -249,6 +267,12 @@ def test_only_this_claws_take_gesture_with_enough_confidence_opens(claw, label, 
     assert decision.open is opens
     if not opens:
         assert decision.failed == ("gesture",)
+
+
+@pytest.mark.parametrize("claw", CLAWS)
+def test_no_hypothesis_opens_nothing(claw):
+    kw = replace(inputs(claw), gesture=TakeHypothesis.none(NOW))
+    assert getattr(decide(**kw), claw).failed == ("gesture",)
 
 
 @pytest.mark.parametrize("claw", CLAWS)
