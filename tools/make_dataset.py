@@ -1,0 +1,135 @@
+#!/usr/bin/env python3
+"""Write the workcell-7 benchmark: 7 virtual workers' sessions as recordings.
+
+    python tools/make_dataset.py --out data/workcell-7            # the benchmark (about 1,000 gestures)
+    python tools/make_dataset.py --out /tmp/wc-quick --quick      # 2 workers x 2 cycles, for CI
+
+Each worker's session goes to ``<worker>.garec``; ``dataset.yaml`` lists the files with their
+sha256, the gesture counts, the seed and the config, so a model can name exactly what it was
+trained on. Same arguments -> identical bytes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from agent.config import load_config  # noqa: E402
+from agent.recording import record  # noqa: E402
+from agent.sim import VirtualCell, make_workers  # noqa: E402
+
+DATASET_ID = "workcell-7"
+N_WORKERS = 7
+#: 127 cycles = 127 G1, 254 G2, 254 G3, 254 G4, 127 G5: the paper's Table I proportions
+#: (129, 252, 255, 242, 127) within a few gestures.
+N_CYCLES_TOTAL = 127
+
+
+def cycles_per_worker(n_workers: int, total: int) -> list[int]:
+    base, extra = divmod(total, n_workers)
+    return [base + (1 if i < extra else 0) for i in range(n_workers)]
+
+
+def sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _one(args) -> dict:
+    config_path, worker, n_cycles, seed, out, fps, resolution = args
+    cfg = load_config(config_path)
+    if fps is not None:
+        import dataclasses
+
+        cfg = cfg.with_camera(dataclasses.replace(cfg.camera, fps=float(fps)))
+    cell = VirtualCell(cfg, worker, n_cycles=n_cycles, seed=seed, resolution=resolution)
+    path = Path(out) / f"{worker.worker_id}.garec"
+    n = record(cell, path)
+    counts = np.bincount([s.label for s in cell.segments], minlength=6)[1:]
+    return {"file": path.name, "worker_id": worker.worker_id, "sex": worker.sex,
+            "stature_m": round(worker.stature_m, 4), "n_cycles": n_cycles, "n_frames": n,
+            "duration_s": round(cell.script.duration, 3), "variants": cell.script.variants,
+            "gesture_counts": [int(c) for c in counts], "sha256": sha256(path), "seed": seed}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    ap.add_argument("--out", required=True, type=Path, help="output directory")
+    ap.add_argument("--seed", type=int, default=7, help="dataset seed (workers and sessions)")
+    ap.add_argument("--quick", action="store_true", help="2 workers x 2 cycles (seconds, for CI)")
+    ap.add_argument("--fps", type=float, default=None, help="camera frame rate (default: the config's, 15)")
+    ap.add_argument("--resolution", default=None, help="WIDTHxHEIGHT, e.g. 640x480 (default: the config's)")
+    ap.add_argument("--config", default=None, help="cell config (default: models/cell.yaml)")
+    ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
+    args = ap.parse_args(argv)
+
+    resolution = None
+    if args.resolution:
+        try:
+            w, h = (int(x) for x in args.resolution.lower().split("x"))
+        except ValueError:
+            ap.error(f"--resolution must look like 640x480, got {args.resolution!r}")
+        resolution = (w, h)
+    cfg = load_config(args.config)
+    n_workers = 2 if args.quick else N_WORKERS
+    cycles = [2] * n_workers if args.quick else cycles_per_worker(N_WORKERS, N_CYCLES_TOTAL)
+    workers = make_workers(N_WORKERS, seed=args.seed)[:n_workers]
+    args.out.mkdir(parents=True, exist_ok=True)
+    jobs = [(args.config, w, c, args.seed * 100 + i, str(args.out), args.fps, resolution)
+            for i, (w, c) in enumerate(zip(workers, cycles))]
+    t0 = time.time()
+    results = []
+    try:
+        from tqdm import tqdm
+    except ImportError:  # the tools extra is optional for --quick in CI
+        tqdm = None
+    bar = tqdm(total=len(jobs), desc=f"{DATASET_ID}: workers", unit="worker") if tqdm else None
+    with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        futures = [pool.submit(_one, j) for j in jobs]
+        for fut in as_completed(futures):
+            results.append(fut.result())
+            if bar:
+                bar.update(1)
+            else:
+                print(f"  {results[-1]['file']}: {results[-1]['n_frames']} frames", flush=True)
+    if bar:
+        bar.close()
+    results.sort(key=lambda r: r["worker_id"])
+    totals = np.sum([r["gesture_counts"] for r in results], axis=0)
+    manifest = {
+        "dataset_id": DATASET_ID + ("-quick" if args.quick else ""),
+        "seed": args.seed,
+        "n_workers": n_workers,
+        "fps": args.fps or cfg.camera.fps,
+        "resolution": list(resolution or (cfg.camera.width, cfg.camera.height)),
+        "gesture_counts": {f"G{i + 1}": int(c) for i, c in enumerate(totals)},
+        "n_gestures": int(totals.sum()),
+        "n_frames": int(sum(r["n_frames"] for r in results)),
+        "config": cfg.to_dict(),
+        "command": "python tools/make_dataset.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "recordings": results,
+    }
+    manifest["dataset_hash"] = hashlib.sha256("".join(r["sha256"] for r in results).encode()).hexdigest()
+    (args.out / "dataset.yaml").write_text(yaml.safe_dump(manifest, sort_keys=False))
+    dt = time.time() - t0
+    print(f"{manifest['dataset_id']}: {n_workers} workers, {manifest['n_gestures']} gestures "
+          f"({', '.join(f'{k} {v}' for k, v in manifest['gesture_counts'].items())}), "
+          f"{manifest['n_frames']} frames in {dt:.0f} s -> {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
