@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Everything the test suite needs on a fresh Debian machine: the Debian packages of the firmware
+# build, simulator and fuzzer (.ci/apt-packages.txt), then this package with its test and tool
+# extras. Idempotent: packages already present are not fetched again.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+if [ -f .ci/apt-packages.txt ]; then
+  mapfile -t pkgs < <(grep -vE '^\s*(#|$)' .ci/apt-packages.txt)
+  missing=()
+  for p in "${pkgs[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+  done
+  if [ ${#missing[@]} -gt 0 ]; then
+    SUDO=""
+    [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+    echo "installing Debian packages: ${missing[*]}"
+    $SUDO apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+  fi
+fi
+python3 -m pip install -q --disable-pip-version-check -e '.[test,tools]'
