@@ -96,7 +96,7 @@ def update_centers(X, labels, min_sq_dist, old_centers, new_centers):
             n_empty += 1
     n_relocated = 0
     if n_empty > 0:
-        order = np.argsort(-min_sq_dist)
+        order = np.argsort(-min_sq_dist, kind="mergesort")  # stable: ties by index
         cursor = 0  # each point is taken at most once: the cursor only moves forward
         for j in range(n_clusters):
             if counts[j] != 0:

@@ -23,7 +23,7 @@ def update_centers(X, labels, min_sq_dist, old_centers) -> np.ndarray:
     counts = np.bincount(labels, minlength=k).astype(np.int64)
     sums = np.zeros_like(old_centers)
     np.add.at(sums, labels, X)
-    order = np.argsort(-min_sq_dist, kind="quicksort")
+    order = np.argsort(-min_sq_dist, kind="mergesort")
     cursor = 0
     new = np.empty_like(old_centers)
     for j in range(k):
