@@ -1,0 +1,432 @@
+"""Did the screwgun move? Per sample, per camera frame and per gesture segment, in three states.
+
+The pipeline per epoch of consecutive sample positions (see docs/fusion.md for the reasons):
+
+1. validity: a position is usable when its sample arrived, no axis is at the range limit
+   (saturated) and no channel is frozen (``stuck_samples`` identical readings);
+2. gyro bias: every ``bias_block_s`` block that is all valid and whose per-axis spread is
+   noise-sized (a test that needs no bias) updates a slowly tracked bias; the first such block
+   measures it. Until then the gyro can only say "moving" with a margin for the unknown bias;
+3. evidence per sample: active when the accel vector leaves its running median (gravity and
+   accel bias live in the median, so orientation does not matter) or the bias-free rate is
+   above threshold; quiet when neither and the bias is known;
+4. decision per position over a centred ``decision_window_s`` window: too few decidable samples
+   or a long gap -> unknown; active share >= ``on_fraction`` -> moving; <= ``off_fraction`` ->
+   still; in between the state holds (hysteresis);
+5. moving runs shorter than ``min_moving_s`` take the state before them (a knock is one short
+   spike, far below the on-fraction anyway).
+
+Each step waits for the samples its windows need, so a state, once decided, never changes and
+the online answer equals the offline one; the price is a fixed decision lag (:attr:`lag_s`).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.config import ImuConfig
+from agent.fusion import motion_core as core
+from agent.fusion.clock import ClockMapper
+from agent.fusion.config import MotionDetectorConfig
+from agent.fusion.stream import AcceptedSamples, ImuStream, StreamStats
+from agent.records import ImuBatch
+
+GRAVITY_MPS2 = 9.80665
+
+
+class GunMotion(enum.IntEnum):
+    """The detector's verdict. ``UNKNOWN`` whenever it cannot tell (never a silent "still")."""
+
+    UNKNOWN = -1
+    STILL = 0
+    MOVING = 1
+
+
+@dataclass(frozen=True)
+class SegmentVerdict:
+    """Did the gun move during a segment, and how sure is the detector.
+
+    ``confidence`` is in [0, 1], 0 for ``UNKNOWN``. For ``MOVING`` it grows with the observed
+    motion time (``1 - exp(-moving_s / segment_min_moving_s)``); for ``STILL`` it is the share
+    of the segment actually observed still. It is a score, not a calibrated probability.
+    """
+
+    verdict: GunMotion
+    confidence: float
+    moving_s: float  # decided-moving time inside the segment
+    still_s: float  # decided-still time
+    unknown_s: float  # the rest: undecided, missing, or not yet decided
+
+    def as_tuple(self) -> tuple[GunMotion, float]:
+        return self.verdict, self.confidence
+
+
+class _Epoch:
+    """Incremental detector over one epoch of sample positions (one board clock)."""
+
+    def __init__(self, imu: ImuConfig, cfg: MotionDetectorConfig, clock: ClockMapper):
+        self.cfg = cfg
+        self.clock = clock
+        rate = imu.sample_rate_hz
+        self.rate = rate
+        self.accel_range = imu.accel_range_g * GRAVITY_MPS2
+        self.gyro_range = math.radians(imu.gyro_range_dps)
+        self.n_stuck = cfg.stuck_samples
+        self.h_med = max(1, cfg.samples(cfg.accel_median_window_s, rate) // 2)
+        self.h_dec = max(1, cfg.samples(cfg.decision_window_s, rate) // 2)
+        self.w_dec = 2 * self.h_dec + 1
+        self.block = cfg.samples(cfg.bias_block_s, rate)
+        self.max_gap = cfg.samples(cfg.max_gap_s, rate)
+        self.min_moving = cfg.samples(cfg.min_moving_s, rate)
+        self.keep = cfg.samples(cfg.history_s, rate)
+        self.margin = self.h_dec + self.h_med + self.n_stuck + self.max_gap + self.block + 2
+        cap = 1024
+        self.origin = 0  # absolute position of index 0
+        self.n = 0  # positions so far (the last one is always present)
+        self.present = np.zeros(cap, bool)
+        self.board_t = np.zeros(cap)
+        self.accel = np.zeros((cap, 3))
+        self.gyro = np.zeros((cap, 3))
+        self.valid = np.zeros(cap, bool)
+        self.evidence = np.full(cap, core.EV_NONE, np.int8)
+        self.raw = np.full(cap, GunMotion.UNKNOWN, np.int8)
+        self.state = np.full(cap, GunMotion.UNKNOWN, np.int8)
+        # frontiers (absolute positions, exclusive): validity, evidence, raw state, final state
+        self.v_end = self.e_end = self.r_end = self.s_end = 0
+        self.next_block = 0
+        self.block_bias: dict[int, tuple[np.ndarray, bool]] = {0: (np.zeros(3), False)}
+        self.bias = np.zeros(3)
+        self.bias_known = False
+        self.hyst = int(GunMotion.UNKNOWN)
+        self.closed = False
+
+    # --- storage ---
+    def _ix(self, a: int) -> int:
+        return a - self.origin
+
+    def _grow(self, n_new: int) -> None:
+        need = n_new - self.origin
+        cap = self.present.shape[0]
+        if need <= cap:
+            return
+        new_cap = max(need, 2 * cap)
+        for name in ("present", "board_t", "accel", "gyro", "valid", "evidence", "raw", "state"):
+            old = getattr(self, name)
+            arr = np.empty((new_cap,) + old.shape[1:], old.dtype)
+            arr[:cap] = old
+            fill = {"present": False, "valid": False, "evidence": core.EV_NONE}.get(name, 0)
+            if name in ("raw", "state"):
+                fill = GunMotion.UNKNOWN
+            arr[cap:] = fill
+            setattr(self, name, arr)
+
+    def _trim(self) -> None:
+        cut = min(self.n - self.keep, self.s_end - self.margin)
+        if cut - self.origin < max(self.keep // 2, 1024):
+            return
+        k = cut - self.origin
+        for name in ("present", "board_t", "accel", "gyro", "valid", "evidence", "raw", "state"):
+            arr = getattr(self, name)
+            arr[: arr.shape[0] - k] = arr[k:]
+            arr[arr.shape[0] - k:] = {"present": False, "valid": False, "evidence": core.EV_NONE}.get(
+                name, GunMotion.UNKNOWN if name in ("raw", "state") else 0)
+        self.origin = cut
+        for b in [b for b in self.block_bias if (b + 1) * self.block < cut]:
+            del self.block_bias[b]
+
+    def _get(self, name: str, a: int, b: int, fill) -> np.ndarray:
+        """Array ``name`` over absolute positions [a, b), ``fill`` outside [origin, n)."""
+        arr = getattr(self, name)
+        out = np.empty((b - a,) + arr.shape[1:], arr.dtype)
+        out[...] = fill
+        lo, hi = max(a, self.origin), min(b, self.n)
+        if hi > lo:
+            out[lo - a:hi - a] = arr[self._ix(lo):self._ix(hi)]
+        return out
+
+    # --- input ---
+    def append(self, s: AcceptedSamples) -> None:
+        pos = s.position
+        if self.closed:
+            raise RuntimeError("epoch is closed")
+        if pos.size == 0:
+            return
+        if pos[0] < self.n:
+            raise ValueError("sample positions must grow (the stream orders them)")
+        last_old = self.n - 1
+        n_new = int(pos[-1]) + 1
+        self._grow(n_new)
+        i = pos - self.origin
+        self.present[i] = True
+        self.board_t[i] = s.board_t
+        self.accel[i] = s.accel_mps2
+        self.gyro[i] = s.gyro_rps
+        # board time of the missing positions, interpolated between the present neighbours
+        a = max(last_old, self.origin)
+        if n_new - a > pos.size:
+            span = np.arange(a, n_new)
+            have = self.present[self._ix(a):self._ix(n_new)]
+            self.board_t[self._ix(a):self._ix(n_new)] = np.interp(span, span[have], self.board_t[self._ix(a):self._ix(n_new)][have])
+        self.n = n_new
+        self._advance()
+        self._trim()
+
+    # --- the pipeline, each stage as far as its lookahead allows ---
+    def _advance(self, final: bool = False) -> None:
+        cfg = self.cfg
+        # 1. validity (the stuck test looks n_stuck - 1 positions ahead)
+        v_new = self.n if final else self.n - (self.n_stuck - 1)
+        if v_new > self.v_end:
+            lo = max(self.origin, self.v_end - (self.n_stuck - 1))
+            present = self._get("present", lo, self.n, False)
+            acc = self._get("accel", lo, self.n, 0.0)
+            gyr = self._get("gyro", lo, self.n, 0.0)
+            bad = core.saturated_mask(acc, gyr, self.accel_range, self.gyro_range, cfg.saturation_fraction)
+            bad |= core.stuck_mask(np.concatenate([acc, gyr], 1), present, self.n_stuck)
+            ok = present & ~bad
+            self.valid[self._ix(self.v_end):self._ix(v_new)] = ok[self.v_end - lo:v_new - lo]
+            self.v_end = v_new
+        # 2. bias blocks, in order, as soon as a block's validity is final
+        while (self.next_block + 1) * self.block <= self.v_end:
+            a = self.next_block * self.block
+            b = a + self.block
+            if a >= self.origin:
+                ia, ib = self._ix(a), self._ix(b)
+                acc, gyr, val = self.accel[ia:ib], self.gyro[ia:ib], self.valid[ia:ib]
+                if core.quiet_block(acc, gyr, val, cfg.bias_quiet_gyro_std_rps, cfg.bias_quiet_accel_std_mps2):
+                    mean = gyr.mean(axis=0)
+                    if not self.bias_known:
+                        self.bias, self.bias_known = mean, True
+                    else:
+                        k = min(1.0, self.block / (cfg.bias_time_constant_s * self.rate))
+                        self.bias = self.bias + k * (mean - self.bias)
+            self.next_block += 1
+            self.block_bias[self.next_block] = (self.bias.copy(), self.bias_known)
+        # 3. evidence (the running median looks h_med ahead)
+        e_new = self.v_end if final else self.v_end - self.h_med
+        if e_new > self.e_end:
+            h = self.h_med
+            lo, hi = self.e_end - h, e_new + h
+            acc = self._get("accel", lo, hi, 0.0)
+            gyr = self._get("gyro", lo, hi, 0.0)
+            val = self._get("valid", lo, hi, False)
+            med = core.running_median(acc, val, h)[h:-h]
+            pos = np.arange(self.e_end, e_new)
+            blocks = pos // self.block
+            bias = np.zeros((pos.size, 3))
+            known = np.zeros(pos.size, bool)
+            for blk in np.unique(blocks).tolist():
+                m = blocks == blk
+                bias[m], known[m] = self.block_bias[blk]
+            ev = core.sample_evidence(acc[h:-h], gyr[h:-h], val[h:-h], med, bias, known, cfg.gyro_threshold_rps,
+                                      cfg.accel_threshold_mps2, cfg.gyro_bias_max_rps)
+            self.evidence[self._ix(self.e_end):self._ix(e_new)] = ev
+            self.e_end = e_new
+        # 4. raw states (the decision window looks h_dec ahead; a gap is judged when it ends)
+        r_new = self.e_end if final else self.e_end - self.h_dec
+        if r_new > self.r_end:
+            h = self.h_dec
+            ev = self._get("evidence", self.r_end - h, r_new + h, core.EV_NONE)
+            n_act, n_dec = core.window_counts(ev, h)
+            g = self.max_gap + 1
+            pres = self._get("present", self.r_end - g, r_new + g, True)
+            gap = core.long_gap_mask(pres, self.max_gap)[g:-g]
+            events = core.decision_events(n_act, n_dec, self.w_dec, gap, cfg.on_fraction, cfg.off_fraction,
+                                          cfg.min_coverage)
+            raw = core.hysteresis(events, self.hyst)
+            self.raw[self._ix(self.r_end):self._ix(r_new)] = raw
+            self.hyst = int(raw[-1])
+            self.r_end = r_new
+        # 5. final states: moving runs shorter than min_moving take the state before them
+        self._finalize(final)
+
+    def _finalize(self, final: bool) -> None:
+        a0, b0 = self.s_end, self.r_end
+        if b0 <= a0:
+            return
+        raw = self.raw[self._ix(a0):self._ix(b0)]
+        change = np.flatnonzero(np.diff(raw)) + 1
+        starts = np.concatenate([[0], change])
+        stops = np.concatenate([change, [raw.size]])
+        for s, e in zip(starts.tolist(), stops.tolist()):
+            st = int(raw[s])
+            a, b = a0 + s, a0 + e
+            prev = int(self.state[self._ix(a - 1)]) if a - 1 >= self.origin and a > 0 else int(GunMotion.UNKNOWN)
+            if st == GunMotion.MOVING:
+                continues = a > 0 and a - 1 >= self.origin and prev == GunMotion.MOVING \
+                    and self.raw[self._ix(a - 1)] == GunMotion.MOVING
+                if not continues and b - a < self.min_moving:
+                    if b < b0 or final:
+                        st = prev  # a closed short run: a twitch, not motion
+                    else:
+                        break  # still open and short: wait
+            self.state[self._ix(a):self._ix(b)] = st
+            self.s_end = b
+
+    def close(self) -> None:
+        """No more samples: decide what can be decided, the undecidable tail is unknown."""
+        if self.closed:
+            return
+        self._advance(final=True)
+        self.closed = True
+
+    # --- queries ---
+    def host_times(self) -> np.ndarray:
+        """(n - origin,) host-clock times of the kept positions."""
+        if self.n == 0:
+            return np.zeros(0)
+        return self.clock.to_host(self.board_t[: self.n - self.origin])
+
+
+class GunMotionDetector:
+    """The screwgun motion detector: feed it IMU batches, ask per frame or per segment.
+
+    Parameters
+    ----------
+    imu : sample rate and ranges of the gun's IMU (``cfg.imu`` of the cell config).
+    cfg : detector tunables (defaults: :class:`MotionDetectorConfig`).
+
+    Notes
+    -----
+    States are final after :attr:`lag_s`; a query about a later time answers ``UNKNOWN``.
+    The online agent asks about a segment once ``decided_until_s >= t_end`` (or gives up and
+    takes ``UNKNOWN``, which makes fusion fall back to depth only).
+    """
+
+    def __init__(self, imu: ImuConfig | None = None, cfg: MotionDetectorConfig | None = None):
+        self.imu = imu if imu is not None else ImuConfig()
+        self.cfg = cfg if cfg is not None else MotionDetectorConfig()
+        self.stream = ImuStream(self.imu, self.cfg)
+        self._epochs: list[_Epoch] = []
+
+    @property
+    def stats(self) -> StreamStats:
+        return self.stream.stats
+
+    @property
+    def lag_s(self) -> float:
+        """Longest delay between a sample's time and the moment its state is final, seconds."""
+        e = _Epoch(self.imu, self.cfg, ClockMapper())
+        return (e.n_stuck - 1 + e.h_med + e.h_dec + e.min_moving) / e.rate
+
+    def push(self, batch: ImuBatch) -> None:
+        """Feed the samples that arrived since the last call (any order, duplicates, gaps)."""
+        for chunk in self.stream.push(batch):
+            while len(self._epochs) <= chunk.epoch:
+                if self._epochs:
+                    self._epochs[-1].close()
+                self._epochs.append(_Epoch(self.imu, self.cfg, self.stream.clocks[len(self._epochs)]))
+            self._epochs[chunk.epoch].append(chunk)
+        if len(self._epochs) > 1:
+            # forget closed epochs that ended more than the history ago (they keep their slot)
+            newest = self._epochs[-1].host_times()
+            limit = (float(newest[-1]) if newest.size else -np.inf) - self.cfg.history_s
+            for k, e in enumerate(self._epochs[:-1]):
+                if e.n > e.origin and e.host_times()[-1] < limit:
+                    self._epochs[k] = _Epoch(self.imu, self.cfg, e.clock)
+                    self._epochs[k].closed = True
+
+    def close(self) -> None:
+        """End of the data (offline use): decide the tail; later pushes start a new epoch."""
+        if self._epochs:
+            self._epochs[-1].close()
+
+    @property
+    def decided_until_s(self) -> float:
+        """Host time up to which the states are final (-inf before any decision)."""
+        for e in reversed(self._epochs):
+            if e.s_end > e.origin:
+                return float(e.clock.to_host(e.board_t[e._ix(e.s_end - 1)]))
+        return -np.inf
+
+    def sample_states(self) -> tuple[np.ndarray, np.ndarray]:
+        """Host time (m,) and final state (m,) int8 of every kept sample position."""
+        ts, ss = [], []
+        for e in self._epochs:
+            m = e.s_end - e.origin
+            ts.append(e.host_times()[:m])
+            ss.append(e.state[:m].copy())
+        if not ts:
+            return np.zeros(0), np.zeros(0, np.int8)
+        return np.concatenate(ts), np.concatenate(ss)
+
+    def states_at(self, t: np.ndarray) -> np.ndarray:
+        """State at host times ``t`` (any shape) as int8 :class:`GunMotion` values.
+
+        The state of the nearest sample position, if one lies within ``frame_tolerance_s``
+        and is decided; ``UNKNOWN`` otherwise (before the data, in a dropout, after the link
+        went silent, or not decided yet).
+        """
+        t = np.asarray(t, dtype=np.float64)
+        flat = t.reshape(-1)
+        out = np.full(flat.shape, GunMotion.UNKNOWN, np.int8)
+        best = np.full(flat.shape, np.inf)
+        for e in self._epochs:
+            m = e.s_end - e.origin
+            if m <= 0:
+                continue
+            ht = e.host_times()[:m]
+            j = np.searchsorted(ht, flat)
+            jl, jr = np.clip(j - 1, 0, m - 1), np.clip(j, 0, m - 1)
+            j = np.where(np.abs(ht[jr] - flat) < np.abs(ht[jl] - flat), jr, jl)
+            d = np.abs(ht[j] - flat)
+            ok = (d <= self.cfg.frame_tolerance_s) & (d < best)
+            out[ok] = e.state[j[ok]]
+            best[ok] = d[ok]
+        return out.reshape(t.shape)
+
+    def segment_verdict(self, t_start: float, t_end: float) -> SegmentVerdict:
+        """Did the gun move between host times ``t_start`` and ``t_end`` (seconds)?"""
+        if not (math.isfinite(t_start) and math.isfinite(t_end)) or t_end < t_start:
+            raise ValueError(f"segment times must be finite with t_end >= t_start, got {t_start!r}, {t_end!r}")
+        cfg = self.cfg
+        rate = self.imu.sample_rate_hz
+        n_mov = n_still = 0
+        for e in self._epochs:
+            m = e.s_end - e.origin
+            if m <= 0:
+                continue
+            ht = e.host_times()[:m]
+            a, b = np.searchsorted(ht, t_start, "left"), np.searchsorted(ht, t_end, "right")
+            st = e.state[a:b]
+            n_mov += int(np.count_nonzero(st == GunMotion.MOVING))
+            n_still += int(np.count_nonzero(st == GunMotion.STILL))
+        duration = t_end - t_start
+        moving_s, still_s = n_mov / rate, n_still / rate
+        unknown_s = max(0.0, duration - moving_s - still_s)
+        if moving_s >= cfg.segment_min_moving_s:
+            conf = 1.0 - math.exp(-moving_s / cfg.segment_min_moving_s)
+            return SegmentVerdict(GunMotion.MOVING, conf, moving_s, still_s, unknown_s)
+        # still only if the undecided part is too short to hide a motion that would count
+        if moving_s + unknown_s < cfg.segment_min_moving_s:
+            conf = min(1.0, still_s / duration) if duration > 0 else 1.0
+            return SegmentVerdict(GunMotion.STILL, conf, moving_s, still_s, unknown_s)
+        return SegmentVerdict(GunMotion.UNKNOWN, 0.0, moving_s, still_s, unknown_s)
+
+    def segment_gun_moved(self, t_start: float, t_end: float) -> tuple[GunMotion, float]:
+        """``(verdict, confidence)`` of :meth:`segment_verdict`."""
+        return self.segment_verdict(t_start, t_end).as_tuple()
+
+
+def detect(imu_batch: ImuBatch, imu: ImuConfig | None = None, cfg: MotionDetectorConfig | None = None) -> GunMotionDetector:
+    """Offline: run the detector over a whole recording's samples and close it."""
+    det = GunMotionDetector(imu, cfg)
+    det.push(imu_batch)
+    det.close()
+    return det
+
+
+def segment_gun_moved(imu: ImuBatch | GunMotionDetector, t_start: float, t_end: float,
+                      imu_config: ImuConfig | None = None,
+                      cfg: MotionDetectorConfig | None = None) -> tuple[GunMotion, float]:
+    """``(verdict, confidence)`` for one segment, from a detector or from raw samples.
+
+    With an :class:`ImuBatch` the detector runs over all of it first (pass a detector when
+    asking about many segments of one session).
+    """
+    det = imu if isinstance(imu, GunMotionDetector) else detect(imu, imu_config, cfg)
+    return det.segment_gun_moved(t_start, t_end)

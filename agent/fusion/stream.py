@@ -1,0 +1,201 @@
+"""The screwgun IMU stream: sample checks, sample positions and the board clock per epoch.
+
+The board numbers its samples (``counter``); a sample's *position* in its epoch is its counter
+minus the epoch's first counter, so a missing sample is a hole in the positions, a repeated
+counter is a duplicate and a counter below the newest one seen arrived out of order. A counter
+far below the newest one (more than ``reorder_limit_samples``) means the board restarted, and a
+jump forward longer than the kept history means the link was gone for long: both start a new
+*epoch* with its own clock fit (a restarted board's clock starts again from zero).
+
+Within a batch, samples are put in counter order first. A sample that arrives after a later one
+has already been accepted in an earlier batch is counted and dropped: the detector has used
+the hole already, and a decided state never changes afterwards.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.config import ImuConfig
+from agent.fusion.clock import ClockMapper
+from agent.fusion.config import MotionDetectorConfig
+from agent.records import ImuBatch
+
+
+@dataclass
+class StreamStats:
+    """Counts of what the stream saw, since it was created."""
+
+    n_received: int = 0  # samples handed to push()
+    n_accepted: int = 0  # samples placed at their position
+    n_duplicates: int = 0  # counter already seen (dropped)
+    n_out_of_order: int = 0  # arrived after a higher counter (reordered in-batch, or dropped)
+    n_late_dropped: int = 0  # out of order across batches: too late, dropped
+    n_missing: int = 0  # holes in the counters (samples never received)
+    n_gaps: int = 0  # runs of holes
+    n_nonfinite: int = 0  # NaN / inf in a value or a time (dropped, so a hole)
+    n_bad_timestamps: int = 0  # board time not advancing with the counter (dropped)
+    n_board_resets: int = 0  # counter fell back by more than reorder_limit_samples
+    n_long_outages: int = 0  # counter jumped forward by more than the history
+    longest_receive_gap_s: float = 0.0  # longest host-clock silence between received samples
+
+
+@dataclass(frozen=True)
+class AcceptedSamples:
+    """Samples accepted by one push into one epoch, in position order.
+
+    ``position`` is (m,) int64 within the epoch (increasing, holes are missing samples);
+    ``board_t`` (m,) seconds; ``accel_mps2`` and ``gyro_rps`` (m, 3) float64.
+    """
+
+    epoch: int
+    position: np.ndarray
+    board_t: np.ndarray
+    accel_mps2: np.ndarray
+    gyro_rps: np.ndarray
+
+
+def check_batch(batch: ImuBatch) -> None:
+    """Raise ValueError naming the field when an :class:`ImuBatch` has the wrong shapes."""
+    n = batch.board_t.shape[0] if np.ndim(batch.board_t) == 1 else None
+    if n is None:
+        raise ValueError(f"ImuBatch.board_t must be (n,), got shape {np.shape(batch.board_t)}")
+    for name in ("host_t", "counter"):
+        v = getattr(batch, name)
+        if np.ndim(v) != 1 or v.shape[0] != n:
+            raise ValueError(f"ImuBatch.{name} must be ({n},) like board_t, got shape {np.shape(v)}")
+    if batch.counter.size and not np.issubdtype(batch.counter.dtype, np.integer):
+        raise ValueError(f"ImuBatch.counter must be integers, got dtype {batch.counter.dtype}")
+    for name in ("accel_mps2", "gyro_rps"):
+        v = getattr(batch, name)
+        if np.ndim(v) != 2 or v.shape != (n, 3):
+            raise ValueError(f"ImuBatch.{name} must be ({n}, 3), got shape {np.shape(v)}")
+
+
+class ImuStream:
+    """Checks, orders and counts incoming :class:`ImuBatch` es and maps board times to the host.
+
+    Parameters
+    ----------
+    imu : the IMU's sample rate and ranges.
+    cfg : clock and stream tunables.
+    """
+
+    def __init__(self, imu: ImuConfig | None = None, cfg: MotionDetectorConfig | None = None):
+        self.imu = imu if imu is not None else ImuConfig()
+        self.cfg = cfg if cfg is not None else MotionDetectorConfig()
+        self.stats = StreamStats()
+        self.clocks: list[ClockMapper] = []  # one per epoch
+        self._c0 = 0  # first counter of the current epoch
+        self._last_counter: int | None = None
+        self._last_good: tuple[int | None, float] = (None, 0.0)  # last accepted (counter, board_t)
+        self._last_host_t: float | None = None
+        self._max_jump = self.cfg.samples(self.cfg.history_s, self.imu.sample_rate_hz)
+        # counters accepted recently (ring): tells a duplicate from a late arrival
+        self._seen = np.full(self.cfg.reorder_limit_samples + 1, -1, np.int64)
+
+    @property
+    def epoch(self) -> int:
+        """Index of the current epoch (-1 before the first sample)."""
+        return len(self.clocks) - 1
+
+    def push(self, batch: ImuBatch) -> list[AcceptedSamples]:
+        """Take one batch; returns the accepted samples, one chunk per epoch touched."""
+        check_batch(batch)
+        n = len(batch)
+        st = self.stats
+        st.n_received += n
+        if n == 0:
+            return []
+        board_t = np.asarray(batch.board_t, np.float64)
+        host_t = np.asarray(batch.host_t, np.float64)
+        counter = np.asarray(batch.counter, np.int64)
+        accel = np.asarray(batch.accel_mps2, np.float64)
+        gyro = np.asarray(batch.gyro_rps, np.float64)
+        finite = (np.isfinite(board_t) & np.isfinite(host_t) & np.all(np.isfinite(accel), 1)
+                  & np.all(np.isfinite(gyro), 1))
+        st.n_nonfinite += int(np.count_nonzero(~finite))
+        recv = np.sort(host_t[np.isfinite(host_t)])
+        if recv.size:
+            gaps = np.diff(recv)
+            longest = float(gaps.max()) if gaps.size else 0.0
+            if self._last_host_t is not None:
+                longest = max(longest, float(recv[0] - self._last_host_t))
+            st.longest_receive_gap_s = max(st.longest_receive_gap_s, longest)
+            self._last_host_t = float(recv[-1]) if self._last_host_t is None else max(self._last_host_t, float(recv[-1]))
+
+        out: list[AcceptedSamples] = []
+        cur: list[int] = []
+        run_max = self._last_counter  # highest counter received so far in this epoch
+        for i in np.flatnonzero(finite).tolist():  # arrival order
+            ci = int(counter[i])
+            if run_max is None or ci < run_max - self.cfg.reorder_limit_samples or ci > run_max + self._max_jump:
+                self._flush(cur, counter, board_t, host_t, accel, gyro, out)
+                if run_max is not None:
+                    if ci < run_max:
+                        st.n_board_resets += 1
+                    else:
+                        st.n_long_outages += 1
+                        st.n_missing += ci - run_max - 1
+                        st.n_gaps += 1
+                self._new_epoch(ci)
+                run_max = None
+            elif self._seen[ci % self._seen.size] == ci:
+                st.n_duplicates += 1
+                continue
+            elif ci < run_max:
+                st.n_out_of_order += 1
+                if self._last_counter is not None and ci < self._last_counter:
+                    st.n_late_dropped += 1  # its slot was decided as a hole already
+                    continue
+            self._seen[ci % self._seen.size] = ci
+            run_max = ci if run_max is None else max(run_max, ci)
+            cur.append(i)
+        self._flush(cur, counter, board_t, host_t, accel, gyro, out)
+        return out
+
+    def _flush(self, cur: list[int], counter, board_t, host_t, accel, gyro, out: list[AcceptedSamples]) -> None:
+        """Accept the collected samples of the current epoch in counter order."""
+        if not cur:
+            return
+        st = self.stats
+        idx = np.asarray(cur)
+        idx = idx[np.argsort(counter[idx], kind="stable")]
+        c = counter[idx]
+        prev = self._last_counter
+        steps = np.diff(np.concatenate([[c[0] - 1 if prev is None else prev], c]))
+        st.n_missing += int(np.sum(steps[steps > 1] - 1))
+        st.n_gaps += int(np.count_nonzero(steps > 1))
+        # board time must advance with the counter at about the nominal period; a sample that
+        # does not is dropped (a hole) and the next one is checked against the last good one
+        period = 1.0 / self.imu.sample_rate_hz
+        lo, hi = 1.0 - self.cfg.board_period_tolerance, 1.0 + self.cfg.board_period_tolerance
+        ok = np.ones(idx.size, bool)
+        last_c, last_t = self._last_good
+        for k, (ck, tk) in enumerate(zip(c.tolist(), board_t[idx].tolist())):
+            if last_c is not None:
+                step = (ck - last_c) * period
+                if not lo * step <= tk - last_t <= hi * step:
+                    ok[k] = False
+                    continue
+            last_c, last_t = ck, tk
+        self._last_good = (last_c, last_t)
+        st.n_bad_timestamps += int(np.count_nonzero(~ok))
+        idx = idx[ok]
+        cur.clear()
+        self._last_counter = int(c[-1])
+        if idx.size == 0:
+            return
+        st.n_accepted += int(idx.size)
+        out.append(AcceptedSamples(self.epoch, counter[idx] - self._c0, board_t[idx], accel[idx], gyro[idx]))
+        self.clocks[-1].add(board_t[idx], host_t[idx])
+
+    def _new_epoch(self, counter: int) -> None:
+        c = self.cfg
+        self.clocks.append(ClockMapper(c.clock_window_s, c.clock_bucket_s, c.clock_latency_s))
+        self._c0 = counter
+        self._last_counter = None
+        self._last_good: tuple[int | None, float] = (None, 0.0)
+        self._seen[:] = -1
