@@ -93,7 +93,10 @@ def two_link_ik(shoulder, target, l1, l2, swivel, side):
     a = (l1 * l1 - l2 * l2 + d * d) / (2.0 * d)
     r = np.sqrt(max(l1 * l1 - a * a, 0.0))
     centre = shoulder + n * a
-    down = -UP - np.dot(-UP, n) * n
+    # Relaxed elbows hang down, a little out and back; that is swivel 0. Projected on the plane
+    # normal to the shoulder-target axis it stays defined even when the axis is vertical.
+    ref = np.array([0.7 * side, -0.12, -0.7])
+    down = ref - np.dot(ref, n) * n
     if np.linalg.norm(down) < 1e-6:
         down = np.array([side, 0.0, 0.0]) - np.dot([side, 0.0, 0.0], n) * n
     u = _unit(down)

@@ -97,7 +97,7 @@ def make_worker(rng: np.random.Generator, worker_id: str, sex: str) -> WorkerPro
         stance_offset_m=(float(rng.normal(0.0, 0.05)), float(rng.normal(0.0, 0.03))),
         base_lean_deg=float(rng.uniform(4.0, 14.0)),
         twist_gain=float(rng.uniform(0.25, 0.6)),
-        elbow_swivel_deg=float(rng.uniform(10.0, 45.0)),
+        elbow_swivel_deg=float(rng.uniform(-10.0, 25.0)),
         pause_s=float(rng.uniform(0.3, 1.0)),
         fidget=float(rng.uniform(0.2, 1.0)),
         variability=float(rng.uniform(0.7, 1.4)),
