@@ -205,7 +205,9 @@ class AssemblyMachine:
 
     @classmethod
     def from_config(cls, cfg, tunables: AssemblyTunables | None = None, t0: float = 0.0) -> "AssemblyMachine":
-        """Build from a :class:`agent.config.CellConfig` (uses ``cfg.robot.reload_s``)."""
+        """Build from a :class:`agent.config.CellConfig` (``robot.reload_s``, ``assembly``)."""
+        if tunables is None:
+            tunables = AssemblyTunables(cfg.assembly.cycle_timeout_s, cfg.assembly.prior_floor)
         return cls(cfg.robot.reload_s, tunables, t0)
 
     # ------------------------------------------------------------------ queries

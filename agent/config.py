@@ -132,6 +132,13 @@ class ImuConfig:
 class InterlockConfig:
     interlock_radius_m: float = _f(0.12, _positive)
     max_frame_age_s: float = _f(0.15, _positive)
+    min_take_confidence: float = _f(0.5, _range(1e-9, 1.0))
+
+
+@dataclass(frozen=True)
+class AssemblyConfig:
+    cycle_timeout_s: float = _f(60.0, _positive)
+    prior_floor: float = _f(0.1, _range(1e-9, 1.0))
 
 
 @dataclass(frozen=True)
@@ -194,6 +201,7 @@ class CellConfig:
     perception: PerceptionConfig = _f(PerceptionConfig())
     imu: ImuConfig = _f(ImuConfig())
     interlock: InterlockConfig = _f(InterlockConfig())
+    assembly: AssemblyConfig = _f(AssemblyConfig())
     board: BoardConfig = _f(BoardConfig())
     virtual_cell: VirtualCellConfig = _f(VirtualCellConfig())
 

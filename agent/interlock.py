@@ -277,6 +277,8 @@ class Interlock:
     @classmethod
     def from_config(cls, cfg, tunables: InterlockTunables | None = None) -> "Interlock":
         """From an :class:`agent.config.CellConfig` (``robot`` claw points, ``interlock``)."""
+        if tunables is None:
+            tunables = InterlockTunables(cfg.interlock.min_take_confidence)
         return cls(
             cfg.robot.right_claw_m,
             cfg.robot.left_claw_m,

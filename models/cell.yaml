@@ -64,8 +64,13 @@ imu:
   gyro_range_dps: 500.0
 
 interlock:
-  interlock_radius_m: 0.12
-  max_frame_age_s: 0.15
+  interlock_radius_m: 0.12     # a hand farther than this from the claw point never opens it
+  max_frame_age_s: 0.15        # perception / gesture results older than this deny
+  min_take_confidence: 0.5     # lowest G1/G2 confidence that may open a claw
+
+assembly:
+  cycle_timeout_s: 60.0        # no progress for this long abandons the cycle
+  prior_floor: 0.1             # prior weight of an unexpected next gesture (1 = flat prior)
 
 board:
   port: ""            # empty = virtual board
