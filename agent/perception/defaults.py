@@ -9,6 +9,11 @@ Kept here, in one place, with units in their names, until they move into ``agent
 #: limit of its own depth; drops flying pixels and speckle but keeps 2-pixel-wide fingers/edges.
 SUPPORT_MIN_NEIGHBOURS = 2
 
+#: The upper body ends this far (m) beyond the claws' take points along y (towards the robot):
+#: a hand in a claw reaches a few cm past the take point; farther is the robot's arm, which
+#: carries the claws into the workspace box and, touching a hand, would extend its geodesic.
+REACH_BEYOND_CLAWS_M = 0.05
+
 #: Fewer upper-body pixels than this area (m^2, summed pixel footprints) = nobody there.
 BODY_MIN_AREA_M2 = 0.02
 
@@ -17,11 +22,12 @@ BODY_MIN_AREA_M2 = 0.02
 HEAD_MIN_AREA_M2 = 0.0015
 
 #: The head top must be at least this far above the bench (a bent-over worker still clears it).
-HEAD_MIN_ABOVE_BENCH_M = 0.35
+HEAD_MIN_ABOVE_BENCH_M = 0.25
 
-#: The head top may be at most this far beyond the bench's worker-side edge (towards the robot):
-#: a worker leaning over to reach a claw; anything farther is the robot, not a head.
-HEAD_MAX_OVER_BENCH_M = 0.30
+#: The head is searched only up to this far beyond the bench's worker-side edge (towards the
+#: robot): a worker leaning over the bench (G5 into the box) reaches ~0.26 m in the virtual cell;
+#: the robot's claws and arm, which can stand higher than a bent head, are farther.
+HEAD_MAX_OVER_BENCH_M = 0.36
 
 #: Shoulder band: pixels within this half-thickness (m) of the shoulder level ...
 SHOULDER_BAND_HALF_M = 0.035
@@ -52,3 +58,10 @@ HAND_STRATEGY = "per_side"
 SWAP_MARGIN_M = 0.05
 #: Tracks older than this (s) are forgotten.
 TRACK_MAX_GAP_S = 0.5
+
+#: Depth steps above the jump limit but at most MAX_JUMP_MM stay in the graph, JUMP_PENALTY_MM
+#: dearer: from above, an arm whose upper arm hangs under the shoulder is seen only as a forearm
+#: starting ~0.2 m below the shoulder surface; cut, the hand is unreachable (paper's rule: set
+#: MAX_JUMP_MM <= jump_limit_mm).
+MAX_JUMP_MM = 400
+JUMP_PENALTY_MM = 500

@@ -48,7 +48,7 @@ class GeodesicField:
         return np.array(out[::-1], dtype=np.int64)
 
 
-def _check_inputs(depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px):
+def _check_inputs(depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px, max_jump_mm=0, jump_penalty_mm=0):
     if not isinstance(depth, np.ndarray):
         raise ValueError(f"depth: must be a numpy array, got {type(depth).__name__}")
     if depth.ndim != 2:
@@ -71,6 +71,11 @@ def _check_inputs(depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px):
     st = int(step_weight_mm_per_px)
     if st != step_weight_mm_per_px or st < 0:
         raise ValueError(f"step_weight_mm_per_px: must be an integer >= 0, got {step_weight_mm_per_px!r}")
+    mj, jp = int(max_jump_mm), int(jump_penalty_mm)
+    if mj != max_jump_mm or jp != jump_penalty_mm or mj < 0 or jp < 0:
+        raise ValueError(
+            f"max_jump_mm, jump_penalty_mm: must be integers >= 0, got {max_jump_mm!r}, {jump_penalty_mm!r}"
+        )
     h, w = depth.shape
     if len(source_uv) != 2:
         raise ValueError(f"source_uv: must be (u, v), got {source_uv!r}")
@@ -79,13 +84,15 @@ def _check_inputs(depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px):
         raise ValueError(f"source_uv: ({u}, {v}) outside the {w}x{h} image")
     if not mask[v, u]:
         raise ValueError(f"source_uv: ({u}, {v}) is not a node (mask is 0 there)")
-    max_w = jl + max(st, diagonal_step(st))
+    max_w = (mj + jp if mj > jl else jl) + max(st, diagonal_step(st))
     if max_w * (h * w) > _MAX_DIST:
-        raise ValueError(f"jump_limit_mm: {jl} too large for a {w}x{h} image (int32 distances)")
-    return u, v, jl, st
+        raise ValueError(f"jump_limit_mm: {jl} (or max_jump_mm + jump_penalty_mm) too large for a {w}x{h} image")
+    return u, v, jl, st, mj, jp
 
 
-def geodesic_field(depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px=0) -> GeodesicField:
+def geodesic_field(
+    depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px=0, max_jump_mm=0, jump_penalty_mm=0
+) -> GeodesicField:
     """Geodesic distances from ``source_uv`` over the masked 8-neighbour pixel graph.
 
     Parameters
@@ -96,23 +103,28 @@ def geodesic_field(depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px=
     jump_limit_mm : int, neighbours whose depths differ by more are not connected.
     step_weight_mm_per_px : int, added to each edge (times ``sqrt(2)``, rounded, on diagonals) so
         that flat regions are not free; 0 = the paper's ``|delta depth|`` weights.
+    max_jump_mm, jump_penalty_mm : int, if ``max_jump_mm > jump_limit_mm``, neighbours whose
+        depths differ by more than the jump limit but at most ``max_jump_mm`` stay connected with
+        ``jump_penalty_mm`` added; otherwise (the default, the paper) they are cut.
 
     Returns
     -------
     GeodesicField
     """
-    u, v, jl, st = _check_inputs(depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px)
+    u, v, jl, st, mj, jp = _check_inputs(
+        depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px, max_jump_mm, jump_penalty_mm
+    )
     h, w = depth.shape
     depth_c = np.ascontiguousarray(depth)
     mask_c = np.ascontiguousarray(mask).view(np.uint8) if mask.dtype == np.bool_ else np.ascontiguousarray(mask)
     dist = np.empty(h * w, np.int32)
     parent = np.empty(h * w, np.int32)
     order = np.empty(h * w, np.int32)
-    n = dial_geodesic(depth_c, mask_c, v * w + u, jl, st, diagonal_step(st), dist, parent, order)
+    n = dial_geodesic(depth_c, mask_c, v * w + u, jl, mj, jp, st, diagonal_step(st), dist, parent, order)
     return GeodesicField(dist.reshape(h, w), parent.reshape(h, w), order[:n])
 
 
-def pixel_graph_csr(depth, mask, jump_limit_mm, step_weight_mm_per_px=0):
+def pixel_graph_csr(depth, mask, jump_limit_mm, step_weight_mm_per_px=0, max_jump_mm=0, jump_penalty_mm=0):
     """The same graph as :func:`geodesic_field` as an (H*W, H*W) scipy CSR matrix (upper triangle).
 
     Zero-weight edges are stored as explicit zeros, which ``scipy.sparse.csgraph`` treats as edges.
@@ -131,23 +143,26 @@ def pixel_graph_csr(depth, mask, jump_limit_mm, step_weight_mm_per_px=0):
         b = (slice(dv, h), slice(max(0, du), w + min(0, du)))
         both = m[a] & m[b]
         dd = np.abs(d[a] - d[b])
-        keep = both & (dd <= jump_limit_mm)
+        penal = (dd > jump_limit_mm) * int(jump_penalty_mm)
+        keep = both & (dd <= max(jump_limit_mm, max_jump_mm))
         rows.append(idx[a][keep])
         cols.append(idx[b][keep])
-        wts.append((dd[keep] + step).astype(np.float64))
+        wts.append((dd[keep] + step + penal[keep]).astype(np.float64))
     r = np.concatenate(rows)
     c = np.concatenate(cols)
     wt = np.concatenate(wts)
     return sp.csr_matrix((wt, (r, c)), shape=(h * w, h * w))
 
 
-def geodesic_field_reference(depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px=0) -> np.ndarray:
+def geodesic_field_reference(
+    depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px=0, max_jump_mm=0, jump_penalty_mm=0
+) -> np.ndarray:
     """(H, W) float64 distances by numpy CSR build + ``scipy.sparse.csgraph.dijkstra``; inf where
     not reached *or not a node* (the reference for tests and the speed baseline)."""
     from scipy.sparse.csgraph import dijkstra
 
-    u, v, _, _ = _check_inputs(depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px)
+    u, v, *_ = _check_inputs(depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px, max_jump_mm, jump_penalty_mm)
     h, w = depth.shape
-    g = pixel_graph_csr(depth, mask, jump_limit_mm, step_weight_mm_per_px)
+    g = pixel_graph_csr(depth, mask, jump_limit_mm, step_weight_mm_per_px, max_jump_mm, jump_penalty_mm)
     out = dijkstra(g, directed=False, indices=v * w + u)
     return out.reshape(h, w)

@@ -58,6 +58,8 @@ class Perceiver:
     hand_strategy : {"per_side", "paper"}, optional (default :data:`defaults.HAND_STRATEGY`)
     hand_tip_fraction : float in (0, 1], optional (default :data:`defaults.HAND_TIP_FRACTION`)
     step_weight_mm_per_px : int, optional, overrides ``cfg.perception.step_weight_mm_per_px``.
+    max_jump_mm, jump_penalty_mm : int, optional, penalised jumps (defaults in :mod:`defaults`;
+        ``max_jump_mm <= jump_limit_mm`` cuts every jump, as in the paper).
     keep_debug : bool, keep the intermediate results of the last frame in ``self.debug``.
     """
 
@@ -68,6 +70,8 @@ class Perceiver:
         hand_strategy: str | None = None,
         hand_tip_fraction: float | None = None,
         step_weight_mm_per_px: int | None = None,
+        max_jump_mm: int | None = None,
+        jump_penalty_mm: int | None = None,
         keep_debug: bool = False,
     ):
         self.cfg = cfg
@@ -78,6 +82,8 @@ class Perceiver:
         self.step_weight_mm_per_px = int(p.step_weight_mm_per_px if step_weight_mm_per_px is None else step_weight_mm_per_px)
         if self.step_weight_mm_per_px < 0:
             raise ValueError(f"step_weight_mm_per_px: must be >= 0, got {self.step_weight_mm_per_px}")
+        self.max_jump_mm = int(D.MAX_JUMP_MM if max_jump_mm is None else max_jump_mm)
+        self.jump_penalty_mm = int(D.JUMP_PENALTY_MM if jump_penalty_mm is None else jump_penalty_mm)
         self.hand_strategy = D.HAND_STRATEGY if hand_strategy is None else hand_strategy
         if self.hand_strategy not in ("per_side", "paper"):
             raise ValueError(f"hand_strategy: must be 'per_side' or 'paper', got {self.hand_strategy!r}")
@@ -85,11 +91,15 @@ class Perceiver:
         if not 0.0 < self.hand_tip_fraction <= 1.0:
             raise ValueError(f"hand_tip_fraction: must be within (0, 1], got {self.hand_tip_fraction}")
         self.bench_top_mm = cfg.bench.top_height_m * 1000.0
+        # the worker's reach ends a little beyond the claws' take points: farther is the robot
+        # (its arm carries the claws into the workspace and would extend the hand's geodesic)
+        y_hi = min(ws.y_range_m[1], max(cfg.robot.right_claw_m[1], cfg.robot.left_claw_m[1]) + D.REACH_BEYOND_CLAWS_M)
         self._box = workspace_box_mm(
-            cfg.bench.top_height_m, ws.min_height_above_bench_m, ws.max_height_m, ws.x_range_m, ws.y_range_m
+            cfg.bench.top_height_m, ws.min_height_above_bench_m, ws.max_height_m, ws.x_range_m, (ws.y_range_m[0], y_hi)
         )
         self._h_lo = int(math.floor(self._box[4]))
         self._h_hi = int(math.ceil(self._box[5]))
+        self._head_max_y_mm = (cfg.bench.y_range_m[0] + D.HEAD_MAX_OVER_BENCH_M) * 1000.0
         self.segmenter = UpperBodySegmenter(self.camera, self._box, self.jump_limit_mm, D.SUPPORT_MIN_NEIGHBOURS)
         self.shape = self.segmenter.shape
         # pixel footprint (m^2 per pixel per m^2 of depth) for areas
@@ -155,8 +165,17 @@ class Perceiver:
         z_b = body.h_mm.ravel()[idx]
 
         # ---- head top: largest blob among the highest pixels (paper IV-A 1)
-        thr, _ = top_threshold(body.h_mm, body.mask, self._h_lo, self._h_hi, self.cfg.perception.head_top_fraction)
-        is_top = z_b >= thr
+        # candidates: the worker's side of the cell only (the robot's claws and arms reach into the
+        # workspace and may stand higher than a bent-over worker's head)
+        on_worker_side = y_b <= self._head_max_y_mm
+        if not on_worker_side.any():
+            return self._absent(t, dbg, "no upper-body pixels on the worker's side")
+        cand_img = np.zeros(h * w, np.uint8)
+        cand_img[idx[on_worker_side]] = 1
+        thr, _ = top_threshold(
+            body.h_mm, cand_img.reshape(h, w), self._h_lo, self._h_hi, self.cfg.perception.head_top_fraction
+        )
+        is_top = on_worker_side & (z_b >= thr)
         top_img = np.zeros(h * w, np.uint8)
         top_idx = idx[is_top]
         top_img[top_idx] = 1
@@ -176,8 +195,6 @@ class Perceiver:
         ) / 1000.0
         if head_m[2] * 1000.0 < self.bench_top_mm + D.HEAD_MIN_ABOVE_BENCH_M * 1000.0:
             return self._absent(t, dbg, "highest blob too low to be a head")
-        if head_m[1] > self.cfg.bench.y_range_m[0] + D.HEAD_MAX_OVER_BENCH_M:
-            return self._absent(t, dbg, "highest blob is over the bench (robot side), not a head")
         if dbg is not None:
             dbg.head_px = (src % w, src // w)
 
@@ -186,7 +203,15 @@ class Perceiver:
         torso, shoulders, axis, origin = self._shoulders(x_b, y_b, z_b, area_px, head_m, shoulder_mm)
 
         # ---- geodesics from the head top (paper IV-A 2-3)
-        fld = geodesic_field(depth, body.mask, (src % w, src // w), self.jump_limit_mm, self.step_weight_mm_per_px)
+        fld = geodesic_field(
+            depth,
+            body.mask,
+            (src % w, src // w),
+            self.jump_limit_mm,
+            self.step_weight_mm_per_px,
+            self.max_jump_mm,
+            self.jump_penalty_mm,
+        )
         side = np.zeros(h * w, np.int8)
         propagate_sides(
             fld.order,
