@@ -77,6 +77,9 @@ def fit_lower_envelope(x: np.ndarray, y: np.ndarray, default_slope: float = 0.0)
     return float(hy[i] - b * hx[i]), float(b)
 
 
+_FEW_POINTS = 4
+
+
 class ClockMapper:
     """Online board-clock -> host-clock mapping by a windowed lower-envelope fit.
 
@@ -134,13 +137,18 @@ class ClockMapper:
         idx, x, y = idx[order], x[order], y[order]
         first = np.ones(idx.size, bool)
         first[1:] = idx[1:] != idx[:-1]
+        n_before = len(self._buckets)
+        newest_before = self._buckets[-1][0] if self._buckets else None
         for k, xi, yi in zip(idx[first].tolist(), x[first].tolist(), y[first].tolist()):
             self._insert(k, xi, yi)
         newest = self._buckets[-1][0]
         n_keep = int(np.ceil(self.window_s / self.bucket_s))
         while self._buckets and self._buckets[0][0] <= newest - n_keep:
             self._buckets.popleft()
-        self._dirty = True
+        # refit when a bucket opens (once per bucket_s; the open bucket's later, smaller delays
+        # wait for the next one), or on every change while there are few points
+        if newest != newest_before or n_before < _FEW_POINTS:
+            self._dirty = True
 
     def _insert(self, k: int, x: float, y: float) -> None:
         bk = self._buckets

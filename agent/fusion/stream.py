@@ -165,6 +165,8 @@ class ImuStream:
         idx = idx[np.argsort(counter[idx], kind="stable")]
         c = counter[idx]
         prev = self._last_counter
+        if prev is None:
+            self._c0 = int(c[0])  # the epoch's first position: its lowest counter, whatever came first
         steps = np.diff(np.concatenate([[c[0] - 1 if prev is None else prev], c]))
         st.n_missing += int(np.sum(steps[steps > 1] - 1))
         st.n_gaps += int(np.count_nonzero(steps > 1))
