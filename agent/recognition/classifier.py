@@ -244,7 +244,8 @@ class SequenceClassifier:
 
     def predict(self, X: Sequence) -> np.ndarray:
         """Most likely class of every sequence -> ``(n_sequences,)`` labels."""
-        return self.classes_[np.argmax(self.log_likelihoods(X), axis=1)]
+        ll = self.log_likelihoods(X)
+        return self.classes_[np.argmax(ll, axis=1)]
 
     def score(self, X: Sequence, y) -> float:
         """Accuracy of :meth:`predict` on labelled sequences; every label must be a known class."""

@@ -59,7 +59,7 @@ def _probability_array(name: str, value, shape: tuple[int, ...]) -> np.ndarray:
         raise ValueError(f"{name} has a non-finite value")
     if (arr < 0).any():
         idx = tuple(int(i) for i in np.argwhere(arr < 0)[0])
-        raise ValueError(f"{name}{list(idx)} is negative ({arr[idx]!r})")
+        raise ValueError(f"{name}{list(idx)} is negative ({float(arr[idx])!r})")
     sums = arr.sum(axis=-1)
     bad = np.abs(sums - 1.0) > ROW_SUM_ATOL
     if bad.any():

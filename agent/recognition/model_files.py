@@ -352,13 +352,13 @@ def _check_shapes(path: Path, arrays: dict, n_classes: int, n_features: int, n_c
 def _check_probabilities(path: Path, arrays: dict, topology: str, n_states: int) -> None:
     if (arrays["scaler_scale"] <= 0).any():
         i = int(np.argmax(arrays["scaler_scale"] <= 0))
-        raise _fail(path, f"{ARRAYS_NAME}: scaler_scale[{i}] is {arrays['scaler_scale'][i]!r}, "
+        raise _fail(path, f"{ARRAYS_NAME}: scaler_scale[{i}] is {float(arrays['scaler_scale'][i])!r}, "
                           f"must be > 0")
     for key in ("startprob", "transmat", "emissionprob"):
         arr = arrays[key]
         if (arr < 0).any():
             idx = [int(i) for i in np.argwhere(arr < 0)[0]]
-            raise _fail(path, f"{ARRAYS_NAME}: {key}{idx} is negative ({arr[tuple(idx)]!r})")
+            raise _fail(path, f"{ARRAYS_NAME}: {key}{idx} is negative ({float(arr[tuple(idx)])!r})")
         sums = arr.sum(axis=-1)
         bad = np.abs(sums - 1.0) > ROW_SUM_ATOL
         if bad.any():
@@ -411,7 +411,7 @@ def check_model_dir(path) -> str:
 
     Returns
     -------
-    summary : e.g. ``"models/default: OK, 5 classes [1, 2, 3, 4, 5], 10 features, K=15,
+    summary : e.g. ``"models/default: 5 classes [1, 2, 3, 4, 5], 10 features, K=15,
         4-state ergodic HMMs; trained on workcell-7 (sha256 3f2a...), commit 1a2b3c4,
         created 2025-01-31"``
 
@@ -424,7 +424,7 @@ def check_model_dir(path) -> str:
     clf = model.classifier
     p = model.provenance
     extras = f"; extras: {', '.join(sorted(model.extras))}" if model.extras else ""
-    return (f"{model.path}: OK, {len(clf.classes_)} classes {clf.classes_.tolist()}, "
+    return (f"{model.path}: {len(clf.classes_)} classes {clf.classes_.tolist()}, "
             f"{clf.n_features_in_} features, K={clf.n_clusters}, {clf.n_states}-state "
             f"{clf.topology} HMMs; trained on {p.dataset_id} (sha256 {p.dataset_sha256[:12]}...), "
             f"commit {p.code_commit}, created {p.created}{extras}")

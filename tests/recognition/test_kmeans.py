@@ -6,6 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from sklearn.cluster import KMeans as SkKMeans
 from sklearn.exceptions import ConvergenceWarning
+from threadpoolctl import threadpool_limits
 
 from agent.recognition import KMeans
 from agent.recognition import kmeans_kernels as kk
@@ -37,6 +38,13 @@ def _datasets():
 
 
 DATASETS = _datasets()
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    # scikit-learn's OpenMP threads spin badly on a loaded 2-core machine; ours is one thread.
+    with threadpool_limits(limits=1):
+        yield
 
 
 @pytest.mark.parametrize("name", sorted(DATASETS))

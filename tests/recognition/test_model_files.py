@@ -1,0 +1,304 @@
+"""Model directories: round trip, and every kind of bad file refused with one line."""
+
+import hashlib
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+
+from agent.recognition import (ModelFileError, ModelProvenance, SequenceClassifier,
+                               check_model_dir, load_model, save_model)
+
+from .synthetic import gesture_sequences
+
+PROVENANCE = ModelProvenance(
+    dataset_id="synthetic-5",
+    dataset_sha256=hashlib.sha256(b"synthetic-5").hexdigest(),
+    training_config={"config": "paper", "folds": 7, "workers": ["w1", "w2"]},
+    code_commit="0123abc",
+    created="2025-02-03T10:20:30+00:00",
+)
+EXTRAS = {"features": {"name": "paper-10d"},
+          "fusion": {"g4_log_likelihood_per_frame_min": -2.75, "gun_moving_rms_g": 0.05}}
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    X, y = gesture_sequences(8, n_classes=3, n_features=4, seed=0)
+    return SequenceClassifier(n_clusters=6, n_states=3, topology="left-right", n_restarts=1,
+                              seed=2).fit(X, y)
+
+
+@pytest.fixture(scope="module")
+def saved(fitted, tmp_path_factory):
+    return save_model(tmp_path_factory.mktemp("models") / "m", fitted, PROVENANCE, extras=EXTRAS)
+
+
+@pytest.fixture
+def copy(saved, tmp_path):
+    dst = tmp_path / "m"
+    shutil.copytree(saved, dst)
+    return dst
+
+
+def test_round_trip_is_exact(fitted, saved):
+    model = load_model(saved)
+    X, _ = gesture_sequences(3, n_classes=3, n_features=4, seed=9)
+    np.testing.assert_array_equal(model.classifier.log_likelihoods(X), fitted.log_likelihoods(X))
+    np.testing.assert_array_equal(model.classifier.predict(X), fitted.predict(X))
+    assert model.classifier.get_params() == fitted.get_params()
+    assert model.provenance == PROVENANCE
+    assert model.extras == EXTRAS
+    assert sorted(p.name for p in saved.iterdir()) == ["arrays.npz", "manifest.yaml"]
+
+
+def test_check_model_dir_summary_is_one_line(saved):
+    summary = check_model_dir(saved)
+    assert "\n" not in summary
+    for part in ("3 classes [1, 2, 3]", "4 features", "K=6", "3-state left-right",
+                 "synthetic-5", "0123abc", "2025-02-03", "extras: features, fusion"):
+        assert part in summary
+
+
+def test_manifest_is_plain_yaml_with_documented_keys(saved):
+    m = yaml.safe_load((saved / "manifest.yaml").read_text())
+    assert list(m) == ["format", "format_version", "classes", "n_features", "hyperparameters",
+                       "provenance", "arrays_sha256", "extras"]
+    assert m["format_version"] == 1
+    assert m["arrays_sha256"] == hashlib.sha256((saved / "arrays.npz").read_bytes()).hexdigest()
+
+
+def test_save_refuses_to_overwrite_and_checks_its_inputs(fitted, saved, tmp_path):
+    with pytest.raises(FileExistsError, match="overwrite=True"):
+        save_model(saved, fitted, PROVENANCE)
+    save_model(tmp_path / "again", fitted, PROVENANCE)
+    save_model(tmp_path / "again", fitted, PROVENANCE, overwrite=True)
+    with pytest.raises(ValueError, match="fitted SequenceClassifier"):
+        save_model(tmp_path / "x", SequenceClassifier(), PROVENANCE)
+    bad = [
+        (dict(dataset_sha256="abc"), "dataset_sha256 must be 64 lowercase hex"),
+        (dict(code_commit=""), "code_commit must be a non-empty string"),
+        (dict(created="last tuesday"), "created must be an ISO-8601 date"),
+        (dict(training_config=[1, 2]), "training_config must be a mapping"),
+        (dict(training_config={"x": object()}), "provenance.training_config.x has a value"),
+    ]
+    for change, message in bad:
+        prov = ModelProvenance(**{**PROVENANCE.__dict__, **change})
+        with pytest.raises(ValueError, match=message):
+            save_model(tmp_path / "x", fitted, prov)
+    with pytest.raises(ValueError, match="extras.fusion.t is NaN"):
+        save_model(tmp_path / "x", fitted, PROVENANCE, extras={"fusion": {"t": float("nan")}})
+    with pytest.raises(ValueError, match="non-string key 3"):
+        save_model(tmp_path / "x", fitted, PROVENANCE, extras={3: "a"})
+    # numpy scalars in extras are stored as plain YAML numbers
+    save_model(tmp_path / "np", fitted, PROVENANCE, extras={"t": np.float64(-1.5), "n": np.int64(3)})
+    assert load_model(tmp_path / "np").extras == {"t": -1.5, "n": 3}
+
+
+# -- tampering helpers -------------------------------------------------------------------------
+def _manifest(path):
+    return yaml.safe_load((path / "manifest.yaml").read_text())
+
+
+def _write_manifest(path, m):
+    (path / "manifest.yaml").write_text(yaml.safe_dump(m, sort_keys=False))
+
+
+def _rewrite_arrays(path, change, *, fix_checksum=True):
+    with np.load(path / "arrays.npz", allow_pickle=False) as npz:
+        arrays = {k: npz[k].copy() for k in npz.files}
+    change(arrays)
+    with open(path / "arrays.npz", "wb") as f:
+        np.savez(f, **arrays)
+    if fix_checksum:
+        m = _manifest(path)
+        m["arrays_sha256"] = hashlib.sha256((path / "arrays.npz").read_bytes()).hexdigest()
+        _write_manifest(path, m)
+
+
+def _refused(path, *needles):
+    with pytest.raises(ModelFileError) as info:
+        load_model(path)
+    msg = str(info.value)
+    assert "\n" not in msg, msg
+    assert str(path) in msg
+    for needle in needles:
+        assert needle in msg, msg
+    with pytest.raises(ModelFileError):
+        check_model_dir(path)
+    return msg
+
+
+def test_error_class_is_a_value_error():
+    assert issubclass(ModelFileError, ValueError)
+
+
+def test_missing_directory_and_files(copy, tmp_path):
+    _refused(tmp_path / "nope", "does not exist")
+    (tmp_path / "afile").write_text("x")
+    _refused(tmp_path / "afile", "not a directory")
+    (copy / "arrays.npz").unlink()
+    _refused(copy, "missing file arrays.npz")
+    (copy / "manifest.yaml").unlink()
+    _refused(copy, "missing file manifest.yaml")
+
+
+@pytest.mark.parametrize("key", ["format", "format_version", "classes", "n_features",
+                                 "hyperparameters", "provenance", "arrays_sha256", "extras"])
+def test_missing_top_level_key(copy, key):
+    m = _manifest(copy)
+    del m[key]
+    _write_manifest(copy, m)
+    _refused(copy, f"missing key '{key}'")
+
+
+@pytest.mark.parametrize("section, key", [("provenance", "dataset_sha256"),
+                                          ("provenance", "code_commit"),
+                                          ("hyperparameters", "n_states"),
+                                          ("hyperparameters", "topology")])
+def test_missing_nested_key(copy, section, key):
+    m = _manifest(copy)
+    del m[section][key]
+    _write_manifest(copy, m)
+    _refused(copy, f"missing key '{section}.{key}'")
+
+
+def test_unknown_keys_point_to_extras(copy):
+    m = _manifest(copy)
+    m["fusion_threshold"] = -2.0
+    _write_manifest(copy, m)
+    _refused(copy, "unknown key 'fusion_threshold'", "'extras'")
+
+
+@pytest.mark.parametrize("version", [2, 0, "1", True])
+def test_unknown_version(copy, version):
+    m = _manifest(copy)
+    m["format_version"] = version
+    _write_manifest(copy, m)
+    _refused(copy, "unknown format_version", "reads 1")
+
+
+def test_wrong_format_and_bad_yaml(copy):
+    m = _manifest(copy)
+    m["format"] = "something-else"
+    _write_manifest(copy, m)
+    _refused(copy, "format is 'something-else'")
+    (copy / "manifest.yaml").write_text("format: [unclosed\n")
+    _refused(copy, "not valid YAML", "line")
+    (copy / "manifest.yaml").write_text("- a list\n")
+    _refused(copy, "must be a mapping")
+    (copy / "manifest.yaml").write_text("!!python/object:os.system {}\n")
+    _refused(copy, "not valid YAML")
+
+
+def test_checksum_mismatch(copy):
+    data = bytearray((copy / "arrays.npz").read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    (copy / "arrays.npz").write_bytes(bytes(data))
+    _refused(copy, "checksum mismatch")
+
+
+def test_checksum_mismatch_after_a_valid_rewrite(copy):
+    _rewrite_arrays(copy, lambda a: a.update(scaler_mean=a["scaler_mean"] + 1.0),
+                    fix_checksum=False)
+    _refused(copy, "checksum mismatch")
+
+
+def test_corrupt_zip_with_matching_checksum(copy):
+    (copy / "arrays.npz").write_bytes(b"not a zip file at all")
+    m = _manifest(copy)
+    m["arrays_sha256"] = hashlib.sha256(b"not a zip file at all").hexdigest()
+    _write_manifest(copy, m)
+    _refused(copy, "arrays.npz: unreadable")
+
+
+def test_pickled_object_array_is_never_unpickled(copy):
+    _rewrite_arrays(copy, lambda a: a.update(scaler_mean=np.array([{"x": 1}] * 4, dtype=object)))
+    _refused(copy, "arrays.npz: unreadable", "allow_pickle=False")
+
+
+@pytest.mark.parametrize("change, needles", [
+    (lambda a: a.pop("transmat"), ["missing array 'transmat'"]),
+    (lambda a: a.update(extra=np.zeros(2)), ["unknown array 'extra'"]),
+    (lambda a: a.update(cluster_centers=a["cluster_centers"][:5]),
+     ["cluster_centers has shape (5, 4)", "(6, 4)"]),
+    (lambda a: a.update(emissionprob=a["emissionprob"][:2]), ["emissionprob has shape (2, 3, 6)"]),
+    (lambda a: a.update(transmat=a["transmat"][:, :, :2]), ["transmat has shape (3, 3, 2)"]),
+    (lambda a: a.update(scaler_scale=a["scaler_scale"][:3]), ["scaler_scale has shape (3,)"]),
+    (lambda a: a["emissionprob"].__setitem__((1, 2, 0), np.nan), ["emissionprob has a NaN"]),
+    (lambda a: a["scaler_mean"].__setitem__(0, np.inf), ["scaler_mean has a NaN or infinite"]),
+    (lambda a: a.update(startprob=a["startprob"].astype("U8")), ["startprob has dtype <U8"]),
+])
+def test_bad_arrays(copy, change, needles):
+    _rewrite_arrays(copy, change)
+    _refused(copy, *needles)
+
+
+def test_negative_probability(copy):
+    def change(a):
+        a["emissionprob"][0, 1, 0] += a["emissionprob"][0, 1, 1] + 0.1
+        a["emissionprob"][0, 1, 1] = -0.1
+    _rewrite_arrays(copy, change)
+    _refused(copy, "emissionprob[0, 1, 1] is negative")
+
+
+@pytest.mark.parametrize("key, idx", [("startprob", (1, 0)), ("transmat", (2, 0, 0)),
+                                      ("emissionprob", (0, 2, 3))])
+def test_rows_not_summing_to_one(copy, key, idx):
+    _rewrite_arrays(copy, lambda a: a[key].__setitem__(idx, a[key][idx] + 1e-3))
+    _refused(copy, f"{key} row [{', '.join(str(i) for i in idx[:-1])}] sums to", "not 1")
+
+
+def test_zero_emission_probability(copy):
+    def change(a):
+        a["emissionprob"][2, 0, 1] += a["emissionprob"][2, 0, 4]
+        a["emissionprob"][2, 0, 4] = 0.0
+    _rewrite_arrays(copy, change)
+    _refused(copy, "emissionprob[2, 0, 4] is 0")
+
+
+def test_transition_forbidden_by_the_topology(copy):
+    def change(a):
+        a["transmat"][1, 2, :] = [0.25, 0.0, 0.75]  # left-right: 2 -> 0 is not allowed
+    _rewrite_arrays(copy, change)
+    _refused(copy, "transmat[1, 2, 0] > 0", "'left-right'", "2 -> 0")
+
+
+def test_start_forbidden_by_the_topology(copy):
+    _rewrite_arrays(copy, lambda a: a["startprob"].__setitem__(0, [0.5, 0.5, 0.0]))
+    _refused(copy, "startprob[0, 1] > 0")
+
+
+def test_non_positive_scale(copy):
+    _rewrite_arrays(copy, lambda a: a["scaler_scale"].__setitem__(2, 0.0))
+    _refused(copy, "scaler_scale[2] is 0.0")
+
+
+@pytest.mark.parametrize("section, key, value, needle", [
+    ("hyperparameters", "n_states", 0, "n_states must be >= 1"),
+    ("hyperparameters", "topology", "ring", "topology must be one of"),
+    ("hyperparameters", "bogus", 1, "unknown key 'hyperparameters.bogus'"),
+    ("provenance", "dataset_sha256", "xyz", "dataset_sha256 must be 64"),
+    ("provenance", "other", 1, "unknown key 'provenance.other'"),
+    (None, "classes", [], "classes must be a non-empty list"),
+    (None, "classes", [3, 1, 2], "sorted and distinct"),
+    (None, "classes", [1, "a", 2], "all integers or all strings"),
+    (None, "n_features", 0, "n_features must be an integer >= 1"),
+    (None, "extras", [1], "extras must be a mapping"),
+    (None, "arrays_sha256", "abc", "arrays_sha256 must be 64"),
+    (None, "n_features", 5, "scaler_mean has shape (4,), the manifest implies (5,)"),
+    (None, "classes", [1, 2, 3, 4], "startprob has shape (3, 3), the manifest implies (4, 3)"),
+])
+def test_bad_manifest_values(copy, section, key, value, needle):
+    m = _manifest(copy)
+    (m[section] if section else m)[key] = value
+    _write_manifest(copy, m)
+    _refused(copy, needle)
+
+
+def test_hand_edited_unquoted_date_is_accepted(copy):
+    text = (copy / "manifest.yaml").read_text()
+    text = text.replace("created: '2025-02-03T10:20:30+00:00'", "created: 2025-02-03")
+    (copy / "manifest.yaml").write_text(text)
+    assert load_model(copy).provenance.created == "2025-02-03"
