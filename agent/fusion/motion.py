@@ -309,7 +309,11 @@ class GunMotionDetector:
 
     @property
     def lag_s(self) -> float:
-        """Longest delay between a sample's time and the moment its state is final, seconds."""
+        """A sample's state is final once the samples up to ``lag_s`` after it have arrived.
+
+        (While the link is silent nothing after the last samples can be decided: those stay
+        ``UNKNOWN`` until more samples arrive or :meth:`close` is called.)
+        """
         e = _Epoch(self.imu, self.cfg, ClockMapper())
         return (e.n_stuck - 1 + e.h_med + e.h_dec + e.min_moving) / e.rate
 

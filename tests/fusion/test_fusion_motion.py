@@ -1,0 +1,277 @@
+"""Gun motion detector on synthetic signals with known truth (MPU-6050 at 100 Hz, noise, bias,
+quantisation and range of docs/fusion.md), plus the virtual cell's gun."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from .imu_synth import GYRO_RANGE, random_rotation, split_by_frames, synthesize, to_batch
+
+from agent.config import ImuConfig, load_config
+from agent.fusion import GunMotion, GunMotionDetector, MotionDetectorConfig, detect, segment_gun_moved
+from agent.fusion import motion_core as core
+from agent.records import ImuBatch
+
+CFG = MotionDetectorConfig()
+FPS = 15.0
+BIAS = np.array([0.1, -0.08, 0.06])  # rad/s: larger than the gyro threshold on purpose
+
+
+def frames(duration):
+    return np.arange(0.0, duration, 1.0 / FPS)
+
+
+def run(events, duration=14.0, seed=0, orientation=None, gyro_bias=BIAS, **kw):
+    sig = synthesize(duration, events, seed=seed, orientation=orientation, gyro_bias=gyro_bias, **kw)
+    det = detect(to_batch(sig, seed=seed + 100))
+    return sig, det, det.states_at(frames(duration))
+
+
+def in_span(t, a, b):
+    return (t >= a) & (t < b)
+
+
+def test_the_bias_alone_would_look_like_motion():
+    # the scenarios below are meaningful only because the raw rate of a resting gun is above
+    # the threshold: the detector must remove the bias to call it still
+    assert np.linalg.norm(BIAS) > CFG.gyro_threshold_rps
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_still_gun_in_any_orientation_is_still(seed):
+    rot = random_rotation(np.random.default_rng(seed))
+    if seed == 0:
+        rot = np.diag([1.0, -1.0, -1.0])  # upside down
+    sig, det, st = run([], duration=10.0, seed=seed, orientation=rot, accel_bias=np.array([0.25, -0.2, 0.15]))
+    t = frames(10.0)
+    assert not np.any(st == GunMotion.MOVING)
+    assert np.all(st[t >= 1.2] == GunMotion.STILL)  # once the bias is measured (first still block)
+    v, conf = det.segment_gun_moved(2.0, 9.0)
+    assert v == GunMotion.STILL and conf > 0.95
+
+
+def test_unknown_before_the_bias_is_known():
+    sig, det, st = run([], duration=4.0)
+    assert st[0] == GunMotion.UNKNOWN  # the first samples cannot be called still yet
+    assert not np.any(st == GunMotion.MOVING)
+
+
+def f1(pred_moving, truth):
+    tp = np.sum(pred_moving & truth)
+    return 2 * tp / (np.sum(pred_moving) + np.sum(truth))
+
+
+@pytest.mark.parametrize("rate", [(0.3, 0.3), (0.3, 2.0)], ids=["slow_0.3rps", "carry_0.3-2rps"])
+def test_carried_gun_is_moving(rate):
+    a, b = 4.0, 8.0
+    sig, det, st = run([("carry", a, b, {"rate": rate, "lin": 0.3})], seed=3, orientation=random_rotation(np.random.default_rng(9)))
+    t = frames(14.0)
+    truth = in_span(t, a, b)
+    assert np.all(st[in_span(t, a + 0.25, b - 0.25)] == GunMotion.MOVING)
+    assert np.all(st[(t > 1.2) & ~in_span(t, a - 0.25, b + 0.25)] == GunMotion.STILL)
+    assert f1(st == GunMotion.MOVING, truth) > 0.95
+    assert det.segment_gun_moved(a - 0.5, b + 0.5)[0] == GunMotion.MOVING
+    assert det.segment_gun_moved(9.0, 13.0)[0] == GunMotion.STILL
+
+
+def test_carry_from_power_on_is_moving_before_the_bias_is_known():
+    sig, det, st = run([("carry", 0.0, 3.0, {"rate": (0.5, 2.0)})], duration=6.0, seed=4)
+    t = frames(6.0)
+    assert np.mean(st[in_span(t, 0.5, 2.8)] == GunMotion.MOVING) > 0.9
+    assert not np.any(st[in_span(t, 0.0, 3.0)] == GunMotion.STILL)
+
+
+@pytest.mark.parametrize("freq,amp", [(43.0, 2.5), (38.0, 1.5), (25.0, 4.0)])
+def test_motor_vibration_is_moving(freq, amp):
+    a, b = 5.0, 9.0
+    sig, det, st = run([("vibration", a, b, {"freq": freq, "amp": amp})], seed=5)
+    t = frames(14.0)
+    assert np.all(st[in_span(t, a + 0.2, b - 0.2)] == GunMotion.MOVING)
+    assert np.all(st[(t > 1.2) & ~in_span(t, a - 0.25, b + 0.25)] == GunMotion.STILL)
+    assert f1(st == GunMotion.MOVING, in_span(t, a, b)) > 0.95
+
+
+@pytest.mark.parametrize("amp,gyro", [(8.0, 0.02), (30.0, 0.5), (80.0, 3.0)], ids=["light", "firm", "saturating"])
+def test_single_knock_on_the_bench_is_not_motion(amp, gyro):
+    sig, det, st = run([("knock", 6.0, 6.1, {"amp": amp, "gyro": gyro})], seed=6)
+    t = frames(14.0)
+    assert not np.any(st == GunMotion.MOVING)
+    assert np.all(st[t > 1.2] == GunMotion.STILL)
+    v, conf = det.segment_gun_moved(4.0, 8.0)
+    assert v == GunMotion.STILL and conf > 0.9
+    # the knock is really there: the raw signal's largest deviation from gravity is large
+    assert np.max(np.abs(np.linalg.norm(sig.accel, axis=1) - np.median(np.linalg.norm(sig.accel, axis=1)))) > 0.5 * min(amp, 30)
+
+
+@pytest.mark.parametrize("channels", [slice(None), 1, 4], ids=["all", "accel_y", "gyro_y"])
+def test_stuck_sensor_is_unknown_never_still(channels):
+    a, b = 5.0, 8.0
+    sig, det, st = run([("stuck", a, b, {"channels": channels})], seed=7)
+    t = frames(14.0)
+    assert np.all(st[in_span(t, a + 0.1, b)] == GunMotion.UNKNOWN)
+    assert np.all(st[(t > 1.2) & ~in_span(t, a - 0.3, b + 0.3)] == GunMotion.STILL)  # recovers
+    assert det.segment_gun_moved(a, b)[0] == GunMotion.UNKNOWN
+
+
+def test_stuck_sensor_while_carried_is_not_still():
+    # a frozen reading during motion would otherwise look exactly like a resting gun
+    sig, det, st = run([("carry", 3.0, 10.0, {}), ("stuck", 5.0, 8.0, {})], seed=8)
+    t = frames(14.0)
+    assert not np.any(st[in_span(t, 5.0, 8.0)] == GunMotion.STILL)
+    assert np.all(st[in_span(t, 5.3, 7.7)] == GunMotion.UNKNOWN)
+
+
+def test_saturated_gyro_is_unknown():
+    a, b = 5.0, 8.0
+    sig, det, st = run([("saturate", a, b, {})], seed=9)
+    assert np.all(np.abs(sig.gyro[(sig.t >= a) & (sig.t < b), 0]) >= 0.98 * GYRO_RANGE)
+    t = frames(14.0)
+    assert np.all(st[in_span(t, a + 0.1, b)] == GunMotion.UNKNOWN)
+    assert det.segment_gun_moved(a, b)[0] == GunMotion.UNKNOWN
+
+
+def test_dropout_is_unknown_and_a_short_one_is_bridged():
+    sig, det, st = run([("dropout", 5.0, 7.0, {}), ("dropout", 10.0, 10.05, {})], seed=10)
+    t = frames(14.0)
+    assert np.all(st[in_span(t, 5.0, 7.0)] == GunMotion.UNKNOWN)
+    assert np.all(st[in_span(t, 9.5, 10.6)] == GunMotion.STILL)  # 5 missing samples < max_gap_s
+    assert det.stats.n_missing == 200 + 5 and det.stats.n_gaps == 2
+    assert det.segment_gun_moved(4.0, 8.0)[0] == GunMotion.UNKNOWN  # 2 s unknown could hide motion
+    assert det.segment_gun_moved(9.0, 12.0)[0] == GunMotion.STILL
+
+
+def test_dead_link_is_unknown():
+    sig, det, st = run([], duration=6.0, seed=11)
+    later = det.states_at(np.array([6.2, 8.0, 100.0]))
+    assert np.all(later == GunMotion.UNKNOWN)
+    assert det.segment_gun_moved(5.0, 9.0)[0] == GunMotion.UNKNOWN
+    assert GunMotionDetector().segment_gun_moved(0.0, 1.0)[0] == GunMotion.UNKNOWN  # no data at all
+    assert np.all(GunMotionDetector().states_at(np.arange(3.0)) == GunMotion.UNKNOWN)
+
+
+def test_online_equals_offline_whatever_the_batching():
+    events = [("carry", 3.0, 5.0, {}), ("vibration", 6.0, 8.0, {}), ("knock", 9.0, 9.1, {"amp": 30.0}),
+              ("dropout", 10.0, 10.5, {}), ("stuck", 11.0, 12.0, {})]
+    sig = synthesize(14.0, events, seed=12, gyro_bias=BIAS)
+    b = to_batch(sig, seed=13)
+    ref = detect(b)
+    online = GunMotionDetector()
+    decided_in_time = []
+    newest = -np.inf  # true time of the newest sample received
+    for ft, fb in split_by_frames(b, FPS):
+        online.push(fb)
+        if len(fb):
+            newest = fb.counter[-1] / 100.0
+        q = ft - online.lag_s - 0.05
+        if q > 1.0 and newest >= q + online.lag_s + 0.01:
+            # a state is final once the samples up to lag_s after it have arrived
+            decided_in_time.append(bool(online.states_at(q) != GunMotion.UNKNOWN or ref.states_at(q) == GunMotion.UNKNOWN))
+    online.close()
+    assert len(decided_in_time) > 150 and all(decided_in_time)
+    t_ref, s_ref = ref.sample_states()
+    t_on, s_on = online.sample_states()
+    assert np.array_equal(s_on, s_ref)
+    assert np.allclose(t_on[-100:], t_ref[-100:], atol=1e-6)
+    # and random batch sizes
+    rng = np.random.default_rng(14)
+    det = GunMotionDetector()
+    k = 0
+    while k < len(b):
+        m = int(rng.integers(0, 40))
+        det.push(ImuBatch(b.board_t[k:k + m], b.host_t[k:k + m], b.counter[k:k + m], b.accel_mps2[k:k + m],
+                          b.gyro_rps[k:k + m]))
+        k += m
+    det.close()
+    assert np.array_equal(det.sample_states()[1], s_ref)
+
+
+def test_decided_states_never_change():
+    sig = synthesize(8.0, [("carry", 2.0, 4.0, {}), ("knock", 5.0, 5.1, {"amp": 20.0})], seed=15, gyro_bias=BIAS)
+    det = GunMotionDetector()
+    seen = {}
+    for ft, fb in split_by_frames(to_batch(sig, seed=16), FPS):
+        det.push(fb)
+        t, s = det.sample_states()
+        for ti, si in zip(t[-80:].round(4).tolist(), s[-80:].tolist()):
+            assert seen.setdefault(ti, si) == si
+    assert det.decided_until_s > 7.0
+
+
+def test_detector_respects_other_ranges_and_rates():
+    # 50 Hz, +-2 g: the same still gun is still, the same carry moves
+    imu = ImuConfig(sample_rate_hz=50.0, accel_range_g=2.0, gyro_range_dps=250.0)
+    sig = synthesize(10.0, [("carry", 4.0, 7.0, {})], seed=17, rate=50.0, gyro_bias=BIAS)
+    det = detect(to_batch(sig, seed=18), imu)
+    st = det.states_at(frames(10.0))
+    t = frames(10.0)
+    assert np.all(st[in_span(t, 4.3, 6.7)] == GunMotion.MOVING)
+    assert np.all(st[(t > 1.5) & ~in_span(t, 3.7, 7.3)] == GunMotion.STILL)
+
+
+def test_segment_verdict_and_function_api():
+    sig = synthesize(10.0, [("carry", 4.0, 4.5, {})], seed=19, gyro_bias=BIAS)
+    b = to_batch(sig, seed=20)
+    det = detect(b)
+    v = det.segment_verdict(3.0, 6.0)
+    assert v.verdict == GunMotion.MOVING and 0.35 < v.moving_s < 0.7
+    assert v.confidence == pytest.approx(1 - np.exp(-v.moving_s / CFG.segment_min_moving_s))
+    assert v.moving_s + v.still_s + v.unknown_s == pytest.approx(3.0, abs=0.02)
+    assert segment_gun_moved(b, 3.0, 6.0) == det.segment_gun_moved(3.0, 6.0)
+    assert segment_gun_moved(det, 3.0, 6.0) == det.segment_gun_moved(3.0, 6.0)
+    with pytest.raises(ValueError, match="t_end >= t_start"):
+        det.segment_verdict(5.0, 4.0)
+
+
+def test_config_errors_name_the_field():
+    with pytest.raises(ValueError, match="MotionDetectorConfig.gyro_threshold_rps"):
+        MotionDetectorConfig(gyro_threshold_rps=-1.0)
+    with pytest.raises(ValueError, match="MotionDetectorConfig.off_fraction"):
+        MotionDetectorConfig(on_fraction=0.5, off_fraction=0.6)
+    with pytest.raises(ValueError, match="MotionDetectorConfig.stuck_samples"):
+        MotionDetectorConfig(stuck_samples=2.5)
+    with pytest.raises(ValueError, match="MotionDetectorConfig.min_coverage"):
+        MotionDetectorConfig(min_coverage=1.5)
+    assert dataclasses.replace(CFG, clock_latency_s=0.0).clock_latency_s == 0.0
+
+
+def test_running_median_matches_numpy():
+    rng = np.random.default_rng(21)
+    x = rng.normal(size=(200, 3))
+    ok = rng.random(200) > 0.3
+    h = 4
+    got = core.running_median(x, ok, h, chunk=37)
+    for i in range(200):
+        lo, hi = i - h, i + h + 1
+        if lo < 0 or hi > 200:
+            assert np.all(np.isnan(got[i]))
+            continue
+        sel = ok[lo:hi]
+        if sel.sum() < h + 1:
+            assert np.all(np.isnan(got[i]))
+        else:
+            assert np.allclose(got[i], np.median(x[lo:hi][sel], axis=0), rtol=0, atol=1e-12)
+
+
+def test_stuck_mask_and_hysteresis_references():
+    v = np.array([[1.0], [1.0], [1.0], [2.0], [3.0], [3.0], [3.0], [3.0], [4.0]])
+    present = np.ones(9, bool)
+    assert core.stuck_mask(v, present, 3).tolist() == [1, 1, 1, 0, 1, 1, 1, 1, 0]
+    present[5] = False  # a hole breaks the run
+    assert core.stuck_mask(v, present, 3).tolist() == [1, 1, 1, 0, 0, 0, 0, 0, 0]
+    e = np.array([core.EVT_HOLD, core.EVT_MOVE, core.EVT_HOLD, core.EVT_STILL, core.EVT_RESET, core.EVT_HOLD], np.int8)
+    assert core.hysteresis(e, 0).tolist() == [0, 1, 1, 0, -1, -1]
+    assert core.hysteresis(e[:1], -1).tolist() == [-1]
+
+
+def test_virtual_cell_gun_is_detected():
+    from agent.sim.cell import VirtualCell
+    from agent.sim.workers import make_workers
+
+    cfg = load_config()
+    vc = VirtualCell(cfg, make_workers(1, seed=7)[0], n_cycles=1, seed=3)
+    end = vc.n_frames / vc.fps
+    det = detect(vc.imu_between(-1.0, end + 1.0), cfg.imu)
+    for s in vc.segments:
+        v, _ = det.segment_gun_moved(s.t_start, s.t_end)
+        assert v == (GunMotion.MOVING if s.gun_moved else GunMotion.STILL), s
+    assert any(s.gun_moved for s in vc.segments) and not all(s.gun_moved for s in vc.segments)
