@@ -211,8 +211,9 @@ class PaperLateFusion(_Fusion):
         gun_moved : (n,) verdicts (GunMotion values, or bools for decided ones).
         log_lik : (n, 5) raw log-likelihoods for the depth winner (default: the per-frame ones).
 
-        Among equally good thresholds the middle one is taken; each candidate lies halfway
-        between two neighbouring training values (or is -inf / +inf: always / never).
+        Each candidate lies halfway between two neighbouring training values, or is -inf /
+        +inf (always / never passes); ties go towards leaving the depth decision alone (see
+        :func:`_pick`), so a case with no training segment keeps ``-inf`` / ``+inf``.
         """
         pf, gun, raw = self._prepare(log_lik_per_frame, gun_moved, log_lik)
         y = _labels("labels", labels, pf.shape[0])
@@ -227,11 +228,11 @@ class PaperLateFusion(_Fusion):
         if self.shared_threshold:
             cand = _candidates(np.concatenate([v[c1], v[c2]]))
             score = _score(cand, v[c1], pass1, fail1) + _score(cand, v[c2], pass2, fail2)
-            self.threshold_keep = self.threshold_switch = _pick(cand, score)
+            self.threshold_keep = self.threshold_switch = _pick(cand, score, None)
         else:
             cand1, cand2 = _candidates(v[c1]), _candidates(v[c2])
-            self.threshold_keep = _pick(cand1, _score(cand1, v[c1], pass1, fail1))
-            self.threshold_switch = _pick(cand2, _score(cand2, v[c2], pass2, fail2))
+            self.threshold_keep = _pick(cand1, _score(cand1, v[c1], pass1, fail1), "low")
+            self.threshold_switch = _pick(cand2, _score(cand2, v[c2], pass2, fail2), "high")
         return self
 
     def to_manifest(self) -> dict:
@@ -267,9 +268,29 @@ def _score(cand: np.ndarray, v: np.ndarray, if_pass: np.ndarray, if_fail: np.nda
     return np.sum(np.where(passed, if_pass[None, :], if_fail[None, :]), axis=1)
 
 
-def _pick(cand: np.ndarray, score: np.ndarray) -> float:
-    best = np.flatnonzero(score == score.max())
-    return float(cand[best[best.size // 2]])
+def _pick(cand: np.ndarray, score: np.ndarray, conservative_end: str | None) -> float:
+    """The threshold to keep among the best-scoring candidates (sorted ascending).
+
+    Ties are broken towards the depth decision: of the runs of consecutive best candidates,
+    the one nearest ``conservative_end`` (``"low"``: keep G4, ``"high"``: do not switch) is
+    taken; its infinite end if it reaches it (no evidence to act on), else its middle
+    candidate (the widest margin to the training values on both sides). With ``None`` (one
+    threshold shared by both cases, where no direction is neutral) the longest run is taken.
+    """
+    best = score == score.max()
+    d = np.diff(np.concatenate([[0], best.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    if conservative_end == "low":
+        k = 0
+        if starts[k] == 0:
+            return float(cand[0])
+    elif conservative_end == "high":
+        k = starts.size - 1
+        if stops[k] == cand.size:
+            return float(cand[-1])
+    else:
+        k = int(np.argmax(stops - starts))
+    return float(cand[(starts[k] + stops[k] - 1) // 2])
 
 
 class NaiveBayesLateFusion(_Fusion):
