@@ -1,0 +1,349 @@
+#!/usr/bin/env python3
+"""Train gesture models from recordings; evaluate them leave-one-worker-out (Tables I and II).
+
+    python tools/train_offline.py --data data/workcell-7 --out models/default     # the bundled model
+    python tools/train_offline.py --data data/workcell-7 --jackknife              # Tables I and II
+
+Pipeline: recordings -> perception (cached by recording hash) -> features -> segments (the
+ground-truth gestures, and the gaps between them as examples of "no gesture") -> feature
+scaling -> K-means -> one discrete HMM per class (agent.recognition.SequenceClassifier).
+
+Configurations: ``paper`` is the seed paper's (K = 15, 4 states, raw 10-D features); ``best``
+is chosen among CANDIDATES by leave-one-worker-out cross-validation *inside* the training
+workers only. The late-fusion thresholds (paper's rule and the naive-Bayes alternative) and
+the online spotter's null-rejection thresholds are learned the same way: on cross-validated
+scores of the training workers, never on the worker under test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import wc7  # noqa: E402
+
+from agent.feature_stream import check_feature_set  # noqa: E402
+from agent.fusion import GunMotionDetector, NaiveBayesLateFusion, PaperLateFusion  # noqa: E402
+from agent.recognition.classifier import SequenceClassifier  # noqa: E402
+
+PAPER = {"feature_set": "paper", "n_clusters": 15, "n_states": 4, "topology": "ergodic", "standardize": False}
+CANDIDATES = [
+    {"feature_set": "paper", "n_clusters": 30, "n_states": 6, "topology": "ergodic", "standardize": True},
+    {"feature_set": "normalised", "n_clusters": 30, "n_states": 6, "topology": "ergodic", "standardize": True},
+    {"feature_set": "normalised+velocity", "n_clusters": 40, "n_states": 6, "topology": "left-right", "standardize": True},
+    {"feature_set": "paper+velocity", "n_clusters": 40, "n_states": 6, "topology": "left-right", "standardize": True},
+    {"feature_set": "normalised", "n_clusters": 45, "n_states": 8, "topology": "left-right", "standardize": True},
+]
+N_RESTARTS = 3
+NULL_QUANTILE = 0.01  # null rejection: keep a span if it scores above this quantile of its class
+NULL_MARGIN = 0.5  # ... minus this many nats per frame
+GESTURES = (1, 2, 3, 4, 5)
+
+
+def fit(segments, spec: dict, seed: int) -> SequenceClassifier:
+    check_feature_set(spec["feature_set"])
+    clf = SequenceClassifier(n_clusters=spec["n_clusters"], n_states=spec["n_states"], topology=spec["topology"],
+                             n_restarts=N_RESTARTS, standardize=spec["standardize"], seed=seed)
+    clf.fit([s[0] for s in segments], [s[1] for s in segments])
+    return clf
+
+
+def gesture_scores(clf: SequenceClassifier, segments):
+    """Raw and per-frame log-likelihoods (n, 5) of G1..G5 for each segment."""
+    raw = clf.log_likelihoods([s[0] for s in segments])
+    cols = [int(np.nonzero(clf.classes_ == g)[0][0]) for g in GESTURES]
+    raw = raw[:, cols]
+    n = np.array([s[0].shape[0] for s in segments], float)
+    return raw, raw / n[:, None]
+
+
+def _features(sessions, spec, cache):
+    fs = spec["feature_set"]
+    for s in sessions:
+        key = (s.worker_id, fs)
+        if key not in cache:
+            cache[key] = wc7.session_features(s, fs)
+    return {s.worker_id: cache[(s.worker_id, fs)] for s in sessions}
+
+
+def _segments(sessions, X, with_null=True):
+    return {s.worker_id: wc7.gesture_segments(s, X[s.worker_id], with_null) for s in sessions}
+
+
+def cross_val_scores(sessions, spec, seed, cache, n_groups: int = 3):
+    """Out-of-fold gesture scores of every gesture segment of ``sessions`` (grouped by worker)."""
+    X = _features(sessions, spec, cache)
+    segs = _segments(sessions, X)
+    workers = [s.worker_id for s in sessions]
+    n_groups = min(n_groups, len(workers))
+    groups = [workers[i::n_groups] for i in range(n_groups)]
+    rows = []
+    for g in groups:
+        # a single training worker cannot be split: its scores are then in-sample (smoke runs only)
+        train = [x for w in workers if w not in g or len(workers) == 1 for x in segs[w]]
+        clf = fit(train, spec, seed)
+        for w in g:
+            test = [x for x in segs[w] if x[1] != 0]
+            raw, pf = gesture_scores(clf, test)
+            for x, r, p in zip(test, raw, pf):
+                rows.append((w, x[1], x[2], x[3], r, p, x[0].shape[0]))
+    return rows
+
+
+def select_best(sessions, seed, cache) -> tuple[dict, list]:
+    """Pick the candidate with the best out-of-fold accuracy on ``sessions`` only."""
+    results = []
+    for spec in CANDIDATES:
+        rows = cross_val_scores(sessions, spec, seed, cache)
+        acc = np.mean([GESTURES[int(np.argmax(r[4]))] == r[1] for r in rows])
+        results.append((float(acc), spec))
+    best = max(results, key=lambda r: r[0])
+    return best[1], [{"spec": s, "inner_accuracy": a} for a, s in results]
+
+
+def gun_verdicts(session, spans, detector_cache):
+    key = session.worker_id
+    if key not in detector_cache:
+        det = GunMotionDetector()
+        det.push(session.imu)
+        det.close()
+        detector_cache[key] = det
+    det = detector_cache[key]
+    return [int(det.segment_gun_moved(a, b)[0]) for a, b in spans]
+
+
+def learn_fusion(rows, sessions_by_id, detector_cache):
+    labels = np.array([r[1] for r in rows])
+    pf = np.stack([r[5] for r in rows])
+    raw = np.stack([r[4] for r in rows])
+    verdicts = []
+    for r in rows:
+        verdicts += gun_verdicts(sessions_by_id[r[0]], [(r[2], r[3])], detector_cache)
+    paper = PaperLateFusion().fit(pf, labels, verdicts, raw)
+    nb = NaiveBayesLateFusion().fit(pf, labels, verdicts, raw)
+    return paper, nb
+
+
+def null_thresholds(rows) -> dict:
+    out = {}
+    for g in GESTURES:
+        own = np.array([r[5][g - 1] for r in rows if r[1] == g])
+        if own.size:
+            out[str(g)] = float(np.quantile(own, NULL_QUANTILE) - NULL_MARGIN)
+    return out
+
+
+def run_fold(args) -> dict:
+    """Train on every worker but ``test_worker``; test on it. Both configurations."""
+    data_dir, test_worker, seed, configs = args
+    sessions = wc7.load_sessions(data_dir, progress=False)
+    by_id = {s.worker_id: s for s in sessions}
+    train_s = [s for s in sessions if s.worker_id != test_worker]
+    test_s = by_id[test_worker]
+    cache, det_cache = {}, {}
+    out = {"test_worker": test_worker}
+    for name in configs:
+        if name == "paper":
+            spec, inner = PAPER, []
+        else:
+            spec, inner = select_best(train_s, seed, cache)
+        X = _features(train_s + [test_s], spec, cache)
+        segs = _segments(train_s + [test_s], X)
+        clf = fit([x for s in train_s for x in segs[s.worker_id]], spec, seed)
+        test = [x for x in segs[test_worker] if x[1] != 0]
+        raw, pf = gesture_scores(clf, test)
+        y = np.array([x[1] for x in test])
+        depth = np.array(GESTURES)[np.argmax(raw, axis=1)]
+        rows = cross_val_scores(train_s, spec, seed, cache)
+        paper_fusion, nb_fusion = learn_fusion(rows, by_id, det_cache)
+        verdicts = gun_verdicts(test_s, [(x[2], x[3]) for x in test], det_cache)
+        fused_paper, depth_only = paper_fusion.predict(pf, verdicts, raw)
+        fused_nb, _ = nb_fusion.predict(pf, verdicts, raw)
+        out[name] = {
+            "spec": spec, "inner": inner, "y_true": y.tolist(), "y_depth": depth.tolist(),
+            "y_fused_paper": fused_paper.tolist(), "y_fused_nb": fused_nb.tolist(),
+            "gun_verdict": verdicts, "depth_only": depth_only.tolist(),
+            "fusion_paper": paper_fusion.to_manifest(), "fusion_nb": nb_fusion.to_manifest(),
+        }
+    return out
+
+
+def confusion(y_true, y_pred) -> np.ndarray:
+    """(5, 6) counts: rows G1..G5 input, columns G1..G5 output and 'none' (fusion's rejections)."""
+    m = np.zeros((5, 6), int)
+    for t, p in zip(y_true, y_pred):
+        m[int(t) - 1, (int(p) - 1) if int(p) in GESTURES else 5] += 1
+    return m
+
+
+def table_markdown(m: np.ndarray, title: str) -> str:
+    """The paper's table layout: counts, recall per row, precision per column, overall."""
+    rows = m.sum(axis=1)
+    cols = m[:, :5].sum(axis=0)
+    has_none = m[:, 5].sum() > 0
+    head = "| Input \\ Output | G1 | G2 | G3 | G4 | G5 |" + (" none |" if has_none else "") + " Recall |"
+    sep = "|---" * (7 + has_none) + "|"
+    lines = [f"**{title}**", "", head, sep]
+    for i in range(5):
+        cells = [f"**{m[i, j]}**" if i == j else (str(m[i, j]) if m[i, j] else "-") for j in range(5)]
+        if has_none:
+            cells.append(str(m[i, 5]) if m[i, 5] else "-")
+        rec = 100 * m[i, i] / rows[i] if rows[i] else 0
+        lines.append(f"| G{i + 1} | " + " | ".join(cells) + f" | {rec:.0f}% |")
+    prec = [f"{100 * m[j, j] / cols[j]:.0f}%" if cols[j] else "-" for j in range(5)]
+    acc = 100 * np.trace(m[:, :5]) / max(m.sum(), 1)
+    lines.append("| Precision | " + " | ".join(prec) + (" | |" if has_none else " |") + f" **{acc:.1f}%** |")
+    return "\n".join(lines)
+
+
+def accuracy(m: np.ndarray) -> float:
+    return float(np.trace(m[:, :5]) / max(m.sum(), 1))
+
+
+def save_figure(m: np.ndarray, title: str, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(4.6, 4.0), dpi=120)
+    norm = m[:, :5] / np.maximum(m.sum(axis=1, keepdims=True), 1)
+    ax.imshow(norm, cmap="Blues", vmin=0, vmax=1)
+    for i in range(5):
+        for j in range(5):
+            ax.text(j, i, str(m[i, j]), ha="center", va="center", color="white" if norm[i, j] > 0.5 else "black", fontsize=9)
+    ax.set_xticks(range(5), [f"G{i}" for i in GESTURES])
+    ax.set_yticks(range(5), [f"G{i}" for i in GESTURES])
+    ax.set_xlabel("output")
+    ax.set_ylabel("input")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def jackknife(data_dir: Path, seed: int = 0, jobs: int = 2, configs=("paper", "best")) -> dict:
+    """Leave-one-worker-out over every worker of the dataset; folds in parallel processes."""
+    t0 = time.time()
+    sessions = wc7.load_sessions(data_dir, jobs=jobs)
+    workers = [s.worker_id for s in sessions]
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        tqdm = None
+    folds = []
+    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+        it = pool.map(run_fold, [(data_dir, w, seed, tuple(configs)) for w in workers])
+        if tqdm:
+            it = tqdm(it, total=len(workers), desc="jackknife folds", unit="fold")
+        folds = list(it)
+    result = {"dataset": wc7.dataset_identity(data_dir), "workers": workers, "folds": folds,
+              "minutes": (time.time() - t0) / 60.0, "tables": {}}
+    for name in configs:
+        y = np.concatenate([f[name]["y_true"] for f in folds])
+        for kind in ("depth", "fused_paper", "fused_nb"):
+            p = np.concatenate([f[name]["y_" + kind] for f in folds])
+            m = confusion(y, p)
+            result["tables"][f"{name}/{kind}"] = {"confusion": m.tolist(), "accuracy": accuracy(m)}
+        result[f"chosen_{name}"] = [f[name]["spec"] for f in folds]
+    return result
+
+
+def write_report(result: dict, out_dir: Path) -> str:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    titles = {"depth": "Table I (depth only)", "fused_paper": "Table II (depth + gun IMU, paper's late fusion)",
+              "fused_nb": "Table II' (depth + gun IMU, naive-Bayes fusion)"}
+    parts = []
+    for key, t in result["tables"].items():
+        name, kind = key.split("/")
+        m = np.array(t["confusion"])
+        title = f"{titles[kind]}, `{name}` configuration"
+        parts.append(table_markdown(m, title))
+        stem = f"table_{name}_{kind}"
+        (out_dir / f"{stem}.md").write_text(parts[-1] + "\n")
+        (out_dir / f"{stem}.json").write_text(json.dumps({"title": title, "rows": "G1..G5 input",
+                                                          "columns": "G1..G5 output, none", "confusion": t["confusion"],
+                                                          "accuracy": t["accuracy"]}, indent=1))
+        save_figure(m, title.replace("`", ""), out_dir / f"{stem}.png")
+    text = "\n\n".join(parts)
+    print(text)
+    return text
+
+
+def train_full(data_dir: Path, out: Path, config: str, seed: int, jobs: int) -> Path:
+    """Train on every worker: the model the agent loads (with fusion and spotting values)."""
+    from agent.recognition.model_files import ModelProvenance, save_model
+
+    sessions = wc7.load_sessions(data_dir, jobs=jobs)
+    by_id = {s.worker_id: s for s in sessions}
+    cache, det_cache = {}, {}
+    if config == "paper":
+        spec, inner = PAPER, []
+    else:
+        spec, inner = select_best(sessions, seed, cache)
+    X = _features(sessions, spec, cache)
+    segs = _segments(sessions, X)
+    all_segs = [x for s in sessions for x in segs[s.worker_id]]
+    clf = fit(all_segs, spec, seed)
+    rows = cross_val_scores(sessions, spec, seed, cache)
+    paper_fusion, nb_fusion = learn_fusion(rows, by_id, det_cache)
+    mean_frames = {}
+    for c in clf.classes_:
+        lens = [x[0].shape[0] for x in all_segs if x[1] == int(c)]
+        mean_frames[str(int(c))] = float(np.mean(lens))
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                cwd=Path(__file__).resolve().parent.parent).stdout.strip() or "unknown"
+    except OSError:
+        commit = "unknown"
+    dataset_id, dataset_hash = wc7.dataset_identity(data_dir)
+    prov = ModelProvenance(dataset_id, dataset_hash,
+                           {"configuration": config, "spec": spec, "seed": seed, "n_restarts": N_RESTARTS,
+                            "command": "python tools/train_offline.py " + " ".join(sys.argv[1:]),
+                            "selection": inner},
+                           commit, datetime.now(timezone.utc).replace(microsecond=0).isoformat())
+    extras = {
+        "features": {"name": spec["feature_set"], "fps": float(sessions[0].fps)},
+        "spotting": {"mean_frames": mean_frames, "null_thresholds": null_thresholds(rows)},
+        "fusion": {"paper": paper_fusion.to_manifest(), "naive_bayes": nb_fusion.to_manifest(), "use": "paper"},
+    }
+    save_model(out, clf, prov, extras=extras, overwrite=True)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    ap.add_argument("--data", type=Path, default=Path("data/workcell-7"), help="dataset directory (dataset.yaml + recordings)")
+    ap.add_argument("--out", type=Path, default=None, help="write the trained model directory here")
+    ap.add_argument("--config", choices=("paper", "best"), default="best")
+    ap.add_argument("--jackknife", action="store_true", help="leave-one-worker-out Tables I and II")
+    ap.add_argument("--report", type=Path, default=Path("docs/benchmarks/tables"), help="where the tables go")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args(argv)
+    if not args.jackknife and args.out is None:
+        ap.error("give --out DIR (train a model) or --jackknife (evaluate)")
+    if args.jackknife:
+        result = jackknife(args.data, args.seed, args.jobs)
+        write_report(result, args.report)
+        (args.report / "jackknife.json").write_text(json.dumps(result, indent=1, default=float))
+        print(f"jackknife: {len(result['workers'])} folds in {result['minutes']:.1f} min -> {args.report}")
+    if args.out is not None:
+        path = train_full(args.data, args.out, args.config, args.seed, args.jobs)
+        from agent.recognition.model_files import check_model_dir
+
+        print(check_model_dir(path))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,159 @@
+"""Workstation-side access to a dataset of recordings (workcell-7 or a real cell's).
+
+Recordings -> perception (cached by recording hash and perception code) -> postures ->
+features -> segments. Shared by train_offline.py and the benchmark scripts.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from agent.config import CellConfig, load_config  # noqa: E402
+from agent.feature_stream import features_from_postures, posture_arrays, postures_from_arrays  # noqa: E402
+from agent.records import ImuBatch  # noqa: E402
+from agent.recording import RecordingReader  # noqa: E402
+
+CACHE_DIR = Path(os.environ.get("GESTURE_AGENT_CACHE", ROOT / "cache"))
+NULL_MIN_S = 0.4  # gaps between gestures shorter than this are not null examples
+NULL_MAX_S = 4.0  # longer gaps are cut into pieces of at most this
+
+
+@dataclass
+class Session:
+    """One recording after perception."""
+
+    worker_id: str
+    path: Path
+    fps: float
+    t: np.ndarray  # (T,)
+    postures: dict  # posture arrays (agent.feature_stream.posture_arrays)
+    truth: dict  # per-frame truth arrays: label, points_m, visible, gun_moving, hand_at_*_claw
+    segments: np.ndarray  # (n, 3): label, t_start, t_end
+    imu: ImuBatch
+
+
+def perception_fingerprint(cfg: CellConfig) -> str:
+    """Changes whenever perception code or its config changes, so caches never go stale."""
+    h = hashlib.sha256()
+    for p in sorted((ROOT / "agent" / "perception").glob("*.py")):
+        h.update(p.read_bytes())
+    h.update(yaml.safe_dump(cfg.to_dict(), sort_keys=True).encode())
+    return h.hexdigest()[:16]
+
+
+def load_manifest(data_dir: Path) -> dict:
+    path = Path(data_dir) / "dataset.yaml"
+    if not path.exists():
+        raise SystemExit(f"{data_dir}: no dataset.yaml (make one with tools/make_dataset.py --out {data_dir})")
+    return yaml.safe_load(path.read_text())
+
+
+def _perceive(args) -> str:
+    rec_path, sha, config_path, cache_path = args
+    from agent.perception import Perceiver
+
+    cfg = load_config(config_path)
+    with RecordingReader(rec_path) as rec:
+        cfg = cfg.with_camera(rec.camera_config)
+        perceiver = Perceiver(cfg)
+        postures, truth = [], {k: [] for k in ("label", "points_m", "visible", "gun_moving", "hand_at_right_claw", "hand_at_left_claw")}
+        for item in rec:
+            postures.append(perceiver.process(item.frame))
+            if item.truth is not None:
+                for k in truth:
+                    truth[k].append(getattr(item.truth, k))
+        seg = rec.segments
+        segments = (np.stack([seg["label"].astype(float), seg["t_start"], seg["t_end"]], axis=1)
+                    if seg is not None else np.zeros((0, 3)))
+        imu = rec.imu
+        arrays = {f"posture_{k}": v for k, v in posture_arrays(postures).items()}
+        arrays.update({f"truth_{k}": np.array(v) for k, v in truth.items() if v})
+        arrays.update(segments=segments, fps=np.array(rec.fps), imu_board_t=imu.board_t, imu_host_t=imu.host_t,
+                      imu_counter=imu.counter, imu_accel=imu.accel_mps2, imu_gyro=imu.gyro_rps)
+    tmp = cache_path.with_suffix(".tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, cache_path)
+    return str(cache_path)
+
+
+def load_sessions(data_dir: Path, config_path=None, jobs: int = 2, progress=True) -> list[Session]:
+    """Every recording of the dataset after perception (computed once, then cached)."""
+    data_dir = Path(data_dir)
+    manifest = load_manifest(data_dir)
+    cfg = load_config(config_path)
+    fp = perception_fingerprint(cfg)
+    CACHE_DIR.mkdir(parents=True, exist_ok=True)
+    todo, paths = [], []
+    for r in manifest["recordings"]:
+        cache = CACHE_DIR / f"postures-{r['sha256'][:16]}-{fp}.npz"
+        paths.append((r, cache))
+        if not cache.exists():
+            todo.append((str(data_dir / r["file"]), r["sha256"], config_path, cache))
+    if todo:
+        bar = None
+        if progress:
+            try:
+                from tqdm import tqdm
+
+                bar = tqdm(total=len(todo), desc="perception", unit="recording")
+            except ImportError:
+                pass
+        with ProcessPoolExecutor(max_workers=max(1, min(jobs, len(todo)))) as pool:
+            for _ in pool.map(_perceive, todo):
+                if bar:
+                    bar.update(1)
+        if bar:
+            bar.close()
+    sessions = []
+    for r, cache in paths:
+        with np.load(cache, allow_pickle=False) as z:
+            a = {k: z[k] for k in z.files}
+        post = {k[len("posture_"):]: v for k, v in a.items() if k.startswith("posture_")}
+        truth = {k[len("truth_"):]: v for k, v in a.items() if k.startswith("truth_")}
+        imu = ImuBatch(a["imu_board_t"], a["imu_host_t"], a["imu_counter"], a["imu_accel"], a["imu_gyro"])
+        sessions.append(Session(r["worker_id"], data_dir / r["file"], float(a["fps"]), post["t"], post, truth,
+                                a["segments"], imu))
+    return sessions
+
+
+def dataset_identity(data_dir: Path) -> tuple[str, str]:
+    m = load_manifest(data_dir)
+    return m["dataset_id"], m["dataset_hash"]
+
+
+def session_features(session: Session, feature_set: str) -> np.ndarray:
+    return features_from_postures(postures_from_arrays(session.postures), feature_set, session.fps)
+
+
+def gesture_segments(session: Session, X: np.ndarray, with_null: bool = True):
+    """[(X_seg (n, D), label, t_start, t_end)] for the session's gestures (and null gaps)."""
+    out = []
+    t = session.t
+    spans = [(int(l), a, b) for l, a, b in session.segments]
+    if with_null:
+        edges = [t[0]] + [x for _, a, b in spans for x in (a, b)] + [t[-1]]
+        for a, b in zip(edges[0::2], edges[1::2]):
+            n_pieces = int(np.ceil((b - a) / NULL_MAX_S)) if b - a >= NULL_MIN_S else 0
+            for k in range(n_pieces):
+                lo = a + (b - a) * k / n_pieces
+                hi = a + (b - a) * (k + 1) / n_pieces
+                spans.append((0, lo, hi))
+    for label, a, b in spans:
+        m = (t >= a) & (t < b)
+        xs = X[m]
+        xs = xs[np.all(np.isfinite(xs), axis=1)]
+        if xs.shape[0] >= 3:
+            out.append((xs, label, float(a), float(b)))
+    out.sort(key=lambda s: s[2])
+    return out
