@@ -28,14 +28,19 @@ class LeaveOneOutResult:
 
 
 def leave_one_group_out(make_fusion: Callable[[], Fusion], log_lik_per_frame, labels, gun_moved, groups,
-                        log_lik=None) -> LeaveOneOutResult:
+                        log_lik=None, train_log_lik_per_frame: dict | None = None) -> LeaveOneOutResult:
     """Fit ``make_fusion()`` once per group on the other groups, apply it to the group.
 
     Parameters
     ----------
     make_fusion : returns a fresh, unfitted rule (e.g. ``PaperLateFusion``).
-    log_lik_per_frame : (n, 5); labels : (n,) 0..5; gun_moved : (n,) verdicts;
-    groups : (n,) group of each segment (the worker); log_lik : optional (n, 5) raw.
+    log_lik_per_frame : (n, 5) the scores the rule is applied to (for group k's segments:
+        from the HMMs trained without group k).
+    labels : (n,) 0..5; gun_moved : (n,) verdicts; groups : (n,) group of each segment (the
+        worker); log_lik : optional (n, 5) raw scores for the depth winner.
+    train_log_lik_per_frame : optional {group k: (n, 5)}: the scores to *fit* fold k on (rows of
+        the other groups are used), e.g. from a nested jackknife where training worker j was
+        scored by HMMs trained without j and k. By default the fit uses ``log_lik_per_frame``.
     """
     pf = _loglik("log_lik_per_frame", log_lik_per_frame)
     n = pf.shape[0]
@@ -51,7 +56,9 @@ def leave_one_group_out(make_fusion: Callable[[], Fusion], log_lik_per_frame, la
     for k in np.unique(g).tolist():
         test = g == k
         train = ~test
-        rule = make_fusion().fit(pf[train], y[train], gun[train], None if raw is None else raw[train])
+        fit_pf = pf if train_log_lik_per_frame is None else _loglik(f"train_log_lik_per_frame[{k!r}]",
+                                                                     train_log_lik_per_frame[k], n)
+        rule = make_fusion().fit(fit_pf[train], y[train], gun[train], None if raw is None else raw[train])
         out[test], depth_only[test] = rule.predict(pf[test], gun[test], None if raw is None else raw[test])
         manifests[k] = rule.to_manifest()
     return LeaveOneOutResult(out, depth_only, manifests)

@@ -277,3 +277,16 @@ def test_bad_manifests_name_the_key():
     nb = NaiveBayesLateFusion().to_manifest()
     with pytest.raises(ValueError, match="p_moving"):
         fusion_from_manifest({**nb, "p_moving_given_gesture": [0.5, 0.5, 1.0, 0.5, 0.5]})
+
+
+def test_fold_fit_can_use_separate_training_scores():
+    pf, y, gun, w = synthetic_segments(500, seed=10)
+    # nested-jackknife style: fold k is fitted on other scores than the ones it is applied to
+    shifted = {k: pf - 0.5 for k in np.unique(w).tolist()}
+    res = leave_one_group_out(PaperLateFusion, pf, y, gun, w, train_log_lik_per_frame=shifted)
+    test = w == 2
+    ref = PaperLateFusion().fit(shifted[2][~test], y[~test], gun[~test])
+    assert res.manifests[2] == ref.to_manifest()
+    assert np.array_equal(res.labels[test], ref.predict(pf[test], gun[test])[0])
+    with pytest.raises(ValueError, match=r"train_log_lik_per_frame\[0\]"):
+        leave_one_group_out(PaperLateFusion, pf, y, gun, w, train_log_lik_per_frame={k: pf[:10] for k in range(7)})
