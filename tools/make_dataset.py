@@ -49,8 +49,7 @@ def sha256(path: Path) -> str:
 
 
 def _one(args) -> dict:
-    config_path, worker, n_cycles, seed, out, fps, resolution = args
-    cfg = load_config(config_path)
+    cfg, worker, n_cycles, seed, out, fps, resolution = args
     if fps is not None:
         import dataclasses
 
@@ -88,7 +87,7 @@ def main(argv=None) -> int:
     cycles = [2] * n_workers if args.quick else cycles_per_worker(N_WORKERS, N_CYCLES_TOTAL)
     workers = make_workers(N_WORKERS, seed=args.seed)[:n_workers]
     args.out.mkdir(parents=True, exist_ok=True)
-    jobs = [(args.config, w, c, args.seed * 100 + i, str(args.out), args.fps, resolution)
+    jobs = [(cfg, w, c, args.seed * 100 + i, str(args.out), args.fps, resolution)
             for i, (w, c) in enumerate(zip(workers, cycles))]
     t0 = time.time()
     results = []
