@@ -24,6 +24,11 @@ from agent.fusion.config import MotionDetectorConfig
 from agent.records import ImuBatch
 
 
+#: this many consecutive samples disagreeing with the last good board time mean the board clock
+#: jumped (or the last good one was the glitch): a new epoch starts, with its own clock fit
+_REANCHOR_AFTER = 10
+
+
 @dataclass
 class StreamStats:
     """Counts of what the stream saw, since it was created."""
@@ -38,6 +43,7 @@ class StreamStats:
     n_nonfinite: int = 0  # NaN / inf in a value or a time (dropped, so a hole)
     n_bad_timestamps: int = 0  # board time not advancing with the counter (dropped)
     n_board_resets: int = 0  # counter fell back by more than reorder_limit_samples
+    n_clock_jumps: int = 0  # board time jumped against the counter (a new epoch, own clock fit)
     n_long_outages: int = 0  # counter jumped forward by more than the history
     longest_receive_gap_s: float = 0.0  # longest host-clock silence between received samples
 
@@ -91,6 +97,7 @@ class ImuStream:
         self._c0 = 0  # first counter of the current epoch
         self._last_counter: int | None = None
         self._last_good: tuple[int | None, float] = (None, 0.0)  # last accepted (counter, board_t)
+        self._n_bad_run = 0  # consecutive samples refused for their board time
         self._last_host_t: float | None = None
         self._max_jump = self.cfg.samples(self.cfg.history_s, self.imu.sample_rate_hz)
         # counters accepted recently (ring): tells a duplicate from a late arrival
@@ -176,28 +183,46 @@ class ImuStream:
         lo, hi = 1.0 - self.cfg.board_period_tolerance, 1.0 + self.cfg.board_period_tolerance
         ok = np.ones(idx.size, bool)
         last_c, last_t = self._last_good
+        jump_at = None
         for k, (ck, tk) in enumerate(zip(c.tolist(), board_t[idx].tolist())):
             if last_c is not None:
                 step = (ck - last_c) * period
                 if not lo * step <= tk - last_t <= hi * step:
                     ok[k] = False
+                    self._n_bad_run += 1
+                    if self._n_bad_run >= _REANCHOR_AFTER:
+                        # the board clock jumped (or the last good stamp was the glitch): a new
+                        # epoch from the first refused sample of this run still in this batch
+                        jump_at = max(0, k + 1 - self._n_bad_run)
+                        break
                     continue
             last_c, last_t = ck, tk
+            self._n_bad_run = 0
         self._last_good = (last_c, last_t)
-        st.n_bad_timestamps += int(np.count_nonzero(~ok))
-        idx = idx[ok]
         cur.clear()
-        self._last_counter = int(c[-1])
-        if idx.size == 0:
-            return
-        st.n_accepted += int(idx.size)
-        out.append(AcceptedSamples(self.epoch, counter[idx] - self._c0, board_t[idx], accel[idx], gyro[idx]))
-        self.clocks[-1].add(board_t[idx], host_t[idx])
+        if jump_at is not None:
+            ok[jump_at:] = False
+            st.n_clock_jumps += 1
+            st.n_bad_timestamps += int(np.count_nonzero(~ok[:jump_at]))
+        else:
+            st.n_bad_timestamps += int(np.count_nonzero(~ok))
+            self._last_counter = int(c[-1])
+        keep = idx[ok]
+        if keep.size:
+            st.n_accepted += int(keep.size)
+            out.append(AcceptedSamples(self.epoch, counter[keep] - self._c0, board_t[keep], accel[keep], gyro[keep]))
+            self.clocks[-1].add(board_t[keep], host_t[keep])
+        if jump_at is not None:
+            rest = idx[jump_at:]
+            self._new_epoch(int(c[jump_at]))
+            self._seen[counter[rest] % self._seen.size] = counter[rest]
+            self._flush(rest.tolist(), counter, board_t, host_t, accel, gyro, out)
 
     def _new_epoch(self, counter: int) -> None:
         c = self.cfg
         self.clocks.append(ClockMapper(c.clock_window_s, c.clock_bucket_s, c.clock_latency_s))
         self._c0 = counter
         self._last_counter = None
-        self._last_good: tuple[int | None, float] = (None, 0.0)
+        self._last_good = (None, 0.0)
+        self._n_bad_run = 0
         self._seen[:] = -1

@@ -122,3 +122,38 @@ def test_detector_sees_reordered_and_duplicated_delivery_as_the_clean_one():
     ref = detect(clean)
     assert det.stats.n_duplicates == 3 * 20 and det.stats.n_out_of_order > 0
     assert np.array_equal(det.sample_states()[1], ref.sample_states()[1])
+
+
+def test_a_glitched_first_timestamp_does_not_block_the_stream():
+    s = ImuStream()
+    b = batch(range(100))
+    bt = b.board_t.copy()
+    bt[0] -= 7.0  # the very first stamp is wrong, the rest are right
+    out = s.push(ImuBatch(bt, b.host_t, b.counter, b.accel_mps2, b.gyro_rps))
+    assert s.stats.n_clock_jumps == 1 and s.stats.n_bad_timestamps == 0
+    assert [(ch.epoch, ch.position[0], ch.position[-1]) for ch in out] == [(0, 0, 0), (1, 0, 98)]
+    # the new epoch's clock is not misled by the glitch
+    assert s.clocks[1].to_host(b.board_t[50]) == pytest.approx(0.5 + 0.003 - 0.002, abs=1e-9)
+
+
+def test_board_clock_jump_starts_a_new_epoch():
+    s = ImuStream()
+    s.push(batch(range(300)))
+    b = batch(range(300, 400))
+    out = s.push(ImuBatch(b.board_t + 3600.0, b.host_t, b.counter, b.accel_mps2, b.gyro_rps))
+    assert s.stats.n_clock_jumps == 1 and s.epoch == 1
+    assert out[-1].epoch == 1 and out[-1].position.size == 100
+    assert s.clocks[1].to_host(b.board_t[20] + 3600.0) == pytest.approx(b.host_t[20] - 0.002, abs=1e-9)
+
+
+def test_detector_carries_on_across_restarts_and_clock_jumps():
+    det = GunMotionDetector()
+    det.push(batch(range(0, 400), seed=1))
+    b = batch(range(400, 800), seed=2)
+    det.push(ImuBatch(b.board_t + 3600.0, b.host_t, b.counter, b.accel_mps2, b.gyro_rps))  # clock jump
+    det.push(batch(range(0, 400), seed=3, board_offset=0.0, host=np.arange(400) / RATE + 8.2))  # restart
+    det.close()
+    assert det.stats.n_clock_jumps == 1 and det.stats.n_board_resets == 1
+    st = det.states_at(np.array([2.0, 6.0, 10.5]))  # inside each of the three epochs
+    assert st.tolist() == [0, 0, 0]
+    assert det.states_at(np.array([8.1]))[0] == -1  # between them nothing was received
