@@ -17,9 +17,16 @@ REACH_BEYOND_CLAWS_M = 0.05
 #: Fewer upper-body pixels than this area (m^2, summed pixel footprints) = nobody there.
 BODY_MIN_AREA_M2 = 0.02
 
+#: The surface reached from the head top (geodesically) must cover at least this area (m^2):
+#: head and shoulders from above are ~0.12 m^2; a robot arm reaching in is ~0.03 m^2.
+WORKER_MIN_AREA_M2 = 0.06
+
 #: The head-top blob must cover at least this area (m^2): a head seen from above is ~0.03 m^2,
 #: its top 10 % of the upper body a few 0.001 m^2; speckle and claw tips are smaller.
 HEAD_MIN_AREA_M2 = 0.0015
+#: ... and at most this area (m^2): a whole head from above is ~0.03 m^2; a wider top is a flat
+#: object (a board, a box lid) at head height.
+HEAD_MAX_AREA_M2 = 0.05
 
 #: The head top must be at least this far above the bench (a bent-over worker still clears it).
 HEAD_MIN_ABOVE_BENCH_M = 0.25
@@ -65,3 +72,7 @@ TRACK_MAX_GAP_S = 0.5
 #: MAX_JUMP_MM <= jump_limit_mm).
 MAX_JUMP_MM = 400
 JUMP_PENALTY_MM = 500
+#: ... and only within this horizontal radius (m) of the head top: the body's own depth edges
+#: (shoulder over forearm) are near the torso; farther out a jump leads to a tool or part in the
+#: hand, the box or the gun at rest, which must not become the "farthest" pixels.
+JUMP_ZONE_RADIUS_M = 0.30

@@ -48,7 +48,24 @@ class GeodesicField:
         return np.array(out[::-1], dtype=np.int64)
 
 
-def _check_inputs(depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px, max_jump_mm=0, jump_penalty_mm=0):
+def _as_u8(a, name, shape):
+    if a is None:
+        return None
+    if not isinstance(a, np.ndarray):
+        raise ValueError(f"{name}: must be a numpy array, got {type(a).__name__}")
+    if a.ndim != 2:
+        raise ValueError(f"{name}: must be 2-D (H, W), got ndim={a.ndim}")
+    if a.shape != shape:
+        raise ValueError(f"{name}: shape {a.shape} differs from depth shape {shape}")
+    if a.dtype not in (np.bool_, np.uint8):
+        raise ValueError(f"{name}: dtype must be bool or uint8, got {a.dtype}")
+    a = np.ascontiguousarray(a)
+    return a.view(np.uint8) if a.dtype == np.bool_ else a
+
+
+def _check_inputs(
+    depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px, max_jump_mm=0, jump_penalty_mm=0, jump_ok=None
+):
     if not isinstance(depth, np.ndarray):
         raise ValueError(f"depth: must be a numpy array, got {type(depth).__name__}")
     if depth.ndim != 2:
@@ -65,6 +82,7 @@ def _check_inputs(depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px, 
         raise ValueError(f"mask: shape {mask.shape} differs from depth shape {depth.shape}")
     if mask.dtype not in (np.bool_, np.uint8):
         raise ValueError(f"mask: dtype must be bool or uint8, got {mask.dtype}")
+    _as_u8(jump_ok, "jump_ok", depth.shape)
     jl = int(jump_limit_mm)
     if jl != jump_limit_mm or jl < 0:
         raise ValueError(f"jump_limit_mm: must be an integer >= 0, got {jump_limit_mm!r}")
@@ -91,7 +109,7 @@ def _check_inputs(depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px, 
 
 
 def geodesic_field(
-    depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px=0, max_jump_mm=0, jump_penalty_mm=0
+    depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px=0, max_jump_mm=0, jump_penalty_mm=0, jump_ok=None
 ) -> GeodesicField:
     """Geodesic distances from ``source_uv`` over the masked 8-neighbour pixel graph.
 
@@ -106,25 +124,30 @@ def geodesic_field(
     max_jump_mm, jump_penalty_mm : int, if ``max_jump_mm > jump_limit_mm``, neighbours whose
         depths differ by more than the jump limit but at most ``max_jump_mm`` stay connected with
         ``jump_penalty_mm`` added; otherwise (the default, the paper) they are cut.
+    jump_ok : (H, W) bool or uint8, optional; penalised jumps only between two pixels set here
+        (default: everywhere).
 
     Returns
     -------
     GeodesicField
     """
     u, v, jl, st, mj, jp = _check_inputs(
-        depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px, max_jump_mm, jump_penalty_mm
+        depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px, max_jump_mm, jump_penalty_mm, jump_ok
     )
     h, w = depth.shape
+    j_c = np.ones((h, w), np.uint8) if jump_ok is None else _as_u8(jump_ok, "jump_ok", (h, w))
     depth_c = np.ascontiguousarray(depth)
     mask_c = np.ascontiguousarray(mask).view(np.uint8) if mask.dtype == np.bool_ else np.ascontiguousarray(mask)
     dist = np.empty(h * w, np.int32)
     parent = np.empty(h * w, np.int32)
     order = np.empty(h * w, np.int32)
-    n = dial_geodesic(depth_c, mask_c, v * w + u, jl, mj, jp, st, diagonal_step(st), dist, parent, order)
+    n = dial_geodesic(depth_c, mask_c, j_c, v * w + u, jl, mj, jp, st, diagonal_step(st), dist, parent, order)
     return GeodesicField(dist.reshape(h, w), parent.reshape(h, w), order[:n])
 
 
-def pixel_graph_csr(depth, mask, jump_limit_mm, step_weight_mm_per_px=0, max_jump_mm=0, jump_penalty_mm=0):
+def pixel_graph_csr(
+    depth, mask, jump_limit_mm, step_weight_mm_per_px=0, max_jump_mm=0, jump_penalty_mm=0, jump_ok=None
+):
     """The same graph as :func:`geodesic_field` as an (H*W, H*W) scipy CSR matrix (upper triangle).
 
     Zero-weight edges are stored as explicit zeros, which ``scipy.sparse.csgraph`` treats as edges.
@@ -134,6 +157,7 @@ def pixel_graph_csr(depth, mask, jump_limit_mm, step_weight_mm_per_px=0, max_jum
     h, w = depth.shape
     d = depth.astype(np.int64)
     m = mask.astype(bool)
+    j = np.ones(m.shape, bool) if jump_ok is None else jump_ok.astype(bool)
     idx = np.arange(h * w).reshape(h, w)
     st = int(step_weight_mm_per_px)
     rows, cols, wts = [], [], []
@@ -143,8 +167,9 @@ def pixel_graph_csr(depth, mask, jump_limit_mm, step_weight_mm_per_px=0, max_jum
         b = (slice(dv, h), slice(max(0, du), w + min(0, du)))
         both = m[a] & m[b]
         dd = np.abs(d[a] - d[b])
-        penal = (dd > jump_limit_mm) * int(jump_penalty_mm)
-        keep = both & (dd <= max(jump_limit_mm, max_jump_mm))
+        jumps = (dd > jump_limit_mm) & (dd <= max_jump_mm) & j[a] & j[b]
+        penal = jumps * int(jump_penalty_mm)
+        keep = both & ((dd <= jump_limit_mm) | jumps)
         rows.append(idx[a][keep])
         cols.append(idx[b][keep])
         wts.append((dd[keep] + step + penal[keep]).astype(np.float64))
@@ -155,14 +180,16 @@ def pixel_graph_csr(depth, mask, jump_limit_mm, step_weight_mm_per_px=0, max_jum
 
 
 def geodesic_field_reference(
-    depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px=0, max_jump_mm=0, jump_penalty_mm=0
+    depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px=0, max_jump_mm=0, jump_penalty_mm=0, jump_ok=None
 ) -> np.ndarray:
     """(H, W) float64 distances by numpy CSR build + ``scipy.sparse.csgraph.dijkstra``; inf where
     not reached *or not a node* (the reference for tests and the speed baseline)."""
     from scipy.sparse.csgraph import dijkstra
 
-    u, v, *_ = _check_inputs(depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px, max_jump_mm, jump_penalty_mm)
+    u, v, *_ = _check_inputs(
+        depth, mask, source_uv, jump_limit_mm, step_weight_mm_per_px, max_jump_mm, jump_penalty_mm, jump_ok
+    )
     h, w = depth.shape
-    g = pixel_graph_csr(depth, mask, jump_limit_mm, step_weight_mm_per_px, max_jump_mm, jump_penalty_mm)
+    g = pixel_graph_csr(depth, mask, jump_limit_mm, step_weight_mm_per_px, max_jump_mm, jump_penalty_mm, jump_ok)
     out = dijkstra(g, directed=False, indices=v * w + u)
     return out.reshape(h, w)

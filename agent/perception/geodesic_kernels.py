@@ -5,8 +5,9 @@ No I/O, no validation: call through :func:`agent.perception.geodesic.geodesic_fi
 The graph is implicit: a node per pixel with ``mask != 0``; an edge between 8-neighbours that are
 both nodes and whose depths differ by at most ``jump_limit``; its weight is
 ``|depth_a - depth_b| + w_step`` with ``w_step = w_straight`` for the 4 axis neighbours and
-``w_diag`` for the 4 diagonal ones. Optionally, steps up to ``max_jump`` are kept at the price
-of ``jump_penalty`` more (a body part seen only across a depth edge stays reachable, behind). All weights are integers in ``[0, max_w]``, so a circular
+``w_diag`` for the 4 diagonal ones. Optionally, steps up to ``max_jump`` between pixels of a
+``jump_ok`` zone are kept at the price of ``jump_penalty`` more (a body part seen only across a
+depth edge stays reachable, behind). All weights are integers in ``[0, max_w]``, so a circular
 bucket queue of ``max_w + 1`` buckets (Dial 1969) replaces the heap: every queued distance lies
 in ``[cur, cur + max_w]``, so ``dist % n_buckets`` never collides.
 """
@@ -22,17 +23,19 @@ _INF = np.int32(2**31 - 1)
 
 
 @njit(cache=True)
-def dial_geodesic(depth, mask, source, jump_limit, max_jump, jump_penalty, w_straight, w_diag, dist, parent, order):
+def dial_geodesic(depth, mask, jump_ok, source, jump_limit, max_jump, jump_penalty, w_straight, w_diag, dist, parent, order):
     """Fill ``dist``, ``parent`` and ``order`` for the geodesic field from pixel ``source``.
 
     Parameters
     ----------
     depth : (H, W) unsigned/int array, C-contiguous; the node values (mm).
-    mask : (H, W) uint8 or bool, C-contiguous; non-zero = node.
+    mask : (H, W) uint8, C-contiguous; non-zero = node.
+    jump_ok : (H, W) uint8, C-contiguous; a penalised jump needs both ends non-zero here.
     source : int, flat index ``v * W + u`` of the source pixel (must be a node).
     jump_limit : int, edges with a larger depth difference are cut ...
     max_jump, jump_penalty : int, ... unless ``max_jump > jump_limit``: then edges with
-        ``jump_limit < |delta| <= max_jump`` are kept with ``jump_penalty`` added to their weight.
+        ``jump_limit < |delta| <= max_jump`` between two ``jump_ok`` pixels are kept with
+        ``jump_penalty`` added to their weight.
     w_straight, w_diag : int >= 0, step cost added to axis / diagonal edges.
     dist : (H * W,) int32 out; distance, or -1 where not reached.
     parent : (H * W,) int32 out; predecessor's flat index on a shortest path, -1 for the source
@@ -48,6 +51,7 @@ def dial_geodesic(depth, mask, source, jump_limit, max_jump, jump_penalty, w_str
     n_pix = h * w
     d_flat = depth.ravel()
     m_flat = mask.ravel()
+    j_flat = jump_ok.ravel()
     top = jump_limit
     if max_jump > jump_limit:
         top = max_jump + jump_penalty
@@ -101,7 +105,7 @@ def dial_geodesic(depth, mask, source, jump_limit, max_jump, jump_penalty, w_str
                         dd = -dd
                     step = w_diag if (du != 0 and dv != 0) else w_straight
                     if dd > jump_limit:
-                        if dd > max_jump:
+                        if dd > max_jump or j_flat[node] == 0 or j_flat[nb] == 0:
                             continue
                         step += jump_penalty
                     nd = cur + dd + step

@@ -36,6 +36,7 @@ class PerceptionDebug:
     side: np.ndarray | None = None  # (H, W) int8, 0 undecided, 1 left, 2 right (reached pixels)
     far_px: np.ndarray | None = None  # (n,) flat indices of the hand candidates
     hand_px: dict = field(default_factory=dict)  # "left"/"right" -> (u, v) of the hand point
+    hand_blob: dict = field(default_factory=dict)  # "left"/"right" -> (n,) flat indices used
     reason: str = ""
 
 
@@ -46,6 +47,7 @@ class _Hand:
     area_m2: float
     side: int
     purity: float  # share of the blob's decided pixels on its side
+    blob: np.ndarray  # (n,) flat indices of the pixels the point was taken from
 
 
 class Perceiver:
@@ -185,6 +187,8 @@ class Perceiver:
         k = int(np.argmax(head_area))
         if head_area[k] < D.HEAD_MIN_AREA_M2:
             return self._absent(t, dbg, "no head-sized blob among the highest pixels")
+        if head_area[k] > D.HEAD_MAX_AREA_M2:
+            return self._absent(t, dbg, "the highest blob is too wide to be a head (a flat object)")
         in_head = top_lab == k
         hpix = top_idx[in_head]
         hu, hv = hpix % w, hpix // w
@@ -203,6 +207,11 @@ class Perceiver:
         torso, shoulders, axis, origin = self._shoulders(x_b, y_b, z_b, area_px, head_m, shoulder_mm)
 
         # ---- geodesics from the head top (paper IV-A 2-3)
+        # penalised jumps only near the torso, where the body's own depth edges are (a forearm
+        # seen below a hanging upper arm); farther out a jump is to a tool, a part or the box
+        jump_ok = np.zeros(h * w, np.uint8)
+        r2 = (D.JUMP_ZONE_RADIUS_M * 1000.0) ** 2
+        jump_ok[idx[(x_b - head_m[0] * 1000.0) ** 2 + (y_b - head_m[1] * 1000.0) ** 2 <= r2]] = 1
         fld = geodesic_field(
             depth,
             body.mask,
@@ -211,7 +220,12 @@ class Perceiver:
             self.step_weight_mm_per_px,
             self.max_jump_mm,
             self.jump_penalty_mm,
+            jump_ok.reshape(h, w),
         )
+        reached_area = float((depth.ravel()[fld.order].astype(np.float64) ** 2).sum() * self._area_per_mm2)
+        if reached_area < D.WORKER_MIN_AREA_M2:
+            # a head-like top on something too small to carry it: a robot arm, a box on a shelf
+            return self._absent(t, dbg, "highest blob is not on a body-sized surface")
         side = np.zeros(h * w, np.int8)
         propagate_sides(
             fld.order,
@@ -241,6 +255,7 @@ class Perceiver:
             for name, hd in (("left", left), ("right", right)):
                 if hd is not None:
                     dbg.hand_px[name] = hd.px
+                    dbg.hand_blob[name] = hd.blob
         conf_head = float(min(1.0, head_area[k] / (2 * D.HEAD_MIN_AREA_M2)))
         return Posture(
             t=t,
@@ -329,8 +344,10 @@ class Perceiver:
         n_r = np.bincount(far_lab, weights=(s_far == RIGHT), minlength=sizes.shape[0])
         dist_far = fld.dist.ravel()[far]
 
-        def make(lab: int, s: int) -> _Hand:
+        def make(lab: int, s: int, own_side_only: bool = False) -> _Hand:
             sel = far_lab == lab
+            if own_side_only:
+                sel &= s_far == s
             px = far[sel]
             if self.hand_tip_fraction < 1.0:
                 m = max(1, int(math.ceil(self.hand_tip_fraction * px.size)))
@@ -344,6 +361,7 @@ class Perceiver:
                 float(area[lab]),
                 s,
                 float(purity),
+                px,
             )
 
         hands: dict[int, _Hand] = {}
@@ -364,8 +382,8 @@ class Perceiver:
             lab = two[0]
             if min(n_l[lab], n_r[lab]) >= 0.25 * max(1.0, n_l[lab] + n_r[lab]):
                 merged = True
-                hands[LEFT] = make(lab, LEFT)
-                hands[RIGHT] = make(lab, RIGHT)
+                hands[LEFT] = make(lab, LEFT, own_side_only=True)
+                hands[RIGHT] = make(lab, RIGHT, own_side_only=True)
             else:
                 s = LEFT if n_l[lab] >= n_r[lab] else RIGHT
                 hands[s] = make(lab, s)
@@ -392,7 +410,7 @@ class Perceiver:
 
 
 def _relabel(hd: _Hand, s: int) -> _Hand:
-    return _Hand(hd.point_m, hd.px, hd.area_m2, s, hd.purity)
+    return _Hand(hd.point_m, hd.px, hd.area_m2, s, hd.purity, hd.blob)
 
 
 def _touching(lab_flat, a: int, b: int, far, far_lab, w: int, h: int) -> bool:

@@ -18,9 +18,9 @@ def _as_float(dist: np.ndarray) -> np.ndarray:
     return np.where(dist < 0, np.inf, dist.astype(np.float64))
 
 
-def _check_field(depth, mask, src, jl, step, mj=0, pen=0):
-    f = geodesic_field(depth, mask, src, jl, step, mj, pen)
-    ref = geodesic_field_reference(depth, mask, src, jl, step, mj, pen)
+def _check_field(depth, mask, src, jl, step, mj=0, pen=0, jump_ok=None):
+    f = geodesic_field(depth, mask, src, jl, step, mj, pen, jump_ok)
+    ref = geodesic_field_reference(depth, mask, src, jl, step, mj, pen, jump_ok)
     np.testing.assert_array_equal(_as_float(f.dist), ref)
     # settle order: exactly the reached pixels, by non-decreasing distance
     flat = f.dist.ravel()
@@ -39,6 +39,8 @@ def _check_field(depth, mask, src, jl, step, mj=0, pen=0):
         assert max(dv, du) == 1
         dd = abs(d[i] - d[p])
         assert dd <= max(jl, mj)
+        if dd > jl and jump_ok is not None:
+            assert jump_ok.ravel()[i] and jump_ok.ravel()[p]
         wgt = dd + (diagonal_step(step) if dv and du else step) + (pen if dd > jl else 0)
         assert flat[p] + wgt == flat[i]
     return f
@@ -67,11 +69,12 @@ def test_equals_scipy_on_random_images(img, jump_limit, step):
     _check_field(depth, mask, src, jump_limit, step)
 
 
-@settings(max_examples=120, deadline=None)
-@given(images(), st.integers(0, 100), st.integers(0, 400), st.integers(0, 600), st.integers(0, 4))
-def test_equals_scipy_with_penalised_jumps(img, jump_limit, max_jump, penalty, step):
+@settings(max_examples=150, deadline=None)
+@given(images(), st.integers(0, 100), st.integers(0, 400), st.integers(0, 600), st.integers(0, 4), st.data())
+def test_equals_scipy_with_penalised_jumps(img, jump_limit, max_jump, penalty, step, data):
     depth, mask, src = img
-    _check_field(depth, mask, src, jump_limit, step, max_jump, penalty)
+    zone = data.draw(st.one_of(st.none(), arrays(np.bool_, depth.shape, elements=st.booleans())))
+    _check_field(depth, mask, src, jump_limit, step, max_jump, penalty, zone)
 
 
 def test_jump_limit_cuts_a_wall_and_disconnected_regions_stay_unreached():
@@ -86,6 +89,11 @@ def test_jump_limit_cuts_a_wall_and_disconnected_regions_stay_unreached():
     g = _check_field(depth, mask, (1, 4), 60, 0, 250, 1000)
     assert np.all(g.dist[:, 6] == 1200) and np.all(g.dist[:, 7:9] == 2400)
     assert np.all(g.dist[:, 10:] == -1)
+    # ... but only where jumps are allowed at both ends
+    zone = np.ones(depth.shape, bool)
+    zone[:, 6] = False
+    z = _check_field(depth, mask, (1, 4), 60, 0, 250, 1000, zone)
+    assert np.all(z.dist[:, 6:] == -1)
 
 
 def test_plateau_with_step_weight_is_chessboard_like():
@@ -132,6 +140,8 @@ def test_sim_like_frame_equals_scipy():
         ({"jump_limit_mm": 2.5}, "jump_limit_mm"),
         ({"step_weight_mm_per_px": -2}, "step_weight_mm_per_px"),
         ({"max_jump_mm": -2}, "max_jump_mm"),
+        ({"jump_ok": np.ones((4, 5), bool)}, "jump_ok: shape"),
+        ({"jump_ok": np.ones((4, 4), np.float32)}, "jump_ok: dtype"),
         ({"jump_limit_mm": 2**31}, "too large"),
     ],
 )

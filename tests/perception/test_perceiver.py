@@ -1,0 +1,195 @@
+"""Perceiver on virtual-cell frames, on frames without a worker and on malformed input."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from agent.config import load_config
+from agent.geometry import Camera, bench_plane_depth_mm
+from agent.perception import Perceiver
+from agent.records import DepthFrame, Posture
+
+#: the frames' stride: the tracker still sees every 4th frame (0.27 s apart at 15 fps)
+STRIDE = 4
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config()
+
+
+@pytest.fixture(scope="module")
+def session(cfg):
+    from agent.sim import VirtualCell, make_workers
+
+    cell = VirtualCell(cfg, make_workers(7, seed=7)[0], n_cycles=1, seed=1)
+    items = [cell.item(k) for k in range(0, len(cell), STRIDE)]
+    return cell, items
+
+
+def _run(p: Perceiver, items):
+    return [p.process(it.frame) for it in items]
+
+
+def test_head_torso_and_hands_on_the_virtual_cell(cfg, session):
+    _, items = session
+    postures = _run(Perceiver(cfg), items)
+    truth = [it.truth for it in items]
+    head = np.array([np.linalg.norm(p.head_m - t.points_m[0]) for p, t in zip(postures, truth) if t.visible[0]])
+    assert np.all(np.isfinite(head)) and np.median(head) < 0.015
+    angle = np.array([abs(p.torso_angle_rad - t.torso_angle_rad) for p, t in zip(postures, truth)])
+    assert np.nanmedian(angle) < 0.05 and np.mean(np.isfinite(angle)) > 0.95
+    for k, attr in ((1, "left_hand_m"), (2, "right_hand_m")):
+        err = np.array([np.linalg.norm(getattr(p, attr) - t.points_m[k]) for p, t in zip(postures, truth) if t.visible[k]])
+        assert np.mean(np.isfinite(err)) > 0.95  # found where visible
+        assert np.nanmedian(err) < 0.10
+    for p in postures:
+        assert p.present and p.head_found
+        assert p.left_found == bool(np.all(np.isfinite(p.left_hand_m)))
+        assert p.right_found == bool(np.all(np.isfinite(p.right_hand_m)))
+        assert p.confidence.shape == (3,) and np.all((p.confidence >= 0) & (p.confidence <= 1))
+        if p.hands_merged:
+            assert p.left_found and p.right_found
+
+
+def test_left_and_right_do_not_swap(cfg, session):
+    _, items = session
+    n_swaps = n_scored = 0
+    for p, it in zip(_run(Perceiver(cfg), items), items):
+        t = it.truth
+        if not (t.visible[1] and t.visible[2] and p.left_found and p.right_found):
+            continue
+        if np.linalg.norm(t.points_m[1] - t.points_m[2]) < 0.15:
+            continue
+        n_scored += 1
+        straight = np.linalg.norm(p.left_hand_m - t.points_m[1]) + np.linalg.norm(p.right_hand_m - t.points_m[2])
+        crossed = np.linalg.norm(p.left_hand_m - t.points_m[2]) + np.linalg.norm(p.right_hand_m - t.points_m[1])
+        n_swaps += crossed < straight
+    assert n_scored > 20 and n_swaps <= 0.05 * n_scored
+
+
+def test_same_frames_same_postures_after_reset(cfg, session):
+    _, items = session
+    p = Perceiver(cfg)
+    a = _run(p, items[:10])
+    p.reset()
+    b = _run(p, items[:10])
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x.left_hand_m, y.left_hand_m)
+        np.testing.assert_array_equal(x.head_m, y.head_m)
+
+
+def _assert_absent(p: Posture):
+    assert isinstance(p, Posture)
+    assert not p.present and not p.head_found and not p.left_found and not p.right_found
+    assert np.all(np.isnan(p.head_m)) and np.all(np.isnan(p.left_hand_m)) and math.isnan(p.torso_angle_rad)
+
+
+def test_empty_cell_and_all_zero_frame_are_absent(cfg, session):
+    cell, _ = session
+    p = Perceiver(cfg)
+    _assert_absent(p.process(DepthFrame(0, 0.0, cell.empty_frame(0))))
+    _assert_absent(p.process(DepthFrame(1, 0.1, np.zeros((240, 320), np.uint16))))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_pure_noise_never_raises_and_finds_no_worker(cfg, seed):
+    rng = np.random.default_rng(seed)
+    p = Perceiver(cfg)
+    for k, depth in enumerate(
+        [
+            rng.integers(0, 65536, (240, 320)).astype(np.uint16),
+            rng.integers(500, 3000, (240, 320)).astype(np.uint16),
+            (rng.random((240, 320)) < 0.5).astype(np.uint16) * 1500,
+        ]
+    ):
+        post = p.process(DepthFrame(k, 0.1 * k, depth))
+        assert not post.present
+
+
+def test_robot_arm_reaching_into_the_workspace_is_not_a_worker(cfg, session):
+    cell, _ = session
+    cam = Camera.from_config(cfg.camera)
+    depth = cell.empty_frame(1).copy()
+    # a robot forearm (10 cm wide, 1.35 m high) reaching from beyond the bench to y = 0.15
+    pts_y = np.linspace(0.15, 0.75, 40)
+    for y in pts_y:
+        for x in np.linspace(0.10, 0.20, 8):
+            (u, v), _ = cam.project(np.array([x, y, 1.35]))
+            depth[int(v) - 1 : int(v) + 2, int(u) - 1 : int(u) + 2] = int(round((cam.position[2] - 1.35) * 1000))
+    post = Perceiver(cfg).process(DepthFrame(0, 0.0, depth))
+    _assert_absent(post)
+
+
+def test_worker_with_the_robot_arm_in_view_is_still_found(cfg, session):
+    _, items = session
+    it = items[len(items) // 3]
+    cam = Camera.from_config(cfg.camera)
+    depth = it.frame.depth_mm.copy()
+    for y in np.linspace(0.45, 0.75, 30):
+        (u, v), _ = cam.project(np.array([-0.6, y, 1.4]))
+        depth[int(v) - 1 : int(v) + 2, int(u) - 3 : int(u) + 4] = int(round((cam.position[2] - 1.4) * 1000))
+    post = Perceiver(cfg).process(DepthFrame(0, 0.0, depth))
+    assert post.head_found and np.linalg.norm(post.head_m - it.truth.points_m[0]) < 0.03
+
+
+def test_frames_at_640x480(cfg):
+    from agent.sim import VirtualCell, make_workers
+
+    cell = VirtualCell(cfg, make_workers(7, seed=7)[1], n_cycles=1, seed=2, resolution=(640, 480))
+    p = Perceiver(cell.cfg)
+    for k in (30, 60):
+        it = cell.item(k)
+        post = p.process(it.frame)
+        assert np.linalg.norm(post.head_m - it.truth.points_m[0]) < 0.02
+
+
+@pytest.mark.parametrize(
+    "frame, match",
+    [
+        (DepthFrame(0, 0.0, np.zeros((240, 320), np.float32)), "depth_mm: dtype must be uint16"),
+        (DepthFrame(0, 0.0, np.full((240, 320), np.nan)), "depth_mm: dtype must be uint16"),
+        (DepthFrame(0, 0.0, np.zeros((480, 640), np.uint16)), "does not match"),
+        (DepthFrame(0, 0.0, np.zeros((240, 320, 1), np.uint16)), "must be 2-D"),
+        (DepthFrame(0, 0.0, np.zeros(320, np.uint16)), "must be 2-D"),
+        (DepthFrame(0, math.nan, np.zeros((240, 320), np.uint16)), "frame.t"),
+        (np.zeros((240, 320), np.uint16), "must be an agent.records.DepthFrame"),
+    ],
+)
+def test_malformed_frames_raise_before_any_kernel(cfg, monkeypatch, frame, match):
+    import agent.perception.segment as seg
+
+    def boom(*a, **k):
+        raise AssertionError("a kernel ran before validation")
+
+    monkeypatch.setattr(seg, "upper_body", boom)
+    with pytest.raises(ValueError, match=match):
+        Perceiver(cfg).process(frame)
+
+
+def test_bad_options(cfg):
+    with pytest.raises(ValueError, match="hand_strategy"):
+        Perceiver(cfg, hand_strategy="nearest")
+    with pytest.raises(ValueError, match="hand_tip_fraction"):
+        Perceiver(cfg, hand_tip_fraction=0.0)
+    with pytest.raises(ValueError, match="step_weight_mm_per_px"):
+        Perceiver(cfg, step_weight_mm_per_px=-1)
+
+
+def test_paper_strategy_runs_and_finds_heads(cfg, session):
+    _, items = session
+    for post, it in zip(_run(Perceiver(cfg, hand_strategy="paper", step_weight_mm_per_px=0), items[:15]), items):
+        assert np.linalg.norm(post.head_m - it.truth.points_m[0]) < 0.03
+
+
+def test_config_without_penalised_jumps_is_the_papers_graph(cfg, session):
+    _, items = session
+    p = Perceiver(cfg, max_jump_mm=0, jump_penalty_mm=0, keep_debug=True)
+    p.process(items[5].frame)
+    fld = p.debug.geodesic
+    depth = items[5].frame.depth_mm.astype(np.int64)
+    par = fld.parent.ravel()
+    for i in fld.order[1:]:
+        assert abs(depth.flat[i] - depth.flat[par[i]]) <= cfg.perception.jump_limit_mm
