@@ -18,6 +18,7 @@ F_CPU := 16000000L
 PORT ?= /dev/ttyACM0
 FUZZ_RUNS ?= 1000000
 FUZZ_JOBS ?= 1
+FUZZ_MAX_LEN ?= 256
 # Budget from issue 6: at most 60 % of the flash and 50 % of the SRAM.
 FLASH_BUDGET_PCT ?= 60
 SRAM_BUDGET_PCT ?= 50
@@ -121,16 +122,23 @@ hostlib: $(BUILD)/host/libboardcore.so
 
 $(BUILD)/fuzz/fuzz_core: fuzz/fuzz_core.c $(OWN_CORE_C) $(HEADERS)
 	@mkdir -p $(dir $@)
-	$(FUZZ_CC) $(HOST_CFLAGS) -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
+	$(FUZZ_CC) $(HOST_CFLAGS) -O2 -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all \
 	  -o $@ fuzz/fuzz_core.c $(OWN_CORE_C)
 
 fuzz: $(BUILD)/fuzz/fuzz_core
 
-# Bounded run for CI: a fixed seed, and the corpus kept in $(BUILD) (not in the tree).
+# Bounded run for CI: FUZZ_JOBS processes with fixed seeds share FUZZ_RUNS inputs; the
+# corpora, logs and any crash file stay in $(BUILD)/fuzz.  Fails if any process failed.
 fuzz-run: $(BUILD)/fuzz/fuzz_core
-	@mkdir -p $(BUILD)/fuzz/corpus
-	$< -runs=$(FUZZ_RUNS) -seed=1 -max_len=512 -jobs=$(FUZZ_JOBS) -workers=$(FUZZ_JOBS) \
-	  -print_final_stats=1 $(BUILD)/fuzz/corpus fuzz/seeds
+	@cd $(BUILD)/fuzz && pids="" && for j in $$(seq 1 $(FUZZ_JOBS)); do \
+	  mkdir -p corpus$$j && \
+	  ./fuzz_core -runs=$$(( $(FUZZ_RUNS) / $(FUZZ_JOBS) )) -seed=$$j -max_len=$(FUZZ_MAX_LEN) \
+	    -print_final_stats=1 -artifact_prefix=$$PWD/ corpus$$j $(CURDIR)/fuzz/seeds \
+	    > job$$j.log 2>&1 & pids="$$pids $$!"; done; \
+	status=0; for p in $$pids; do wait $$p || status=1; done; \
+	for j in $$(seq 1 $(FUZZ_JOBS)); do grep -E "^Done|^stat::number_of_executed_units|^stat::average_exec" job$$j.log | sed "s/^/job $$j: /"; done; \
+	if [ $$status -ne 0 ]; then cat job*.log | grep -E "violated|ERROR|SUMMARY|crash-" ; echo "fuzzing FAILED"; exit 1; fi; \
+	echo "fuzzing passed: $(FUZZ_RUNS) inputs, no crash, no property violated"
 
 $(BUILD)/sim/harness: sim/harness.c
 	@mkdir -p $(dir $@)

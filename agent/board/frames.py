@@ -1,0 +1,124 @@
+"""CRC-16/CCITT-FALSE, frame encoding, and the resynchronising frame parser.
+
+The same algorithm as ``firmware/arduino/src/frame.c`` (so the virtual board counts bad frames
+and dropped bytes exactly as the firmware does):
+
+    START(0xA5) | LEN | SEQ | TYPE | PAYLOAD[LEN] | CRC_HI | CRC_LO
+
+CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final xor; check value
+0x29B1 for ``b"123456789"``) over LEN, SEQ, TYPE and PAYLOAD, sent high byte first.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from agent.board.protocol import (
+    PROTO_CRC_INIT,
+    PROTO_CRC_POLY,
+    PROTO_HEADER_LEN,
+    PROTO_MAX_PAYLOAD,
+    PROTO_START_BYTE,
+)
+
+_COUNTER_MAX = 0xFFFF
+
+
+def _make_table() -> tuple[int, ...]:
+    table = []
+    for i in range(256):
+        c = i << 8
+        for _ in range(8):
+            c = ((c << 1) ^ PROTO_CRC_POLY) if c & 0x8000 else (c << 1)
+        table.append(c & 0xFFFF)
+    return tuple(table)
+
+
+_TABLE = _make_table()
+
+
+def crc16(data: bytes, crc: int = PROTO_CRC_INIT) -> int:
+    """CRC-16/CCITT-FALSE of ``data`` (continuing from ``crc``)."""
+    for b in data:
+        crc = ((crc << 8) & 0xFFFF) ^ _TABLE[((crc >> 8) ^ b) & 0xFF]
+    return crc
+
+
+@dataclass(frozen=True)
+class Frame:
+    seq: int
+    type: int
+    payload: bytes
+
+
+def encode_frame(seq: int, msg_type: int, payload: bytes = b"") -> bytes:
+    """One complete frame.
+
+    Raises
+    ------
+    ValueError
+        If ``payload`` is longer than PROTO_MAX_PAYLOAD or ``seq``/``msg_type`` is not a byte.
+    """
+    if len(payload) > PROTO_MAX_PAYLOAD:
+        raise ValueError(f"payload: at most {PROTO_MAX_PAYLOAD} bytes, got {len(payload)}")
+    if not (0 <= seq <= 0xFF and 0 <= msg_type <= 0xFF):
+        raise ValueError(f"seq and msg_type must be bytes, got {seq!r}, {msg_type!r}")
+    body = bytes((len(payload), seq, msg_type)) + bytes(payload)
+    return bytes((PROTO_START_BYTE,)) + body + crc16(body).to_bytes(2, "big")
+
+
+class FrameParser:
+    """Byte stream -> frames, resynchronising after garbage like the firmware's parser.
+
+    A byte that cannot start a frame is dropped (``n_dropped_bytes``); a frame with an
+    oversized LEN or a wrong CRC is counted (``n_bad_frames``) and the scan restarts at the
+    byte after its START.  Counters saturate at 65535 as on the board.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self.n_bad_frames = 0
+        self.n_dropped_bytes = 0
+
+    def push(self, byte: int) -> list[Frame]:
+        """Add one byte; returns the frames it completed (usually none or one)."""
+        self._buf.append(byte)
+        out = []
+        while True:
+            f = self._next()
+            if f is None:
+                return out
+            out.append(f)
+
+    def feed(self, data: bytes) -> list[Frame]:
+        """Add many bytes; returns the frames they completed, in order."""
+        out: list[Frame] = []
+        for b in data:
+            out.extend(self.push(b))
+        return out
+
+    def _next(self) -> Frame | None:
+        buf = self._buf
+        while buf:
+            if buf[0] != PROTO_START_BYTE:
+                del buf[0]
+                self.n_dropped_bytes = min(self.n_dropped_bytes + 1, _COUNTER_MAX)
+                continue
+            if len(buf) < 2:
+                return None
+            n = buf[1]
+            if n > PROTO_MAX_PAYLOAD:
+                self.n_bad_frames = min(self.n_bad_frames + 1, _COUNTER_MAX)
+                del buf[0]
+                continue
+            total = PROTO_HEADER_LEN + n + 2
+            if len(buf) < total:
+                return None
+            if crc16(bytes(buf[1 : PROTO_HEADER_LEN + n])) != int.from_bytes(buf[total - 2 : total], "big"):
+                self.n_bad_frames = min(self.n_bad_frames + 1, _COUNTER_MAX)
+                del buf[0]
+                continue
+            frame = Frame(seq=buf[2], type=buf[3], payload=bytes(buf[PROTO_HEADER_LEN : PROTO_HEADER_LEN + n]))
+            del buf[:total]
+            return frame
+        return None
