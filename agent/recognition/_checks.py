@@ -9,6 +9,8 @@ import numbers
 
 import numpy as np
 
+from .hmm_kernels import symbol_bounds
+
 
 def check_int(name: str, value, *, low: int, high: int | None = None) -> int:
     """``value`` as an int within ``[low, high]``; bools are refused."""
@@ -84,6 +86,12 @@ def as_float_vector(name: str, x, *, n_features: int) -> np.ndarray:
 
 def as_symbols(name: str, symbols, *, n_symbols: int) -> np.ndarray:
     """``symbols`` as a C-contiguous int64 ``(n_frames,)`` array, non-empty, in ``[0, n_symbols)``."""
+    if (type(symbols) is np.ndarray and symbols.dtype == np.int64 and symbols.ndim == 1
+            and symbols.shape[0] > 0 and symbols.flags.c_contiguous):
+        lo, hi = symbol_bounds(symbols)  # the online loop's case: one pass, no copies
+        if lo < 0 or hi >= n_symbols:
+            raise ValueError(f"{name} has symbol {lo if lo < 0 else hi}, outside [0, {n_symbols})")
+        return symbols
     arr = np.asarray(symbols)
     if arr.ndim != 1:
         raise ValueError(f"{name} must be 1-D (n_frames,), got ndim={arr.ndim}")

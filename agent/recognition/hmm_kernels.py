@@ -84,6 +84,74 @@ def forward_log_likelihood(startprob, transmat, emissionprob, symbols, start, st
 
 
 @njit(cache=True)
+def forward_bank_one(startprobs, transmats, emissionprobs, symbols, start, stop, a, b, prod,
+                     out):
+    """:func:`forward_log_likelihood` of one sequence under every model of a bank at once.
+
+    Frame-major: at every frame all models advance, so their (otherwise serial) recursions
+    overlap in the CPU; each model's arithmetic is the same as in the one-model kernel.
+
+    Parameters
+    ----------
+    startprobs, transmats, emissionprobs : the bank, ``(n_models, ...)``
+    symbols : (n_frames_total,) int64; the sequence is ``symbols[start:stop]``
+    a, b : (n_models, n_states) float64 work buffers
+    prod : (n_models,) float64 work buffer
+    out : (n_models,) float64, written: the log-likelihoods
+    """
+    n_models, n_states = startprobs.shape
+    o = symbols[start]
+    for m in range(n_models):
+        s = 0.0
+        for j in range(n_states):
+            a[m, j] = startprobs[m, j] * emissionprobs[m, j, o]
+            s += a[m, j]
+        if not s > 0.0:
+            out[m] = -np.inf
+            prod[m] = 0.0  # marks the model as finished
+            continue
+        inv = 1.0 / s
+        for j in range(n_states):
+            a[m, j] *= inv
+        out[m] = 0.0
+        prod[m] = s
+        if s < _FLUSH_BELOW:
+            out[m] = np.log(s)
+            prod[m] = 1.0
+    for t in range(start + 1, stop):
+        o = symbols[t]
+        for m in range(n_models):
+            if prod[m] == 0.0:
+                continue
+            s = 0.0
+            for j in range(n_states):
+                acc = 0.0
+                for i in range(n_states):
+                    acc += a[m, i] * transmats[m, i, j]
+                acc *= emissionprobs[m, j, o]
+                b[m, j] = acc
+                s += acc
+            if not s > 0.0:
+                out[m] = -np.inf
+                prod[m] = 0.0
+                continue
+            inv = 1.0 / s
+            for j in range(n_states):
+                a[m, j] = b[m, j] * inv
+            if s < _FLUSH_BELOW:
+                out[m] += np.log(s)
+            else:
+                p = prod[m] * s
+                if p < _FLUSH_BELOW:
+                    out[m] += np.log(p)
+                    p = 1.0
+                prod[m] = p
+    for m in range(n_models):
+        if prod[m] != 0.0:
+            out[m] += np.log(prod[m])
+
+
+@njit(cache=True)
 def score_bank(startprobs, transmats, emissionprobs, symbols, offsets, out):
     """Log-likelihood of every packed sequence under every model of a bank.
 
@@ -96,23 +164,21 @@ def score_bank(startprobs, transmats, emissionprobs, symbols, offsets, out):
     out : (n_sequences, n_models) float64, written
     """
     n_models, n_states = startprobs.shape
-    a = np.empty(n_states)
-    b = np.empty(n_states)
+    a = np.empty((n_models, n_states))
+    b = np.empty((n_models, n_states))
+    prod = np.empty(n_models)
     for s in range(offsets.shape[0] - 1):
-        for m in range(n_models):
-            out[s, m] = forward_log_likelihood(startprobs[m], transmats[m], emissionprobs[m],
-                                               symbols, offsets[s], offsets[s + 1], a, b)
+        forward_bank_one(startprobs, transmats, emissionprobs, symbols, offsets[s],
+                         offsets[s + 1], a, b, prod, out[s])
 
 
 @njit(cache=True)
 def score_window(startprobs, transmats, emissionprobs, symbols, out):
     """Log-likelihood of one sequence ``symbols`` ``(n_frames,)`` under every model -> ``out`` ``(n_models,)``."""
     n_models, n_states = startprobs.shape
-    a = np.empty(n_states)
-    b = np.empty(n_states)
-    for m in range(n_models):
-        out[m] = forward_log_likelihood(startprobs[m], transmats[m], emissionprobs[m],
-                                        symbols, 0, symbols.shape[0], a, b)
+    forward_bank_one(startprobs, transmats, emissionprobs, symbols, 0, symbols.shape[0],
+                     np.empty((n_models, n_states)), np.empty((n_models, n_states)),
+                     np.empty(n_models), out)
 
 
 @njit(cache=True)
@@ -367,3 +433,19 @@ def baum_welch(startprob, transmat, emissionprob, start_mask, trans_mask, symbol
         previous = ll
     final = total_log_likelihood(startprob, transmat, emissionprob, symbols, offsets)
     return startprob, transmat, emissionprob, final, n_iter, converged, impossible
+
+
+@njit(cache=True)
+def symbol_bounds(symbols):
+    """(min, max) of a non-empty int64 array in one pass: the wrappers' range check, cheaper
+    than two numpy reductions on the online loop's short windows. Validation only: it reads
+    the array and changes nothing."""
+    lo = symbols[0]
+    hi = symbols[0]
+    for t in range(1, symbols.shape[0]):
+        v = symbols[t]
+        if v < lo:
+            lo = v
+        elif v > hi:
+            hi = v
+    return lo, hi

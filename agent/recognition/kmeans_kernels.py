@@ -13,48 +13,65 @@ import numpy as np
 from numba import njit
 
 
+# Points are processed in chunks of this many: the chunk's distance buffers stay in L1 cache.
+_CHUNK = 256
+
+
 @njit(cache=True)
-def assign_labels(X, centers, labels, min_sq_dist):
-    """E-step: nearest centre of every point.
+def assign_labels_t(XT, centers, labels, min_sq_dist):
+    """E-step on feature-major points: nearest centre of every point.
 
     Parameters
     ----------
-    X : (n_points, n_features) float64
+    XT : (n_features, n_points) float64, C-contiguous (the transpose of the usual ``X``), so the
+        innermost loop runs over consecutive points and vectorises without reassociating sums
     centers : (n_clusters, n_features) float64
     labels : (n_points,) int64, written
     min_sq_dist : (n_points,) float64, written: squared distance to the nearest centre
 
     Returns
     -------
-    inertia : float, sum of ``min_sq_dist``
+    inertia : float, sum of ``min_sq_dist`` (in point order)
 
     Ties go to the lowest centre index (as ``np.argmin``).
     """
-    n_points, n_features = X.shape
+    n_features, n_points = XT.shape
     n_clusters = centers.shape[0]
-    # Centres transposed so the innermost loop runs over clusters: independent accumulators
-    # the compiler can vectorise without reassociating any sum (results stay exact).
-    centers_t = np.ascontiguousarray(centers.T)
-    acc = np.empty(n_clusters)
+    d = np.empty(_CHUNK)
+    best_d = np.empty(_CHUNK)
+    best = np.empty(_CHUNK, dtype=np.int64)
     inertia = 0.0
-    for i in range(n_points):
+    for lo in range(0, n_points, _CHUNK):
+        m = min(_CHUNK, n_points - lo)
         for j in range(n_clusters):
-            acc[j] = 0.0
-        for f in range(n_features):
-            x_f = X[i, f]
-            for j in range(n_clusters):
-                diff = x_f - centers_t[f, j]
-                acc[j] += diff * diff
-        best = 0
-        best_d = acc[0]
-        for j in range(1, n_clusters):
-            if acc[j] < best_d:
-                best_d = acc[j]
-                best = j
-        labels[i] = best
-        min_sq_dist[i] = best_d
-        inertia += best_d
+            for i in range(m):
+                d[i] = 0.0
+            for f in range(n_features):
+                c_jf = centers[j, f]
+                row = XT[f, lo:lo + m]
+                for i in range(m):
+                    diff = row[i] - c_jf
+                    d[i] += diff * diff
+            if j == 0:
+                for i in range(m):
+                    best_d[i] = d[i]
+                    best[i] = 0
+            else:
+                for i in range(m):
+                    if d[i] < best_d[i]:
+                        best_d[i] = d[i]
+                        best[i] = j
+        for i in range(m):
+            labels[lo + i] = best[i]
+            min_sq_dist[lo + i] = best_d[i]
+            inertia += best_d[i]
     return inertia
+
+
+@njit(cache=True)
+def assign_labels(X, centers, labels, min_sq_dist):
+    """:func:`assign_labels_t` for points given as ``X`` ``(n_points, n_features)``."""
+    return assign_labels_t(np.ascontiguousarray(X.T), centers, labels, min_sq_dist)
 
 
 @njit(cache=True)
@@ -154,6 +171,7 @@ def lloyd(X, initial_centers, max_iter, tol_sq_shift):
     n_iter : int
     """
     n_points = X.shape[0]
+    XT = np.ascontiguousarray(X.T)
     centers = initial_centers.copy()
     new_centers = np.empty_like(centers)
     labels = np.empty(n_points, dtype=np.int64)
@@ -162,7 +180,7 @@ def lloyd(X, initial_centers, max_iter, tol_sq_shift):
     n_iter = 0
     for it in range(max_iter):
         n_iter = it + 1
-        assign_labels(X, centers, labels, min_sq_dist)
+        assign_labels_t(XT, centers, labels, min_sq_dist)
         update_centers(X, labels, min_sq_dist, centers, new_centers)
         shift = 0.0
         for j in range(centers.shape[0]):
@@ -178,7 +196,7 @@ def lloyd(X, initial_centers, max_iter, tol_sq_shift):
         if same or shift <= tol_sq_shift:
             break
         labels_old[:] = labels
-    inertia = assign_labels(X, centers, labels, min_sq_dist)
+    inertia = assign_labels_t(XT, centers, labels, min_sq_dist)
     return centers, labels, inertia, n_iter
 
 
@@ -202,6 +220,7 @@ def kmeans_plusplus(X, n_clusters, first_index, uniforms):
     """
     n_points, n_features = X.shape
     n_trials = uniforms.shape[1]
+    XT = np.ascontiguousarray(X.T)
     centers = np.empty((n_clusters, n_features))
     centers[0] = X[first_index]
     closest = np.empty(n_points)
@@ -228,15 +247,21 @@ def kmeans_plusplus(X, n_clusters, first_index, uniforms):
         for t in range(n_trials):
             ci = candidates[t]
             pot = 0.0
-            for i in range(n_points):
-                s = 0.0
+            for lo in range(0, n_points, _CHUNK):
+                m = min(_CHUNK, n_points - lo)
+                dist = candidate_dist[t, lo:lo + m]
+                for i in range(m):
+                    dist[i] = 0.0
                 for f in range(n_features):
-                    d = X[i, f] - X[ci, f]
-                    s += d * d
-                if closest[i] < s:
-                    s = closest[i]
-                candidate_dist[t, i] = s
-                pot += s
+                    x_cf = X[ci, f]
+                    row = XT[f, lo:lo + m]
+                    for i in range(m):
+                        diff = row[i] - x_cf
+                        dist[i] += diff * diff
+                for i in range(m):
+                    if closest[lo + i] < dist[i]:
+                        dist[i] = closest[lo + i]
+                    pot += dist[i]
             if pot < best_pot:
                 best_pot = pot
                 best_t = t

@@ -67,7 +67,10 @@ def kmeans_plusplus(X, n_clusters, first_index, uniforms) -> np.ndarray:
             cand = (uniforms[c - 1] * n).astype(np.int64)
         cand = np.minimum(cand, n - 1)
         d = np.minimum(closest[None, :], ((X[None, :, :] - X[cand][:, None, :]) ** 2).sum(axis=2))
-        best = int(np.argmin(d.sum(axis=1)))
+        # Potentials summed in point order, as the kernel does: two different candidates can
+        # tie exactly (e.g. either end of a two-point gap), and numpy's pairwise summation
+        # would break such a tie by rounding differently.
+        best = int(np.argmin(np.cumsum(d, axis=1)[:, -1]))
         closest = d[best]
         centers.append(X[cand[best]])
     return np.array(centers)

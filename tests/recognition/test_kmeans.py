@@ -121,8 +121,8 @@ def test_kernels_match_numpy_reference(n, d, k, seed):
                                rtol=1e-12, atol=1e-12)
 
     if k <= n:
-        # Unrounded data: with exact ties between candidates' potentials the two summation
-        # orders may legitimately pick different (equally good) candidates.
+        # Unrounded data: rounded values make candidates' potentials tie so often that the
+        # comparison would mostly test tie-breaking.
         Xc = rng.normal(size=(n, d))
         n_trials = 2 + int(np.log(k))
         uniforms = rng.random((k - 1, n_trials))
