@@ -238,9 +238,10 @@ class WindowSpotter:
 
     def step(self, symbol: int, t: float, log_prior6=None) -> SpotterStep:
         self.buf.append(int(symbol))
-        ll = self.bank.score(np.fromiter(self.buf, dtype=np.int64)) / len(self.buf)
+        # the window's posterior over models (raw log-likelihoods, plus the assembly prior)
+        ll = self.bank.score(np.fromiter(self.buf, dtype=np.int64))
         if log_prior6 is not None:
-            ll = ll + np.asarray(log_prior6, float)[self.classes] / len(self.buf)
+            ll = ll + np.asarray(log_prior6, float)[self.classes]
         z = np.exp(ll - ll.max())
         belief = _belief6(self.classes, z / z.sum())
         events = self.runs.push(int(symbol), t, belief)

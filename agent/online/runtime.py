@@ -1,0 +1,246 @@
+"""The frame loop of the cell PC: one SourceItem in, gesture events and claw commands out.
+
+Per frame: order check -> perception -> features -> quantise -> spotting (with the assembly
+prior) -> interlock (may open a claw) ; per finished gesture: IMU late fusion -> assembly state
+machine. Every failure of an input (corrupt frame, frames out of order, IMU unknown, board
+unplugged) is counted and reported, never raised out of :meth:`CellAgent.process`, and never
+opens a claw: the interlock is default-deny and sees only the current frame.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agent.assembly import AssemblyMachine
+from agent.config import CellConfig
+from agent.feature_stream import FeatureStream
+from agent.fusion import GunMotionDetector, NaiveBayesLateFusion, PaperLateFusion
+from agent.fusion.motion import GunMotion
+from agent.interlock import BoardState, HandsObservation, Interlock, TakeHypothesis
+from agent.online.spotting import GestureEvent, NetworkSpotter, SpotterParams, WindowSpotter
+from agent.perception import Perceiver
+from agent.records import NO_GESTURE, Posture, SourceItem
+from agent.recognition.classifier import OnlineScorer
+
+#: how long a finished gesture may wait for the IMU detector to cover its span (s)
+FUSION_WAIT_S = 0.6
+CLAWS = ("right", "left")
+
+
+@dataclass
+class FrameReport:
+    t: float
+    index: int
+    posture: Posture | None
+    label: int  # the spotter's current run (0 = none)
+    belief: np.ndarray  # (6,) none, G1..G5
+    events: list = field(default_factory=list)  # dicts, also written to the event log
+    dropped: str = ""  # why the frame was not processed ("" = processed)
+
+
+class EventLog:
+    """One JSON object per line, flushed as it happens."""
+
+    def __init__(self, path=None):
+        self._f = open(path, "a", encoding="utf-8") if path else None
+
+    def write(self, event: dict) -> None:
+        if self._f is not None:
+            self._f.write(json.dumps(event, default=_json_default) + "\n")
+            self._f.flush()
+
+    def close(self) -> None:
+        if self._f is not None and not self._f.closed:
+            self._f.flush()
+            self._f.close()
+
+
+def _json_default(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)
+
+
+class CellAgent:
+    """Everything between the frame source and the board link.
+
+    Parameters
+    ----------
+    cfg : the cell config
+    model : agent.recognition.model_files.LoadedModel, trained with a null class (label 0)
+    board : the board link (``poll``, ``healthy``, ``armed``, ``claw_state``, ``request_open``,
+        ``close_all``, ``imu_status``) or None (no claws: recognition only)
+    spotter : "network" (HMM network with filler model) or "window" (sliding window)
+    fusion : "paper" or "naive_bayes"; None = as the model manifest says
+    """
+
+    def __init__(self, cfg: CellConfig, model, board=None, spotter: str = "network", fusion: str | None = None,
+                 log: EventLog | None = None):
+        clf = model.classifier
+        if NO_GESTURE not in clf.classes_.tolist():
+            raise ValueError(f"{model.path}: the model has no null class (label 0); online spotting needs one")
+        ex = model.extras
+        for key in ("features", "spotting", "fusion"):
+            if key not in ex:
+                raise ValueError(f"{model.path}: manifest extras has no {key!r} section (train it with tools/train_offline.py)")
+        self.cfg = cfg
+        self.model = model
+        self.fps = float(ex["features"].get("fps", cfg.camera.fps))
+        self.features = FeatureStream(ex["features"]["name"], self.fps)
+        self.scorer = OnlineScorer(clf)
+        classes = clf.classes_.astype(int)
+        sp = ex["spotting"]
+        thresholds = {int(k): float(v) for k, v in sp["null_thresholds"].items()}
+        mean_frames = np.array([float(sp["mean_frames"][str(int(c))]) for c in classes])
+        params = SpotterParams(**sp.get("params", {}))
+        if spotter == "network":
+            self.spotter = NetworkSpotter(clf.bank_, classes, mean_frames, thresholds, self.fps, params)
+        elif spotter == "window":
+            self.spotter = WindowSpotter(clf.bank_, classes, thresholds, self.fps, params)
+        else:
+            raise ValueError(f"spotter must be 'network' or 'window', got {spotter!r}")
+        self.spotter_kind = spotter
+        use = fusion or ex["fusion"].get("use", "paper")
+        if use == "paper":
+            self.fusion = PaperLateFusion.from_manifest(ex["fusion"]["paper"])
+        elif use == "naive_bayes":
+            self.fusion = NaiveBayesLateFusion.from_manifest(ex["fusion"]["naive_bayes"])
+        else:
+            raise ValueError(f"fusion must be 'paper' or 'naive_bayes', got {use!r}")
+        self.fusion_kind = use
+        self.gesture_cols = [int(np.nonzero(classes == g)[0][0]) for g in range(1, 6)]
+        self.perceiver = Perceiver(cfg)
+        self.motion = GunMotionDetector(cfg.imu)
+        self.assembly = AssemblyMachine.from_config(cfg)
+        self.interlock = Interlock.from_config(cfg)
+        self.board = board
+        self.log = log or EventLog(None)
+        self.counters = Counter()
+        self.last_index = -1
+        self.last_t = -math.inf
+        self._pending: list[GestureEvent] = []
+        self.gestures: list[dict] = []  # accepted gestures (after fusion)
+        self.claw_opens: list[dict] = []
+
+    # ------------------------------------------------------------------ helpers
+    def _emit(self, report: FrameReport, kind: str, **details) -> None:
+        ev = {"kind": kind, "t": round(float(report.t), 4), **details}
+        report.events.append(ev)
+        self.log.write(ev)
+
+    def _emit_assembly(self, report: FrameReport, events) -> None:
+        for ev in events:
+            d = {"kind": ev.kind, "t": round(float(ev.t), 4), **ev.details}
+            report.events.append(d)
+            self.log.write(d)
+
+    def _board_state(self) -> BoardState:
+        b = self.board
+        if b is None:
+            return BoardState(False, False, False, False, False, False)
+        return BoardState(bool(b.healthy), bool(b.armed), b.claw_state("right") == "open",
+                          b.claw_state("left") == "open", bool(getattr(b, "commanded", lambda c: False)("right")),
+                          bool(getattr(b, "commanded", lambda c: False)("left")))
+
+    # ------------------------------------------------------------------ the frame
+    def process(self, item: SourceItem) -> FrameReport:
+        frame = item.frame
+        t = float(frame.t)
+        report = FrameReport(t, int(frame.index), None, self.spotter.runs.current, np.zeros(6))
+        if frame.index <= self.last_index or t <= self.last_t:
+            self.counters["frames_out_of_order"] += 1
+            report.dropped = "out of order or duplicated"
+            return report
+        if len(item.imu):
+            self.motion.push(item.imu)
+        if self.board is not None:
+            try:
+                batch = self.board.poll()
+            except Exception as exc:  # a board link must never stop recognition
+                self.counters["board_errors"] += 1
+                batch = None
+                self._emit(report, "board_error", error=str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+            if batch is not None and len(batch):
+                self.motion.push(batch)
+        try:
+            posture = self.perceiver.process(frame)
+        except ValueError as exc:
+            self.counters["frames_corrupt"] += 1
+            report.dropped = f"corrupt frame: {exc}"
+            self._emit(report, "frame_rejected", index=int(frame.index), reason=str(exc))
+            return report
+        self.last_index, self.last_t = int(frame.index), t
+        self.counters["frames"] += 1
+        report.posture = posture
+        x = self.features.push(posture)
+        belief = np.zeros(6)
+        belief[0] = 1.0
+        if x is not None:
+            symbol = self.scorer.quantize_one(x)
+            step = self.spotter.step(symbol, t, self.assembly.log_prior())
+            belief = step.posterior
+            self._pending.extend(step.events)
+        report.belief = belief
+        report.label = self.spotter.runs.current
+        self._fuse_ready(report, t, final=False)
+        self._emit_assembly(report, self.assembly.tick(t))
+        self._interlock(report, t, posture, belief)
+        return report
+
+    def _interlock(self, report: FrameReport, t: float, posture: Posture, belief: np.ndarray) -> None:
+        g = 1 if belief[1] >= belief[2] else 2
+        hyp = TakeHypothesis(g, float(belief[g]), t)
+        hands = HandsObservation.from_posture(posture)
+        board = self._board_state()
+        decision = self.interlock.decide(t, hands, hyp, board, self.assembly.claw_loaded("right"),
+                                         self.assembly.claw_loaded("left"))
+        for claw in decision.open_claws:
+            cmd = self.board.request_open(claw) if self.board is not None else None
+            if cmd is None:
+                self.counters["opens_not_sent"] += 1
+                self._emit(report, "claw_open_not_sent", claw=claw)
+                continue
+            d = getattr(decision, claw)
+            rec = {"claw": claw, "command_id": cmd, "confidence": round(float(belief[g]), 3),
+                   "distance_m": round(float(d.distance_m), 4)}
+            self.claw_opens.append({"t": t, **rec})
+            self._emit(report, "claw_open", **rec)
+            self._emit_assembly(report, self.assembly.mark_claw_emptied(claw, t))
+
+    def _fuse_ready(self, report: FrameReport, now: float, final: bool) -> None:
+        keep = []
+        for ev in self._pending:
+            covered = self.motion.decided_until_s >= ev.t_end
+            if not (covered or final or now - ev.t_end >= FUSION_WAIT_S):
+                keep.append(ev)
+                continue
+            verdict = self.motion.segment_gun_moved(ev.t_start, ev.t_end)[0]
+            ll = ev.log_likelihoods[self.gesture_cols]
+            res = self.fusion.apply(ll, verdict, ll * ev.n_frames)
+            if res.depth_only:
+                self.counters["fused_depth_only"] += 1
+            details = {**ev.to_dict(), "label": int(res.label), "original_label": int(ev.label),
+                       "fused": "depth-only (IMU unknown)" if res.depth_only else f"{self.fusion_kind}:{res.rule}",
+                       "gun": GunMotion(int(res.gun)).name.lower()}
+            if res.label == NO_GESTURE:
+                self._emit(report, "gesture_rejected", **details)
+                continue
+            self.gestures.append(details)
+            self._emit(report, "gesture", **details)
+            self._emit_assembly(report, self.assembly.on_gesture(int(res.label), ev.t_end, ev.t_start))
+        self._pending = keep
+
+    def finish(self, t: float) -> FrameReport:
+        """End of stream: finish the gesture in progress and fuse everything pending."""
+        report = FrameReport(t, self.last_index, None, 0, np.zeros(6))
+        self.motion.close()
+        self._pending.extend(self.spotter.flush())
+        self._fuse_ready(report, t, final=True)
+        return report
