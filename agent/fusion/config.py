@@ -57,7 +57,6 @@ class MotionDetectorConfig:
     # --- queries ---
     frame_tolerance_s: float = 0.05  # a frame further than this from any sample is unknown
     segment_min_moving_s: float = 0.3  # a segment moved if it holds at least this much motion
-    segment_min_coverage: float = 0.5  # below this decided share a segment verdict is unknown
     history_s: float = 300.0  # decided states kept for queries
 
     def __post_init__(self) -> None:
@@ -87,5 +86,5 @@ class MotionDetectorConfig:
         return max(1, int(round(seconds * rate_hz)))
 
 
-_FRACTIONS = {"board_period_tolerance", "saturation_fraction", "on_fraction", "off_fraction", "min_coverage", "segment_min_coverage"}
+_FRACTIONS = {"board_period_tolerance", "saturation_fraction", "on_fraction", "off_fraction", "min_coverage"}
 _NON_NEGATIVE = {"clock_latency_s"}

@@ -21,6 +21,7 @@ taken (the same winner when the per-frame values are the raw ones over the segme
 
 from __future__ import annotations
 
+import abc
 import math
 from dataclasses import dataclass
 
@@ -118,7 +119,9 @@ def _check_threshold(name: str, v) -> float:
     return float(v)
 
 
-class _Fusion:
+class _Fusion(abc.ABC):
+    """What both rules share: input checks, one-segment ``apply`` and many-segment ``predict``."""
+
     method = ""
 
     def _prepare(self, log_lik_per_frame, gun_moved, log_lik):
@@ -144,8 +147,9 @@ class _Fusion:
         lab, _ = self._decide(pf, gun, raw)
         return lab, gun == GunMotion.UNKNOWN
 
-    def _decide(self, pf, gun, raw):  # pragma: no cover - implemented by the rules
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _decide(self, pf: np.ndarray, gun: np.ndarray, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Labels (n,) int64 and rule names (n,) object for checked inputs."""
 
 
 class PaperLateFusion(_Fusion):

@@ -65,6 +65,11 @@ class SegmentVerdict:
         return self.verdict, self.confidence
 
 
+#: the per-position arrays of an epoch and the value of a position not yet filled
+_FILL = {"present": False, "board_t": 0.0, "accel": 0.0, "gyro": 0.0, "valid": False, "evidence": core.EV_NONE,
+         "raw": GunMotion.UNKNOWN, "state": GunMotion.UNKNOWN}
+
+
 class _Epoch:
     """Incremental detector over one epoch of sample positions (one board clock)."""
 
@@ -114,14 +119,11 @@ class _Epoch:
         if need <= cap:
             return
         new_cap = max(need, 2 * cap)
-        for name in ("present", "board_t", "accel", "gyro", "valid", "evidence", "raw", "state"):
+        for name in _FILL:
             old = getattr(self, name)
             arr = np.empty((new_cap,) + old.shape[1:], old.dtype)
             arr[:cap] = old
-            fill = {"present": False, "valid": False, "evidence": core.EV_NONE}.get(name, 0)
-            if name in ("raw", "state"):
-                fill = GunMotion.UNKNOWN
-            arr[cap:] = fill
+            arr[cap:] = _FILL[name]
             setattr(self, name, arr)
 
     def _trim(self) -> None:
@@ -129,11 +131,10 @@ class _Epoch:
         if cut - self.origin < max(self.keep // 2, 1024):
             return
         k = cut - self.origin
-        for name in ("present", "board_t", "accel", "gyro", "valid", "evidence", "raw", "state"):
+        for name, fill in _FILL.items():
             arr = getattr(self, name)
             arr[: arr.shape[0] - k] = arr[k:]
-            arr[arr.shape[0] - k:] = {"present": False, "valid": False, "evidence": core.EV_NONE}.get(
-                name, GunMotion.UNKNOWN if name in ("raw", "state") else 0)
+            arr[arr.shape[0] - k:] = fill
         self.origin = cut
         for b in [b for b in self.block_bias if (b + 1) * self.block < cut]:
             del self.block_bias[b]

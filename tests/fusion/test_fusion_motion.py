@@ -275,3 +275,28 @@ def test_virtual_cell_gun_is_detected():
         v, _ = det.segment_gun_moved(s.t_start, s.t_end)
         assert v == (GunMotion.MOVING if s.gun_moved else GunMotion.STILL), s
     assert any(s.gun_moved for s in vc.segments) and not all(s.gun_moved for s in vc.segments)
+
+
+def test_history_is_bounded_and_trimming_changes_no_decision():
+    cfg = dataclasses.replace(CFG, history_s=12.0)
+    events = [("carry", 5.0, 7.0, {}), ("vibration", 20.0, 23.0, {}), ("carry", 40.0, 42.0, {})]
+    sig = synthesize(50.0, events, seed=22, gyro_bias=BIAS)
+    b = to_batch(sig, seed=23)
+    full = detect(b)  # default history: keeps everything
+    det = GunMotionDetector(cfg=cfg)
+    t_all = frames(50.0)
+    answers = {}
+    for ft, fb in split_by_frames(b, FPS):
+        det.push(fb)
+        q = ft - 1.0  # older than lag_s: final, unless the data have ended
+        if 0 < q < 49.0:
+            answers[q] = int(det.states_at(np.array([q]))[0])
+    det.close()
+    kept_t, kept_s = det.sample_states()
+    assert kept_t[0] > 50.0 - 12.0 - 12.0 * 0.6  # old positions were dropped
+    ref_t, ref_s = full.sample_states()
+    assert np.array_equal(kept_s, ref_s[-kept_s.size:])
+    q = np.array(sorted(answers))
+    assert np.array_equal(np.array([answers[x] for x in q]), full.states_at(q))
+    assert np.all(det.states_at(t_all[t_all < 20.0]) == GunMotion.UNKNOWN)  # forgotten
+    assert det.segment_gun_moved(39.0, 43.0)[0] == GunMotion.MOVING
