@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import os
 import platform
 import subprocess
@@ -32,68 +31,66 @@ from agent.records import DepthFrame  # noqa: E402
 
 #: The cell's seed for the benchmark workers and sessions (the workcell-7 definition).
 WORKERS_SEED = 7
-SESSION_SEED = 1
+SESSION_SEED = WORKERS_SEED * 100  # + worker index, as tools/make_dataset.py seeds its sessions
 #: Two truth hands closer than this (m) are "touching": left/right is not scored there.
 SWAP_EVAL_MIN_SEPARATION_M = 0.15
 
 
 @dataclasses.dataclass
 class FrameSet:
-    """Frames and truth of one or more sessions, in session order (tracking runs across them)."""
+    """Truth of the frames of one or more sessions, in session order."""
 
-    depth: list  # (H, W) uint16 per frame
     t: np.ndarray  # (n,)
-    session: np.ndarray  # (n,) int, index of the session (a Perceiver reset between sessions)
+    session: np.ndarray  # (n,) int, index of the session
     label: np.ndarray  # (n,)
     points: np.ndarray  # (n, 3, 3) head_top, left_hand, right_hand
     visible: np.ndarray  # (n, 3) bool
     torso: np.ndarray  # (n,)
 
     def __len__(self) -> int:
-        return len(self.depth)
+        return int(self.t.shape[0])
 
 
-def collect(cfg: CellConfig, worker_ids, n_cycles: int, stride: int, resolution=None, max_frames=None) -> FrameSet:
-    """Render the sessions of ``worker_ids`` (every ``stride``-th frame)."""
+def stream(cfg: CellConfig, worker_ids, n_cycles: int, stride: int = 1, resolution=None, max_frames=None):
+    """Yield (session index, SourceItem) for the sessions of ``worker_ids`` of workcell-7."""
     from agent.sim import VirtualCell, make_workers
 
     workers = make_workers(7, seed=WORKERS_SEED)
-    depth, t, sess, lab, pts, vis, ang = [], [], [], [], [], [], []
     for s, wi in enumerate(worker_ids):
-        cell = VirtualCell(cfg, workers[wi], n_cycles=n_cycles, seed=SESSION_SEED, resolution=resolution)
+        cell = VirtualCell(cfg, workers[wi], n_cycles=n_cycles, seed=SESSION_SEED + wi, resolution=resolution)
         ks = range(0, len(cell), stride)
         if max_frames is not None:
             ks = ks[:max_frames]
         for k in ks:
-            it = cell.item(k)
-            depth.append(it.frame.depth_mm)
-            t.append(it.frame.t)
-            sess.append(s)
-            lab.append(it.truth.label)
-            pts.append(it.truth.points_m)
-            vis.append(it.truth.visible)
-            ang.append(it.truth.torso_angle_rad)
-    return FrameSet(depth, np.array(t), np.array(sess), np.array(lab), np.array(pts), np.array(vis, bool), np.array(ang))
+            yield s, cell.item(k)
 
 
-def run_perceiver(cfg: CellConfig, frames: FrameSet, **kw):
-    """(n, 3, 3) estimated points (NaN = not found), (n,) torso angles, (n,) merged flags."""
-    from agent.perception import Perceiver
+class Run:
+    """One perceiver variant fed a stream; collects its estimates (and optionally timings)."""
 
-    p = Perceiver(cfg, **kw)
-    est = np.full((len(frames), 3, 3), np.nan)
-    ang = np.full(len(frames), np.nan)
-    merged = np.zeros(len(frames), bool)
-    last = None
-    for k in range(len(frames)):
-        if frames.session[k] != last:
-            p.reset()
-            last = frames.session[k]
-        po = p.process(DepthFrame(k, float(frames.t[k]), frames.depth[k]))
-        est[k] = np.stack([po.head_m, po.left_hand_m, po.right_hand_m])
-        ang[k] = po.torso_angle_rad
-        merged[k] = po.hands_merged
-    return est, ang, merged
+    def __init__(self, cfg: CellConfig, timed: bool = False, **kw):
+        from agent.perception import Perceiver
+
+        self.perceiver = Perceiver(cfg, **kw)
+        self.timed = timed
+        self.est, self.ang, self.merged, self.ms = [], [], [], []
+        self._session = None
+
+    def feed(self, session: int, frame: DepthFrame):
+        if session != self._session:
+            self.perceiver.reset()
+            self._session = session
+        t0 = time.perf_counter()
+        po = self.perceiver.process(frame)
+        if self.timed:
+            self.ms.append((time.perf_counter() - t0) * 1000.0)
+        self.est.append(np.stack([po.head_m, po.left_hand_m, po.right_hand_m]))
+        self.ang.append(po.torso_angle_rad)
+        self.merged.append(po.hands_merged)
+        return po
+
+    def arrays(self):
+        return np.array(self.est), np.array(self.ang), np.array(self.merged)
 
 
 def _stats(err: np.ndarray) -> dict:
@@ -142,3 +139,385 @@ def score(frames: FrameSet, est: np.ndarray, ang: np.ndarray, sel=None) -> dict:
 
 def score_by_gesture(frames: FrameSet, est, ang) -> dict:
     return {GESTURES[g]: score(frames, est, ang, frames.label == g) for g in range(len(GESTURES)) if np.any(frames.label == g)}
+
+
+# ---------------------------------------------------------------------------- variants
+def chosen_config(cfg: CellConfig) -> tuple[CellConfig, dict]:
+    """The configuration benchmarked as "chosen": the cell config with RECOMMENDED overrides."""
+    ws = dataclasses.replace(cfg.workspace, **RECOMMENDED["workspace"])
+    pc = dataclasses.replace(cfg.perception, **RECOMMENDED["perception"])
+    return dataclasses.replace(cfg, workspace=ws, perception=pc), RECOMMENDED
+
+
+#: Config values the evaluation below chose and that differ from models/cell.yaml (see
+#: docs/perception.md): proposed for the cell config, applied here explicitly.
+RECOMMENDED = {
+    "workspace": {"min_height_above_bench_m": 0.02},
+    "perception": {"step_weight_mm_per_px": 6},
+}
+
+
+def variants(cfg: CellConfig) -> dict:
+    """name -> (config, Perceiver keyword arguments, description)."""
+    chosen, _ = chosen_config(cfg)
+    flat = dataclasses.replace(chosen, perception=dataclasses.replace(chosen.perception, step_weight_mm_per_px=0))
+    return {
+        "chosen": (chosen, {}, "per-arm farthest blobs, |d depth| + 6 mm/px step, penalised jumps near the torso, blob centroid"),
+        "paper": (
+            cfg,
+            {"hand_strategy": "paper", "step_weight_mm_per_px": 0, "max_jump_mm": 0, "jump_penalty_mm": 0},
+            "the paper as written, on models/cell.yaml: |d depth| weights, jumps cut, two largest far blobs",
+        ),
+        "as_configured": (cfg, {}, "chosen method on models/cell.yaml as it is (step 0, 4 cm above the bench)"),
+        "no_step_weight": (flat, {}, "chosen, but |d depth| only (step 0): flat regions are free"),
+        "farthest_point": (chosen, {"hand_tip_fraction": 1e-9}, "chosen, hand point = the blob's farthest pixel"),
+        "no_penalised_jumps": (chosen, {"max_jump_mm": 0, "jump_penalty_mm": 0}, "chosen, jumps above the limit cut"),
+        "two_largest_blobs": (chosen, {"hand_strategy": "paper"}, "chosen, hands = two largest far blobs of the whole body"),
+    }
+
+
+# ---------------------------------------------------------------------------- speed
+def geodesic_timing(pairs, jump_limit_mm, step, max_jump, penalty, n_repeat=1):
+    """Median ms of the numba geodesic and of numpy CSR + scipy dijkstra over (depth, mask, src, jump_ok)."""
+    from agent.perception.geodesic import geodesic_field, geodesic_field_reference
+
+    ours, ref = [], []
+    for depth, mask, src, zone in pairs:
+        t0 = time.perf_counter()
+        f = geodesic_field(depth, mask, src, jump_limit_mm, step, max_jump, penalty, zone)
+        ours.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        r = geodesic_field_reference(depth, mask, src, jump_limit_mm, step, max_jump, penalty, zone)
+        ref.append(time.perf_counter() - t0)
+        assert np.array_equal(np.where(f.dist < 0, np.inf, f.dist), r), "numba and scipy distances differ"
+    return float(np.median(ours) * 1000), float(np.median(ref) * 1000)
+
+
+def speed_pairs(p, frames):
+    """(depth, mask, source, jump_ok) of each frame as the perceiver's geodesic stage saw them."""
+    from agent.perception import defaults as D
+
+    out = []
+    for f in frames:
+        p.process(f)
+        dbg = p.debug
+        if dbg.geodesic is None or dbg.body is None:
+            continue
+        b = dbg.body
+        h, w = f.depth_mm.shape
+        hu, hv = dbg.head_px
+        hx, hy = b.x_mm[hv, hu], b.y_mm[hv, hu]
+        zone = (b.mask > 0) & ((b.x_mm - hx) ** 2.0 + (b.y_mm - hy) ** 2.0 <= (D.JUMP_ZONE_RADIUS_M * 1000) ** 2)
+        out.append((f.depth_mm, b.mask, (hu, hv), zone))
+    return out
+
+
+def first_frame_seconds(depth: np.ndarray, resolution) -> float:
+    """Seconds from process start to the first Posture, numba cache warm (second of two runs)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "frame.npy"
+        np.save(path, depth, allow_pickle=False)
+        code = (
+            "import time; t0 = time.perf_counter()\n"
+            "import numpy as np\n"
+            "from agent.config import load_config\n"
+            "from agent.perception import Perceiver\n"
+            "from agent.records import DepthFrame\n"
+            "cfg = load_config()\n"
+            f"cfg = cfg.with_camera(cfg.camera.at_resolution({resolution[0]}, {resolution[1]}))\n"
+            f"d = np.load({str(path)!r}, allow_pickle=False)\n"
+            "Perceiver(cfg).process(DepthFrame(0, 0.0, d))\n"
+            "print(time.perf_counter() - t0)\n"
+        )
+        env = dict(os.environ, PYTHONPATH=str(REPO))
+        out = None
+        for _ in range(2):
+            res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=REPO, check=True)
+            out = float(res.stdout.strip().splitlines()[-1])
+        return out
+
+
+# ---------------------------------------------------------------------------- figure
+def make_figure(cfg: CellConfig, path: Path, worker_id: int = 0) -> None:
+    """For one frame of each gesture: depth, geodesic field with head, hands and their geodesics."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from agent.perception import Perceiver
+    from agent.sim import VirtualCell, make_workers
+
+    chosen, _ = chosen_config(cfg)
+    cell = VirtualCell(chosen, make_workers(7, seed=WORKERS_SEED)[worker_id], n_cycles=1, seed=SESSION_SEED + worker_id)
+    labels = np.array([cell.script.label_at(cell.frame_time(k))[0] for k in range(len(cell))])
+    fig, axes = plt.subplots(2, 6, figsize=(18, 6.2))
+    for col, g in enumerate(range(6)):
+        ks = np.flatnonzero(labels == g)
+        if ks.size == 0:
+            continue
+        # the middle of the first segment of this label
+        seg_end = ks[np.flatnonzero(np.diff(ks) > 1)[0]] if np.any(np.diff(ks) > 1) else ks[-1]
+        k = int((ks[0] + seg_end) // 2)
+        p = Perceiver(chosen, keep_debug=True)
+        for j in range(max(0, k - 8), k + 1):  # a few frames of tracking history
+            it = cell.item(j)
+            post = p.process(it.frame)
+        dbg = p.debug
+        depth = it.frame.depth_mm.astype(float)
+        depth[depth == 0] = np.nan
+        ax0, ax1 = axes[0, col], axes[1, col]
+        ax0.imshow(depth, cmap="gray")
+        ax0.set_title(f"{GESTURES[g]} (frame {k})")
+        fld = dbg.geodesic
+        if fld is not None:
+            dist = fld.dist.astype(float)
+            dist[dist < 0] = np.nan
+            ax1.imshow(np.where(dbg.body.mask > 0, 0.0, np.nan), cmap="gray", vmin=-1, vmax=1)
+            ax1.imshow(dist, cmap="jet")
+            w = dist.shape[1]
+            for name, colour in (("left", "cyan"), ("right", "magenta")):
+                if name in dbg.hand_px:
+                    blob = dbg.hand_blob[name]
+                    tip = int(blob[np.argmax(fld.dist.ravel()[blob])])
+                    path = fld.path_to(tip)
+                    ax1.plot(path[:, 0], path[:, 1], color="white", lw=1)
+                    ax1.plot(*dbg.hand_px[name], "o", ms=7, mfc=colour, mec="black")
+            if dbg.head_px is not None:
+                ax1.plot(*dbg.head_px, "o", ms=7, mfc="white", mec="black")
+        tr = it.truth
+        for i, c in ((0, "white"), (1, "cyan"), (2, "magenta")):
+            if tr.visible[i]:
+                ax1.plot(*tr.pixels[i], "+", color=c, ms=12, mew=1.5)
+        ax1.set_title(f"merged={post.hands_merged}", fontsize=9)
+        for ax in (ax0, ax1):
+            ax.set_xlim(20, 300)
+            ax.set_ylim(235, 20)
+            ax.set_xticks([])
+            ax.set_yticks([])
+    fig.suptitle(
+        "Top row: depth. Bottom: geodesic distance from the head top (blue near, red far), shortest paths "
+        "to the hands; dots = found (white head, cyan left, magenta right), + = truth",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------- report
+TARGETS = {
+    "head_err_median_m": ("<=", 0.02),
+    "hand_err_median_m": ("<=", 0.03),
+    "hand_err_p95_m": ("<=", 0.08),
+    "lr_swap_rate": ("<=", 0.005),
+    "hand_miss_rate": ("<=", 0.02),
+    "ms_per_frame_320": ("<=", 2.0),
+    "ms_per_frame_640": ("<=", 8.0),
+    "geodesic_speedup_vs_scipy": (">=", 5.0),
+    "first_frame_s": ("<=", 1.0),
+}
+
+
+def _fmt(v, unit=""):
+    if v is None:
+        return "–"
+    if unit == "cm":
+        return f"{100 * v:.1f} cm"
+    if unit == "%":
+        return f"{100 * v:.2f} %"
+    return f"{v:.3g}"
+
+
+def markdown(res: dict) -> str:
+    units = {"head_err_median_m": "cm", "hand_err_median_m": "cm", "hand_err_p95_m": "cm", "lr_swap_rate": "%", "hand_miss_rate": "%"}
+    lines = [
+        "## Perception",
+        "",
+        f"Produced by `python tools/bench_perception.py` on {res['meta']['date']} ({res['meta']['machine']}); "
+        f"{res['meta']['n_frames']} frames of the workcell-7 virtual cell (7 workers, make_workers(7, seed=7), "
+        f"{res['meta']['n_cycles']} cycles each), every frame where the part is visible. Method and choices: "
+        "`docs/perception.md`. Config overrides of the *chosen* setting: "
+        f"`{json.dumps(res['config_overrides'])}`.",
+        "",
+        "| figure | target | chosen | met |",
+        "|---|---|---|---|",
+    ]
+    for key, (op, target) in TARGETS.items():
+        v = res.get(key)
+        unit = units.get(key, "")
+        ok = None if v is None else (v <= target if op == "<=" else v >= target)
+        tgt = _fmt(target, unit) if unit else f"{target:g}"
+        lines.append(f"| `{key}` | {op} {tgt} | {_fmt(v, unit)} | {'yes' if ok else 'NO' if ok is not None else '–'} |")
+    lines += ["", "Per gesture (chosen):", "", "| gesture | frames | head med | hand med | hand p95 | hand miss | L/R swaps | torso err med |", "|---|---|---|---|---|---|---|---|"]
+    for g, s in res["per_gesture"].items():
+        lines.append(
+            f"| {g} | {s['n_frames']} | {_fmt(s['head_err_median_m'], 'cm')} | {_fmt(s['hand_err_median_m'], 'cm')} | "
+            f"{_fmt(s['hand_err_p95_m'], 'cm')} | {_fmt(s['hand_miss_rate'], '%')} | {_fmt(s['lr_swap_rate'], '%')} | "
+            f"{_fmt(s['torso_err_median_rad'])} rad |"
+        )
+    lines += ["", "Evaluated alternatives (all frames):", "", "| variant | hand med | hand p95 | hand miss | L/R swaps | what |", "|---|---|---|---|---|---|"]
+    for name, s in res["variants"].items():
+        lines.append(
+            f"| {name} | {_fmt(s['hand_err_median_m'], 'cm')} | {_fmt(s['hand_err_p95_m'], 'cm')} | "
+            f"{_fmt(s['hand_miss_rate'], '%')} | {_fmt(s['lr_swap_rate'], '%')} | {s['what']} |"
+        )
+    sp = res["speed"]
+    lines += [
+        "",
+        "Speed, one process, median ms per frame (same run):",
+        "",
+        "| resolution | whole perception | geodesic (numba Dial) | numpy CSR + scipy dijkstra | ratio |",
+        "|---|---|---|---|---|",
+    ]
+    for r in ("320", "640"):
+        s = sp[r]
+        lines.append(
+            f"| {s['resolution']} | {s['ms_per_frame']:.2f} | {s['geodesic_ms']:.3f} | {s['scipy_ms']:.2f} | {s['scipy_ms'] / s['geodesic_ms']:.1f}x |"
+        )
+    lines += [
+        "",
+        f"First frame after process start (numba cache warm): {res['first_frame_s']:.2f} s. "
+        f"Accuracy at 640x480 (worker 0): hand median {_fmt(res['accuracy_640']['hand_err_median_m'], 'cm')}, "
+        f"head median {_fmt(res['accuracy_640']['head_err_median_m'], 'cm')}.",
+        "",
+        "![geodesic fields](figures/perception_geodesics.png)",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def write_section(md_path: Path, body: str) -> None:
+    start, end = "<!-- perception -->", "<!-- /perception -->"
+    block = f"{start}\n{body}\n{end}"
+    text = md_path.read_text(encoding="utf-8") if md_path.exists() else "# Benchmarks\n\nEach section is written by its script; do not edit by hand.\n"
+    if start in text and end in text:
+        a, b = text.index(start), text.index(end) + len(end)
+        text = text[:a] + block + text[b:]
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    md_path.parent.mkdir(parents=True, exist_ok=True)
+    md_path.write_text(text, encoding="utf-8")
+
+
+# ---------------------------------------------------------------------------- main
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="2 workers, a few frames; writes nothing unless --json/--md")
+    ap.add_argument("--json", type=Path, default=None, help="JSON output (default docs/benchmarks/perception.json)")
+    ap.add_argument("--md", type=Path, default=None, help="markdown file (default docs/benchmarks.md)")
+    ap.add_argument("--no-figure", action="store_true", help="skip docs/figures/perception_geodesics.png")
+    args = ap.parse_args(argv)
+
+    cfg = load_config()
+    quick = args.quick
+    n_cycles = 1 if quick else 2
+    workers = [0, 1] if quick else list(range(7))
+    max_frames = 40 if quick else None
+    n_speed = 30 if quick else 200
+    t_start = time.perf_counter()
+
+    vs = variants(cfg)
+    runs = {name: Run(c, timed=(name == "chosen"), **kw) for name, (c, kw, _) in vs.items()}
+    truth = {"t": [], "session": [], "label": [], "points": [], "visible": [], "torso": []}
+    speed_frames = []
+    for s, it in stream(cfg, workers, n_cycles, 1, None, max_frames):
+        for run in runs.values():
+            run.feed(s, it.frame)
+        if len(speed_frames) < n_speed:
+            speed_frames.append(it.frame)
+        tr = it.truth
+        for key, val in (("t", it.frame.t), ("session", s), ("label", tr.label), ("points", tr.points_m),
+                         ("visible", tr.visible), ("torso", tr.torso_angle_rad)):
+            truth[key].append(val)
+    frames = FrameSet(**{k: np.array(v) for k, v in truth.items()})
+    est, ang, _ = runs["chosen"].arrays()
+    overall = score(frames, est, ang)
+    per_gesture = score_by_gesture(frames, est, ang)
+    var = {}
+    for name, run in runs.items():
+        e, a, _ = run.arrays()
+        var[name] = dict(score(frames, e, a), what=vs[name][2])
+    print(f"accuracy done in {time.perf_counter() - t_start:.0f} s", flush=True)
+
+    # ---- speed at 320x240 (same frames as above) and 640x480 (worker 0 rendered at 640x480)
+    from agent.perception import Perceiver
+
+    chosen, overrides = chosen_config(cfg)
+    pc = chosen.perception
+    from agent.perception import defaults as D
+
+    geo_args = (pc.jump_limit_mm, pc.step_weight_mm_per_px, D.MAX_JUMP_MM, D.JUMP_PENALTY_MM)
+    speed = {}
+    g320 = geodesic_timing(speed_pairs(Perceiver(chosen, keep_debug=True), speed_frames), *geo_args)
+    speed["320"] = {"resolution": "320x240", "ms_per_frame": float(np.median(runs["chosen"].ms)),
+                    "n_frames": len(runs["chosen"].ms), "geodesic_ms": g320[0], "scipy_ms": g320[1]}
+    run640 = None
+    frames640, truth640 = [], {"t": [], "session": [], "label": [], "points": [], "visible": [], "torso": []}
+    c640 = chosen.with_camera(chosen.camera.at_resolution(640, 480))
+    run640 = Run(c640, timed=True)
+    for s, it in stream(chosen, [0], 1, 1, (640, 480), n_speed):
+        run640.feed(s, it.frame)
+        frames640.append(it.frame)
+        tr = it.truth
+        for key, val in (("t", it.frame.t), ("session", s), ("label", tr.label), ("points", tr.points_m),
+                         ("visible", tr.visible), ("torso", tr.torso_angle_rad)):
+            truth640[key].append(val)
+    g640 = geodesic_timing(speed_pairs(Perceiver(c640, keep_debug=True), frames640), *geo_args)
+    speed["640"] = {"resolution": "640x480", "ms_per_frame": float(np.median(run640.ms)), "n_frames": len(run640.ms),
+                    "geodesic_ms": g640[0], "scipy_ms": g640[1]}
+    e640, a640, _ = run640.arrays()
+    acc640 = score(FrameSet(**{k: np.array(v) for k, v in truth640.items()}), e640, a640)
+    first = first_frame_seconds(speed_frames[len(speed_frames) // 2].depth_mm, (320, 240))
+
+    res = {
+        "head_err_median_m": overall["head_err_median_m"],
+        "hand_err_median_m": overall["hand_err_median_m"],
+        "hand_err_p95_m": overall["hand_err_p95_m"],
+        "lr_swap_rate": overall["lr_swap_rate"],
+        "hand_miss_rate": overall["hand_miss_rate"],
+        "ms_per_frame_320": speed["320"]["ms_per_frame"],
+        "ms_per_frame_640": speed["640"]["ms_per_frame"],
+        "geodesic_speedup_vs_scipy": min(speed[r]["scipy_ms"] / speed[r]["geodesic_ms"] for r in ("320", "640")),
+        "first_frame_s": first,
+        "overall": overall,
+        "per_gesture": per_gesture,
+        "variants": var,
+        "speed": speed,
+        "accuracy_640": acc640,
+        "config_overrides": overrides,
+        "meta": {
+            "quick": quick,
+            "date": time.strftime("%Y-%m-%d"),
+            "machine": f"{platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}",
+            "n_frames": len(frames),
+            "n_cycles": n_cycles,
+            "workers": workers,
+            "workers_seed": WORKERS_SEED,
+            "session_seed_base": SESSION_SEED,
+            "swap_eval_min_separation_m": SWAP_EVAL_MIN_SEPARATION_M,
+            "seconds": round(time.perf_counter() - t_start, 1),
+        },
+    }
+    for key, (op, target) in TARGETS.items():
+        v = res[key]
+        ok = v <= target if op == "<=" else v >= target
+        print(f"{key:28s} {v:10.4f}  target {op} {target:<6g} {'ok' if ok else 'NOT MET'}")
+    json_path = args.json if args.json is not None else (None if quick else REPO / "docs/benchmarks/perception.json")
+    md_path = args.md if args.md is not None else (None if quick else REPO / "docs/benchmarks.md")
+    if json_path is not None:
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        json_path.write_text(json.dumps(res, indent=2, default=float) + "\n", encoding="utf-8")
+    if md_path is not None:
+        write_section(md_path, markdown(res))
+    if not quick and not args.no_figure:
+        make_figure(cfg, REPO / "docs/figures/perception_geodesics.png")
+    print(f"done in {time.perf_counter() - t_start:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
