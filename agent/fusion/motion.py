@@ -339,6 +339,7 @@ class GunMotionDetector:
         """End of the data (offline use): decide the tail; later pushes start a new epoch."""
         if self._epochs:
             self._epochs[-1].close()
+        self.stream.end_epoch()
 
     @property
     def decided_until_s(self) -> float:

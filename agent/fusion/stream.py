@@ -103,6 +103,10 @@ class ImuStream:
         # counters accepted recently (ring): tells a duplicate from a late arrival
         self._seen = np.full(self.cfg.reorder_limit_samples + 1, -1, np.int64)
 
+    def end_epoch(self) -> None:
+        """The next sample starts a new epoch (the consumer has closed the current one)."""
+        self._last_counter = None
+
     @property
     def epoch(self) -> int:
         """Index of the current epoch (-1 before the first sample)."""

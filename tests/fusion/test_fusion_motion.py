@@ -300,3 +300,16 @@ def test_history_is_bounded_and_trimming_changes_no_decision():
     assert np.array_equal(np.array([answers[x] for x in q]), full.states_at(q))
     assert np.all(det.states_at(t_all[t_all < 20.0]) == GunMotion.UNKNOWN)  # forgotten
     assert det.segment_gun_moved(39.0, 43.0)[0] == GunMotion.MOVING
+
+
+def test_push_after_close_starts_a_new_epoch():
+    sig = synthesize(6.0, [], seed=24, gyro_bias=BIAS)
+    b = to_batch(sig, seed=25)
+    det = GunMotionDetector()
+    half = len(b) // 2
+    det.push(ImuBatch(b.board_t[:half], b.host_t[:half], b.counter[:half], b.accel_mps2[:half], b.gyro_rps[:half]))
+    det.close()
+    det.push(ImuBatch(b.board_t[half:], b.host_t[half:], b.counter[half:], b.accel_mps2[half:], b.gyro_rps[half:]))
+    det.close()
+    assert det.stream.epoch == 1
+    assert det.states_at(np.array([2.0, 5.0])).tolist() == [GunMotion.STILL, GunMotion.STILL]
