@@ -299,7 +299,8 @@ def replace_section(text: str, marker: str, body: str) -> str:
     if pattern.search(text):
         return pattern.sub(lambda _: block, text, count=1)
     if not text.strip():
-        text = "# Benchmarks\n\nEach section is written by the script it names; do not edit by hand.\n"
+        text = ("# Benchmarks\n\nEach section is written by the script it names; "
+                "do not edit by hand.\n")
     return text.rstrip("\n") + "\n\n" + block + "\n"
 
 

@@ -85,7 +85,8 @@ def as_float_vector(name: str, x, *, n_features: int) -> np.ndarray:
 
 
 def as_symbols(name: str, symbols, *, n_symbols: int) -> np.ndarray:
-    """``symbols`` as a C-contiguous int64 ``(n_frames,)`` array, non-empty, in ``[0, n_symbols)``."""
+    """``symbols`` as a C-contiguous int64 ``(n_frames,)`` array, non-empty, values in
+    ``[0, n_symbols)``."""
     if (type(symbols) is np.ndarray and symbols.dtype == np.int64 and symbols.ndim == 1
             and symbols.shape[0] > 0 and symbols.flags.c_contiguous):
         lo, hi = symbol_bounds(symbols)  # the online loop's case: one pass, no copies

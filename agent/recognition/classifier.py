@@ -122,7 +122,8 @@ class SequenceClassifier:
     def set_params(self, **params) -> "SequenceClassifier":
         for name, value in params.items():
             if name not in self._PARAM_NAMES:
-                raise ValueError(f"unknown parameter {name!r} (known: {', '.join(self._PARAM_NAMES)})")
+                known = ", ".join(self._PARAM_NAMES)
+                raise ValueError(f"unknown parameter {name!r} (known: {known})")
             setattr(self, name, value)
         return self
 
@@ -276,8 +277,9 @@ class OnlineScorer:
     """Frame-by-frame forward scoring of all classes, carrying a :class:`ForwardState`.
 
     ``step(x)`` standardises and quantises one frame and advances every class's forward
-    recursion; after ``n`` steps ``log_likelihood`` equals :meth:`SequenceClassifier.log_likelihoods`
-    of those ``n`` frames. The caller decides where a sequence starts (:meth:`reset`).
+    recursion; after ``n`` steps ``log_likelihood`` equals
+    :meth:`SequenceClassifier.log_likelihoods` of those ``n`` frames. The caller decides where
+    a sequence starts (:meth:`reset`).
     """
 
     def __init__(self, classifier: SequenceClassifier):
@@ -304,7 +306,10 @@ class OnlineScorer:
         return int(kk.nearest_center_scaled(self._centers, self._mean, self._inv_scale, x))
 
     def step(self, x) -> np.ndarray:
-        """Consume one raw frame ``x`` ``(n_features,)``; returns the (n_classes,) log-likelihoods (a view)."""
+        """Consume one raw frame ``x`` ``(n_features,)``.
+
+        Returns the ``(n_classes,)`` log-likelihoods since the last reset (a view, not a copy).
+        """
         return self.bank.step(self.state, self.quantize_one(x))
 
     def step_symbol(self, symbol: int) -> np.ndarray:

@@ -109,7 +109,8 @@ class DiscreteHMM:
         return self.emissionprob.shape[1]
 
     def log_likelihood(self, symbols) -> float:
-        """Forward log P(symbols | model) of one sequence ``(n_frames,)`` of ints in ``[0, n_symbols)``."""
+        """Forward log P(symbols | model) of one sequence ``(n_frames,)`` of ints in
+        ``[0, n_symbols)``."""
         sym = as_symbols("symbols", symbols, n_symbols=self.n_symbols)
         a = np.empty(self.n_states)
         return float(hk.forward_log_likelihood(self.startprob, self.transmat, self.emissionprob,
@@ -368,14 +369,20 @@ class HMMBank:
         self._out = np.empty(n_models)
 
     def log_likelihoods(self, sequences) -> np.ndarray:
-        """Forward log-likelihood of every sequence under every model -> ``(n_sequences, n_models)``."""
+        """Forward log-likelihood of every sequence under every model.
+
+        Returns ``(n_sequences, n_models)``.
+        """
         symbols, offsets = pack_sequences(sequences, self.n_symbols)
         out = np.empty((offsets.shape[0] - 1, self.n_models))
         hk.score_bank(self.startprobs, self.transmats, self.emissionprobs, symbols, offsets, out)
         return out
 
     def score(self, symbols) -> np.ndarray:
-        """Forward log-likelihood of one window ``(n_frames,)`` under every model -> ``(n_models,)``."""
+        """Forward log-likelihood of one window ``(n_frames,)`` under every model.
+
+        Returns ``(n_models,)``; one kernel call for the whole bank.
+        """
         sym = as_symbols("symbols", symbols, n_symbols=self.n_symbols)
         out = np.empty(self.n_models)
         hk.score_window(self.startprobs, self.transmats, self.emissionprobs, sym, out)

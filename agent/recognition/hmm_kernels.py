@@ -174,7 +174,8 @@ def score_bank(startprobs, transmats, emissionprobs, symbols, offsets, out):
 
 @njit(cache=True)
 def score_window(startprobs, transmats, emissionprobs, symbols, out):
-    """Log-likelihood of one sequence ``symbols`` ``(n_frames,)`` under every model -> ``out`` ``(n_models,)``."""
+    """Log-likelihood of one sequence ``symbols`` ``(n_frames,)`` under every model, written
+    to ``out`` ``(n_models,)``."""
     n_models, n_states = startprobs.shape
     forward_bank_one(startprobs, transmats, emissionprobs, symbols, 0, symbols.shape[0],
                      np.empty((n_models, n_states)), np.empty((n_models, n_states)),

@@ -101,7 +101,7 @@ class KMeans:
         return centers
 
     def predict(self, X) -> np.ndarray:
-        """Nearest-centre index of every row of ``X`` ``(n_points, n_features)`` -> ``(n_points,)``."""
+        """Nearest-centre index ``(n_points,)`` of every row of ``X`` ``(n_points, n_features)``."""
         centers = self._fitted_centers()
         X = as_float_matrix("X", X, n_features=centers.shape[1])
         labels = np.empty(X.shape[0], dtype=np.int64)

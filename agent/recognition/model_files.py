@@ -92,7 +92,10 @@ def _fail(path, message: str) -> ModelFileError:
 
 
 def _yaml_safe(where: str, value) -> Any:
-    """``value`` as plain YAML types (numpy scalars converted); raises ValueError naming ``where``."""
+    """``value`` as plain YAML types (numpy scalars converted).
+
+    Raises ValueError naming ``where`` for anything else.
+    """
     if value is None or isinstance(value, (bool, str)):
         return value
     if isinstance(value, np.generic):
@@ -352,8 +355,8 @@ def _check_shapes(path: Path, arrays: dict, n_classes: int, n_features: int, n_c
 def _check_probabilities(path: Path, arrays: dict, topology: str, n_states: int) -> None:
     if (arrays["scaler_scale"] <= 0).any():
         i = int(np.argmax(arrays["scaler_scale"] <= 0))
-        raise _fail(path, f"{ARRAYS_NAME}: scaler_scale[{i}] is {float(arrays['scaler_scale'][i])!r}, "
-                          f"must be > 0")
+        value = float(arrays["scaler_scale"][i])
+        raise _fail(path, f"{ARRAYS_NAME}: scaler_scale[{i}] is {value!r}, must be > 0")
     for key in ("startprob", "transmat", "emissionprob"):
         arr = arrays[key]
         if (arr < 0).any():

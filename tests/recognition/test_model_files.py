@@ -92,7 +92,8 @@ def test_save_refuses_to_overwrite_and_checks_its_inputs(fitted, saved, tmp_path
     with pytest.raises(ValueError, match="non-string key 3"):
         save_model(tmp_path / "x", fitted, PROVENANCE, extras={3: "a"})
     # numpy scalars in extras are stored as plain YAML numbers
-    save_model(tmp_path / "np", fitted, PROVENANCE, extras={"t": np.float64(-1.5), "n": np.int64(3)})
+    save_model(tmp_path / "np", fitted, PROVENANCE,
+               extras={"t": np.float64(-1.5), "n": np.int64(3)})
     assert load_model(tmp_path / "np").extras == {"t": -1.5, "n": 3}
 
 
