@@ -72,36 +72,251 @@ def cmd_sim(args) -> int:
     return 0
 
 
+def _load_config_or_exit(path):
+    from agent.config import ConfigError, load_config
+
+    try:
+        return load_config(path)
+    except ConfigError as exc:
+        raise SystemExit(f"gesture-agent: config error: {exc}") from None
+
+
+def _load_model_or_exit(path):
+    from agent import models_dir
+    from agent.recognition.model_files import ModelFileError, load_model
+
+    path = Path(path) if path else models_dir() / "default"
+    try:
+        return load_model(path)
+    except ModelFileError as exc:
+        raise SystemExit(f"gesture-agent: model error: {exc}") from None
+
+
+def _summary(out: dict, log) -> None:
+    res, score, agent = out["result"], out["score"], out["agent"]
+    s = score.summary()
+    a = agent.assembly
+    print(f"{res.n_frames} frames in {res.wall_s:.1f} s ({res.fps:.0f} frames/s); "
+          f"{a.n_cycles_complete} assembly cycle(s) complete, {a.n_cycles_aborted} abandoned")
+    print(f"gestures: {s['n_events']} recognised, {s['n_true_gestures']} performed, {s['n_matched']} matched "
+          f"within 0.3 s (precision {100 * s['event_precision']:.0f} %, recall {100 * s['event_recall']:.0f} %)")
+    lat = s["open_latency_median_ms"]
+    print(f"claws: {s['correct_opens']} opened with the hand under the claw, {s['wrong_opens']} wrong, "
+          f"{s['missed_opens']} of {s['takes']} takes not opened" + (f"; median {lat:.0f} ms after the hand arrived" if lat == lat else ""))
+    c = agent.counters
+    if c.get("fused_depth_only") or c.get("frames_corrupt") or c.get("frames_out_of_order"):
+        print(f"degraded: {c.get('fused_depth_only', 0)} gesture(s) decided without IMU, "
+              f"{c.get('frames_corrupt', 0)} corrupt and {c.get('frames_out_of_order', 0)} out-of-order frame(s) dropped")
+    if log:
+        print(f"events logged to {log}")
+
+
+def cmd_demo(args) -> int:
+    """The virtual cell, the virtual board and the bundled model: the whole agent, no hardware."""
+    from agent.online.demo import run_demo
+
+    cfg = _load_config_or_exit(args.config)
+    model = _load_model_or_exit(args.model)
+    print(f"gesture-agent demo: virtual cell, virtual board, model {model.path.name} "
+          f"({model.provenance.dataset_id}); {'as fast as possible' if args.fast else 'real time'}, "
+          f"{'forever' if args.forever else f'{args.cycles} cycle(s)'} - Ctrl-C stops")
+    out = run_demo(cfg, model, cycles=args.cycles, fast=args.fast, forever=args.forever, log_path=args.log,
+                   spotter=args.spotter, status=not args.quiet)
+    _summary(out, args.log)
+    return 0
+
+
+def cmd_replay(args) -> int:
+    """A recording through the agent (claws on the virtual board), scored if it has truth."""
+    import numpy as np
+
+    from agent.board.link import BoardLink
+    from agent.board.virtual_board import VirtualBoard
+    from agent.online.evaluate import score_run
+    from agent.online.loop import run
+    from agent.online.runtime import CellAgent, EventLog
+    from agent.recording import RecordingError, RecordingReader
+
+    cfg = _load_config_or_exit(args.config)
+    model = _load_model_or_exit(args.model)
+    try:
+        rec = RecordingReader(args.recording)
+    except RecordingError as exc:
+        raise SystemExit(f"gesture-agent: recording error: {exc}") from None
+    cfg = cfg.with_camera(rec.camera_config)
+    board = VirtualBoard()
+    link = BoardLink(board.serial(), cfg.board)
+    agent = CellAgent(cfg, model, link, spotter=args.spotter, log=EventLog(args.log))
+    res = run(agent, rec, realtime=not args.fast, status=not args.quiet, keep_truth=True)
+    segs = rec.segments
+    if segs is not None and res.truths:
+        ft = np.array([t for t, _ in res.truths])
+        hand_at = {"right": np.array([tr.hand_at_right_claw for _, tr in res.truths]),
+                   "left": np.array([tr.hand_at_left_claw for _, tr in res.truths])}
+        seg = np.stack([segs["label"], segs["t_start"], segs["t_end"]], 1)
+        seg = seg[seg[:, 2] <= ft[-1] + 1e-9]
+        score = score_run(agent.gestures, agent.claw_opens, seg, ft, hand_at)
+    else:
+        from agent.online.evaluate import OnlineScore
+
+        score = OnlineScore()
+    _summary({"result": res, "score": score, "agent": agent}, args.log)
+    return 0
+
+
+def cmd_run(args) -> int:
+    """The real cell: a board on a serial port, frames from a depth camera or a recording."""
+    from agent.board.link import BoardLink
+    from agent.online.loop import run
+    from agent.online.runtime import CellAgent, EventLog
+    from agent.recording import RecordingError, RecordingReader
+
+    cfg = _load_config_or_exit(args.config)
+    model = _load_model_or_exit(args.model)
+    port = args.port or cfg.board.port
+    if not port:
+        raise SystemExit("gesture-agent: config error: board.port: empty (give --port or set it in the config)")
+    if args.recording:
+        try:
+            source = RecordingReader(args.recording)
+        except RecordingError as exc:
+            raise SystemExit(f"gesture-agent: recording error: {exc}") from None
+        cfg = cfg.with_camera(source.camera_config)
+        realtime = True
+    else:
+        from agent.camera import CameraError, DepthCamera
+
+        try:
+            source = DepthCamera(cfg.camera, args.camera)
+        except CameraError as exc:
+            raise SystemExit(f"gesture-agent: camera error: {exc}") from None
+        realtime = False
+    link = BoardLink(port, cfg.board)
+    agent = CellAgent(cfg, model, link, spotter=args.spotter, log=EventLog(args.log), imu_from_source=False)
+    res = run(agent, source, realtime=realtime, status=not args.quiet)
+    from agent.online.evaluate import OnlineScore
+
+    _summary({"result": res, "score": OnlineScore(), "agent": agent}, args.log)
+    link.close()
+    return 0
+
+
 def cmd_check(args) -> int:
-    """Validate the cell config, the model directory and (if given) the board; one line each."""
+    """Validate the cell config, the model directory and (if a port is given) the board."""
     from agent import models_dir
     from agent.config import ConfigError, load_config
 
     ok = True
+    cfg = None
     try:
         cfg = load_config(args.config)
         print(f"config ok: {cfg.name} ({args.config or 'models/cell.yaml'})")
     except ConfigError as exc:
         print(f"config error: {exc}")
         ok = False
+    from agent.recognition.model_files import ModelFileError, check_model_dir
+
     model = Path(args.model) if args.model else models_dir() / "default"
-    try:
-        from agent.recognition.model_files import ModelFileError, check_model_dir
-    except ImportError as exc:  # pragma: no cover - the recognition package is part of the agent
-        print(f"model error: recognition package unavailable ({exc})")
-        return 1
     try:
         print(f"model ok: {check_model_dir(model)}")
     except ModelFileError as exc:
         print(f"model error: {exc}")
         ok = False
+    port = args.port or (cfg.board.port if cfg is not None else "")
+    if port:
+        ok &= _check_board(port, cfg, args.timeout)
+    else:
+        print("board: not checked (no port in the config; give --port)")
     return 0 if ok else 1
 
 
+def _check_board(port: str, cfg, timeout_s: float) -> bool:
+    from agent.board.link import BoardLink
+
+    try:
+        link = BoardLink(port, cfg.board if cfg is not None else None, auto_arm=False)
+    except Exception as exc:
+        print(f"board error: {port}: {exc}")
+        return False
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not link.healthy and link.fault is None:
+        link.poll()
+        time.sleep(0.01)
+    try:
+        if link.fault is not None:
+            print(f"board error: {port}: {link.fault}")
+            return False
+        if not link.healthy:
+            print(f"board error: {port}: no answer within {timeout_s:.1f} s (state {link.state})")
+            return False
+        h = link.hello
+        print(f"board ok: {port}: firmware {getattr(h, 'firmware_version', '?')}, protocol {getattr(h, 'protocol_version', '?')}, "
+              f"IMU {link.imu_status}")
+        return True
+    finally:
+        link.close()
+
+
+def cmd_calibrate(args) -> int:
+    """Fit the bench plane to frames of the empty cell and write the corrected config."""
+    import yaml
+
+    from agent.perception.calibrate import CalibrationError, calibrated_config
+
+    cfg = _load_config_or_exit(args.config)
+    if args.recording:
+        from agent.recording import RecordingError, RecordingReader
+
+        try:
+            rec = RecordingReader(args.recording)
+        except RecordingError as exc:
+            raise SystemExit(f"gesture-agent: recording error: {exc}") from None
+        frames = [rec[k].frame.depth_mm for k in range(min(len(rec), args.frames))]
+    else:
+        from agent.sim import VirtualCell, make_workers
+
+        cell = VirtualCell(cfg, make_workers(1)[0], n_cycles=1, seed=0)
+        frames = [cell.empty_frame(k) for k in range(args.frames)]
+    try:
+        data = calibrated_config(cfg, frames)
+    except CalibrationError as exc:
+        raise SystemExit(f"gesture-agent: calibration failed: {exc}") from None
+    out = Path(args.out)
+    out.write_text("# written by gesture-agent calibrate\n" + yaml.safe_dump(data, sort_keys=False))
+    print(f"bench top {data['bench']['top_height_m']:.3f} m, camera tilt {data['camera']['tilt_deg']:.2f} deg -> {out}")
+    return 0
+
+
+def _agent_options(p, demo: bool = False) -> None:
+    p.add_argument("--model", default=None, help="model directory (default: models/default)")
+    p.add_argument("--log", default=None, help="append one JSON object per event to this file")
+    p.add_argument("--spotter", choices=("network", "window"), default="network", help="continuous recognition method")
+    p.add_argument("--quiet", action="store_true", help="no live status line")
+    if demo:
+        p.add_argument("--cycles", type=int, default=2, help="assembly cycles of the virtual worker")
+        p.add_argument("--fast", action="store_true", help="as fast as the machine goes, not the camera's pace")
+        p.add_argument("--forever", action="store_true", help="keep going until Ctrl-C")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="gesture-agent", description="Technical-gesture recognition for a collaborative work cell.")
+    ap = argparse.ArgumentParser(prog="gesture-agent", description="Technical-gesture recognition for a collaborative "
+                                 "work cell. Without a command: the demo on the built-in virtual cell.")
     ap.add_argument("--config", default=None, help="cell config YAML (default: the bundled models/cell.yaml)")
+    _agent_options(ap, demo=True)
     sub = ap.add_subparsers(dest="command")
+
+    run = sub.add_parser("run", help="the real cell: board on a serial port, depth camera or recording")
+    run.add_argument("--port", default=None, help="serial port of the board (default: board.port of the config)")
+    run.add_argument("--recording", default=None, help="play a recording instead of the camera")
+    run.add_argument("--camera", type=int, default=0, help="OpenNI2 device index")
+    _agent_options(run)
+    run.set_defaults(func=cmd_run)
+
+    rp = sub.add_parser("replay", help="a recording through the agent (virtual board), scored against its truth")
+    rp.add_argument("recording")
+    rp.add_argument("--fast", action="store_true")
+    _agent_options(rp)
+    rp.set_defaults(func=cmd_replay)
 
     sim = sub.add_parser("sim", help="render a virtual-cell session (and record it with --out)")
     sim.add_argument("--worker", type=int, default=1, help="virtual worker 1..7")
@@ -111,20 +326,26 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", default=None, help="write the session as a recording")
     sim.set_defaults(func=cmd_sim)
 
-    check = sub.add_parser("check", help="validate config and model (exit 1 on the first problem found)")
+    check = sub.add_parser("check", help="validate config, model and board; exit 1 if any is wrong")
     check.add_argument("--model", default=None, help="model directory (default: models/default)")
+    check.add_argument("--port", default=None, help="serial port of the board (default: board.port of the config)")
+    check.add_argument("--timeout", type=float, default=4.0, help="seconds to wait for the board")
     check.set_defaults(func=cmd_check)
+
+    cal = sub.add_parser("calibrate", help="fit the bench plane to frames of the empty cell; write the config")
+    cal.add_argument("--recording", default=None, help="frames of the empty cell (default: the virtual cell's)")
+    cal.add_argument("--frames", type=int, default=30)
+    cal.add_argument("--out", required=True, help="where to write the calibrated config")
+    cal.set_defaults(func=cmd_calibrate)
     return ap
 
 
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
-    if not hasattr(args, "func"):
-        # no sub-command: the virtual-cell demo
-        args = ap.parse_args(["sim", "--cycles", "1"] if argv is None else [*argv, "sim", "--cycles", "1"])
+    func = getattr(args, "func", cmd_demo)
     try:
-        return args.func(args)
+        return func(args)
     except KeyboardInterrupt:
         return 0
 

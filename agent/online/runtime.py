@@ -82,7 +82,7 @@ class CellAgent:
     """
 
     def __init__(self, cfg: CellConfig, model, board=None, spotter: str = "network", fusion: str | None = None,
-                 log: EventLog | None = None):
+                 log: EventLog | None = None, imu_from_source: bool = True):
         clf = model.classifier
         if NO_GESTURE not in clf.classes_.tolist():
             raise ValueError(f"{model.path}: the model has no null class (label 0); online spotting needs one")
@@ -121,6 +121,8 @@ class CellAgent:
         self.assembly = AssemblyMachine.from_config(cfg)
         self.interlock = Interlock.from_config(cfg)
         self.board = board
+        #: take IMU samples from the frame source (recordings, virtual cell) or only from the board
+        self.imu_from_source = bool(imu_from_source)
         self.log = log or EventLog(None)
         self.counters = Counter()
         self.last_index = -1
@@ -145,9 +147,10 @@ class CellAgent:
         b = self.board
         if b is None:
             return BoardState(False, False, False, False, False, False)
-        return BoardState(bool(b.healthy), bool(b.armed), b.claw_state("right") == "open",
-                          b.claw_state("left") == "open", bool(getattr(b, "commanded", lambda c: False)("right")),
-                          bool(getattr(b, "commanded", lambda c: False)("left")))
+        right, left = b.claw_state("right"), b.claw_state("left")
+        # a claw whose state is not known to be "closed" counts as commanded: deny
+        return BoardState(bool(b.healthy), bool(b.armed), right == "open", left == "open",
+                          right not in ("open", "closed"), left not in ("open", "closed"))
 
     # ------------------------------------------------------------------ the frame
     def process(self, item: SourceItem) -> FrameReport:
@@ -158,7 +161,7 @@ class CellAgent:
             self.counters["frames_out_of_order"] += 1
             report.dropped = "out of order or duplicated"
             return report
-        if len(item.imu):
+        if self.imu_from_source and len(item.imu):
             self.motion.push(item.imu)
         if self.board is not None:
             try:

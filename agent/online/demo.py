@@ -1,0 +1,81 @@
+"""The built-in demo: a virtual worker at the virtual cell, the virtual board, the bundled model.
+
+The virtual cell plays the camera; its screwgun IMU samples go into the virtual board, which
+streams them back over the same protocol as the Arduino, so the agent runs exactly the code
+path of a real cell: perception, spotting, IMU fusion through the board link, assembly,
+interlock, claw commands acknowledged by the board.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agent.board.link import BoardLink
+from agent.board.virtual_board import VirtualBoard
+from agent.config import CellConfig
+from agent.online.evaluate import score_run
+from agent.online.loop import run
+from agent.online.runtime import CellAgent, EventLog
+from agent.records import SourceItem
+from agent.sim import VirtualCell
+from agent.sim.workers import make_worker
+
+#: the demo's worker is none of workcell-7's: the bundled model has never seen them
+DEMO_WORKER_SEED = 20261213
+
+
+class BoardFedCell:
+    """A VirtualCell whose IMU samples are handed to the virtual board instead of the agent."""
+
+    def __init__(self, cells, board: VirtualBoard):
+        self.cells = cells
+        self.board = board
+        self.segments = []
+        self.hand_at = {"right": [], "left": []}
+        self.frame_t = []
+
+    def __iter__(self):
+        t_offset = 0.0
+        index_offset = 0
+        for cell in self.cells:
+            for item in cell:
+                if len(item.imu):
+                    self.board.feed_imu(item.imu.accel_mps2, item.imu.gyro_rps)
+                f = item.frame
+                frame = type(f)(f.index + index_offset, f.t + t_offset, f.depth_mm)
+                tr = item.truth
+                self.frame_t.append(frame.t)
+                self.hand_at["right"].append(tr.hand_at_right_claw)
+                self.hand_at["left"].append(tr.hand_at_left_claw)
+                yield SourceItem(frame, truth=tr)
+            self.segments += [(s.label, s.t_start + t_offset, s.t_end + t_offset) for s in cell.segments]
+            t_offset += cell.n_frames / cell.fps
+            index_offset += cell.n_frames
+
+
+def _cells(cfg: CellConfig, cycles: int, forever: bool, seed: int):
+    worker = make_worker(np.random.default_rng(DEMO_WORKER_SEED), "demo", "female")
+    k = 0
+    while True:
+        yield VirtualCell(cfg, worker, n_cycles=cycles, seed=seed + k)
+        k += 1
+        if not forever:
+            return
+
+
+def run_demo(cfg: CellConfig, model, cycles: int = 2, fast: bool = False, forever: bool = False,
+             log_path=None, spotter: str = "network", seed: int = 1, status: bool = True) -> dict:
+    board = VirtualBoard()
+    link = BoardLink(board.serial(), cfg.board)
+    source = BoardFedCell(_cells(cfg, cycles, forever, seed), board)
+    agent = CellAgent(cfg, model, link, spotter=spotter, log=EventLog(log_path), imu_from_source=False)
+    res = run(agent, source, realtime=not fast, status=status)
+    segs = np.array(source.segments, float).reshape(-1, 3)
+    ft = np.array(source.frame_t[: res.n_frames])
+    hand_at = {k: np.array(v[: res.n_frames], bool) for k, v in source.hand_at.items()}
+    if len(segs):
+        segs = segs[segs[:, 2] <= (ft[-1] if len(ft) else 0) + 1e-9]
+    score = score_run(agent.gestures, agent.claw_opens, segs, ft, hand_at)
+    link.close_all()
+    link.poll()
+    return {"result": res, "score": score, "agent": agent, "segments": segs}
