@@ -114,9 +114,9 @@ $(BUILD)/host/test_core: test/test_core.c $(OWN_CORE_C) $(HEADERS)
 test: $(BUILD)/host/test_core
 	$<
 
-$(BUILD)/host/libboardcore.so: $(OWN_CORE_C) $(HEADERS)
+$(BUILD)/host/libboardcore.so: test/core_shim.c $(OWN_CORE_C) $(HEADERS)
 	@mkdir -p $(dir $@)
-	$(HOST_CC) $(HOST_CFLAGS) -O2 -shared -fPIC -o $@ $(OWN_CORE_C)
+	$(HOST_CC) $(HOST_CFLAGS) -O2 -shared -fPIC -o $@ test/core_shim.c $(OWN_CORE_C)
 
 hostlib: $(BUILD)/host/libboardcore.so
 

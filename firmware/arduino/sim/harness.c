@@ -241,6 +241,36 @@ static struct {
     long reported_us;
 } servo[2] = {{9, 0, 0, -1}, {10, 0, 0, -1}};
 
+/* simavr 1.6 computes the compare timing of a fast-PWM timer only when TCCR1x is written,
+ * so a new OCR1A/OCR1B would never show on the pin.  The chip double-buffers OCR1x and takes
+ * the new value at BOTTOM; the harness does the same: it notes the write, and at the next
+ * period start (a rising edge) stops and restarts Timer1's clock, which makes simavr recompute. */
+#define OCR1AL_ADDR 0x88
+#define OCR1BL_ADDR 0x8A
+#define TCCR1B_ADDR 0x81
+static int ocr_written, ocr_apply;
+
+static void on_ocr_write(struct avr_t *a, avr_io_addr_t addr, uint8_t v, void *param)
+{
+    (void)a;
+    (void)addr;
+    (void)v;
+    (void)param;
+    ocr_written = 1;
+}
+
+static void apply_ocr(void)
+{
+    ocr_apply = 0;
+    int io = AVR_DATA_TO_IO(TCCR1B_ADDR);
+    uint8_t tccr1b = avr->data[TCCR1B_ADDR];
+    if (!avr->io[io].w.c)
+        return;
+    /* simavr only reconfigures when the clock or mode bits change: stop, then restart. */
+    avr->io[io].w.c(avr, TCCR1B_ADDR, (uint8_t)(tccr1b & ~0x07), avr->io[io].w.param);
+    avr->io[io].w.c(avr, TCCR1B_ADDR, tccr1b, avr->io[io].w.param);
+}
+
 static void on_servo_pin(struct avr_irq_t *irq, uint32_t value, void *param)
 {
     (void)irq;
@@ -251,6 +281,10 @@ static void on_servo_pin(struct avr_irq_t *irq, uint32_t value, void *param)
     servo[i].level = level;
     if (level) {
         servo[i].rise_cycle = avr->cycle;
+        if (ocr_written) {
+            ocr_written = 0;
+            ocr_apply = 1; /* right after this instruction, outside the timer's own callback */
+        }
         return;
     }
     long width = (long)((avr->cycle - servo[i].rise_cycle) / (F_CPU_HZ / 1000000u));
@@ -405,6 +439,8 @@ int main(int argc, char **argv)
     avr->sleep = no_sleep;
     find_exit_symbol(&fw);
     avr_register_io_write(avr, MCUSR_ADDR, on_mcusr_write, NULL);
+    avr_register_io_write(avr, OCR1AL_ADDR, on_ocr_write, NULL);
+    avr_register_io_write(avr, OCR1BL_ADDR, on_ocr_write, NULL);
 
     uint32_t flags = 0;
     avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
@@ -445,6 +481,8 @@ int main(int argc, char **argv)
         uint64_t target = avr->cycle + SLICE_CYCLES;
         while (avr->cycle < target) {
             int state = avr_run(avr);
+            if (ocr_apply)
+                apply_ocr();
             if (state == cpu_Done || state == cpu_Crashed) {
                 say("ERR the simulated CPU stopped (state %d)", state);
                 _exit(3);

@@ -1,0 +1,315 @@
+"""Hardware-in-the-loop: the real firmware ELF in simavr, driven through the real host link.
+
+Each test starts its own harness (its own pty), so they can run in parallel; the harness
+paces the simulation to the wall clock, so times measured here are board times too.
+"""
+
+from __future__ import annotations
+
+import random
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agent.board import BoardLink
+from agent.board.protocol import (
+    ACCEL_LSB_PER_G,
+    GYRO_LSB_PER_DPS,
+    PROTO_VERSION,
+    Action,
+    Alarm,
+    Claw,
+    ClawCommand,
+    Flag,
+    ImuHealth,
+    Msg,
+    Reason,
+    ResetCause,
+    decode_payload,
+)
+from agent.config import BoardConfig
+
+from .hil import RawClient
+
+pytestmark = pytest.mark.hil
+
+CONFIG_H = Path(__file__).resolve().parents[2] / "firmware" / "arduino" / "config.h"
+
+
+def config_h(name: str) -> int:
+    m = re.search(rf"^#define {name}\s+(\d+)", CONFIG_H.read_text(), re.M)
+    assert m, name
+    return int(m.group(1))
+
+
+CLOSED_US = config_h("CLAW_CLOSED_PULSE_US")
+OPEN_US = config_h("CLAW_OPEN_PULSE_US")
+HOLD_MS = config_h("CLAW_HOLD_MS")
+RIGHT_PIN, LEFT_PIN = config_h("RIGHT_CLAW_PIN"), config_h("LEFT_CLAW_PIN")
+CFG = BoardConfig()
+
+
+def run_for(link: BoardLink, seconds: float, collect: list | None = None) -> None:
+    """The agent's frame loop, at ~500 Hz, for a while."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        batch = link.poll()
+        if collect is not None and len(batch):
+            collect.append(batch)
+        time.sleep(0.002)
+
+
+def poll_until(link: BoardLink, pred, timeout_s: float) -> None:
+    end = time.monotonic() + timeout_s
+    while not pred():
+        if time.monotonic() > end:
+            raise TimeoutError(f"condition not met in {timeout_s} s; link state {link.state}, events {list(link.events)[-5:]}")
+        link.poll()
+        time.sleep(0.002)
+
+
+def widths(h, pin: int) -> list[int]:
+    return [e.width_us for e in h.servo_events(pin)]
+
+
+def connect(h, **kw) -> BoardLink:
+    link = BoardLink(h.pty, CFG, **kw)
+    link.wait_ready(5.0)
+    return link
+
+
+def test_handshake_banner_and_versions(start_harness):
+    h = start_harness()
+    link = connect(h)
+    assert link.armed and link.healthy
+    kinds = [k for _, k, _ in link.events]
+    assert "no_banner" not in kinds, "the link must have synchronised on the banner"
+    assert link.hello.proto_version == PROTO_VERSION
+    assert link.hello.fw_version == (config_h("FW_VERSION_MAJOR"), config_h("FW_VERSION_MINOR"), config_h("FW_VERSION_PATCH"))
+    assert link.hello.reset_cause == ResetCause.POWER_ON
+    assert link.hello.heartbeat_timeout_ms == config_h("HEARTBEAT_TIMEOUT_MS")
+    # Boots closed: the first pulses on both pins are the closed width.
+    h.wait_for(lambda l: l.startswith(f"SERVO {LEFT_PIN} "), 2.0)
+    assert widths(h, RIGHT_PIN)[0] == CLOSED_US and widths(h, LEFT_PIN)[0] == CLOSED_US
+
+
+def test_other_protocol_version_gets_no_session(start_harness):
+    h = start_harness()
+    raw = RawClient(h.pty)
+    try:
+        raw.until(lambda f: f.type == Msg.HELLO, 2.0)  # the banner
+        raw.send(Msg.HOST_HELLO, bytes((PROTO_VERSION + 1,)))
+        reply = decode_payload(Msg.HELLO, raw.until(lambda f: f.type == Msg.HELLO, 1.0)[-1].payload)
+        assert reply.proto_version == PROTO_VERSION and not reply.flags & Flag.SESSION
+        raw.send(Msg.HEARTBEAT)
+        err = raw.until(lambda f: f.type == Msg.ERROR, 1.0)[-1]
+        assert decode_payload(Msg.ERROR, err.payload).reason == Reason.NO_SESSION
+    finally:
+        raw.close()
+
+
+def test_imu_stream_rate_and_values(start_harness):
+    h = start_harness()
+    served = (1200, -2400, 8192, 655, -1310, 131)
+    h.command("imu " + " ".join(map(str, served)))
+    link = connect(h)
+    batches: list = []
+    run_for(link, 0.3)  # let samples of the old values drain
+    run_for(link, 2.0, batches)
+    from agent.records import ImuBatch
+
+    b = ImuBatch.concat(batches)
+    assert len(b) >= 190
+    span_s = b.board_t[-1] - b.board_t[0]
+    rate_hz = (len(b) - 1) / span_s
+    assert abs(rate_hz - 100.0) <= 2.0, rate_hz
+    assert np.all(np.diff(b.counter) == 1), "no sample lost or repeated"
+    # The host received them at the same rate (the simulation runs in real time).
+    host_rate = (len(b) - 1) / (b.host_t[-1] - b.host_t[0])
+    assert abs(host_rate - 100.0) <= 5.0, host_rate
+    # Values: what the harness served, +0/+1 LSB dither, in SI units.
+    accel_lsb = np.asarray(b.accel_mps2, np.float64) / 9.80665 * ACCEL_LSB_PER_G[link.hello.accel_fs_sel]
+    gyro_lsb = np.degrees(np.asarray(b.gyro_rps, np.float64)) * GYRO_LSB_PER_DPS[link.hello.gyro_fs_sel]
+    raw = np.rint(np.hstack([accel_lsb, gyro_lsb]))
+    d = raw - np.asarray(served)
+    assert np.all((d == 0) | (d == 1)), np.unique(d)
+    assert link.imu_status == "ok"
+    np.testing.assert_allclose(np.median(b.accel_mps2[:, 2]), 9.80665 * 8192 / 8192, atol=0.01)
+
+
+def test_open_right_reaches_open_width_then_closes_after_hold(start_harness):
+    h = start_harness()
+    link = connect(h)
+    run_for(link, 0.1)
+    t_send = time.monotonic()
+    cmd_id = link.request_open("right")
+    assert cmd_id is not None
+    poll_until(link, lambda: link.command(cmd_id).result != "pending", 0.5)
+    assert link.command(cmd_id).result == "acked"
+    assert link.claw_state("right") == "open"
+    run_for(link, HOLD_MS / 1000.0 + 0.3)
+    ev = h.servo_events(RIGHT_PIN)
+    opened = [e for e in ev if e.width_us == OPEN_US]
+    assert opened, [e.width_us for e in ev]
+    # Rising edge of the first open pulse, on the shared monotonic clock.
+    reach_s = opened[0].mono_s - OPEN_US / 1e6 - t_send
+    assert reach_s <= 0.030, f"open width reached {reach_s * 1000:.1f} ms after the command"
+    closed_again = [e for e in ev if e.width_us == CLOSED_US and e.sim_us > opened[0].sim_us]
+    assert closed_again
+    hold_ms = (closed_again[0].sim_us - opened[0].sim_us) / 1000.0
+    assert HOLD_MS - 20 <= hold_ms <= HOLD_MS + 40, hold_ms
+    assert all(w == CLOSED_US for w in widths(h, LEFT_PIN)), "the left claw never moved"
+    assert link.claw_state("right") == "closed"
+
+
+def test_heartbeat_stop_closes_both_and_latches_until_rearmed(start_harness):
+    h = start_harness()
+    link = connect(h, auto_arm=False)
+    link.arm()
+    link.wait_ready(2.0)
+    ids = [link.request_open("right"), link.request_open("left")]
+    poll_until(link, lambda: all(link.command(i).result == "acked" for i in ids), 0.5)
+    last_hb = link._t_last_hb
+    time.sleep(0.6)  # the host hangs: no poll, no heartbeat
+    for pin in (RIGHT_PIN, LEFT_PIN):
+        ev = h.servo_events(pin)
+        i_open = max(i for i, e in enumerate(ev) if e.width_us == OPEN_US)
+        closed = [e for e in ev[i_open + 1 :] if e.width_us == CLOSED_US]
+        assert closed, f"pin {pin} still open"
+        # Falling edge of the first closed pulse minus its width = when the board acted, at worst.
+        assert closed[0].mono_s - CLOSED_US / 1e6 - last_hb <= 0.350
+    link.disarm()  # keep the host from re-arming by itself
+    poll_until(link, lambda: link.healthy and link.status.alarms & Alarm.LINK_LOST, 1.0)
+    run_for(link, 0.3)
+    assert link.status.alarms & Alarm.LINK_LOST, "the alarm stays latched with heartbeats back"
+    assert not link.armed and link.request_open("right") is None
+    link.arm()
+    poll_until(link, lambda: link.armed, 1.0)
+    run_for(link, 0.15)
+    assert link.status.alarms == 0
+
+
+def test_open_while_disarmed_is_nacked_and_nothing_moves(start_harness):
+    h = start_harness()
+    raw = RawClient(h.pty)
+    try:
+        raw.until(lambda f: f.type == Msg.HELLO, 2.0)
+        raw.handshake()
+        raw.send(Msg.HEARTBEAT)
+        status = raw.until(lambda f: f.type == Msg.STATUS and decode_payload(f.type, f.payload).flags & Flag.HEARTBEAT, 1.0)
+        board_ms = decode_payload(Msg.STATUS, status[-1].payload).board_ms
+        raw.send(Msg.CLAW, ClawCommand(Claw.RIGHT, Action.OPEN, 77, board_ms + 5000).pack())
+        nack = raw.until(lambda f: f.type in (Msg.ACK, Msg.NACK), 1.0)[-1]
+        assert nack.type == Msg.NACK
+        a = decode_payload(Msg.NACK, nack.payload)
+        assert (a.ref_type, a.cmd_id, a.reason) == (Msg.CLAW, 77, Reason.NOT_ARMED)
+        raw.receive(0.1)
+    finally:
+        raw.close()
+    assert set(widths(h, RIGHT_PIN)) == {CLOSED_US}
+
+
+def test_garbage_corrupt_and_replayed_frames_move_nothing(start_harness):
+    h = start_harness()
+    raw = RawClient(h.pty)
+    rng = random.Random(6)
+    try:
+        raw.until(lambda f: f.type == Msg.HELLO, 2.0)
+        raw.handshake()
+        raw.send(Msg.HEARTBEAT)
+        raw.send(Msg.ARM)
+        ack = raw.until(lambda f: f.type in (Msg.ACK, Msg.NACK), 1.0)[-1]
+        assert ack.type == Msg.ACK
+        before = raw.status()
+        board_ms = before.board_ms
+        # An OPEN that is valid when sent, kept to be replayed; then closed again.
+        valid = raw.frame(Msg.CLAW, ClawCommand(Claw.LEFT, Action.OPEN, 1, board_ms + 60000).pack())
+        raw.send_bytes(valid)
+        raw.send(Msg.CLAW, ClawCommand(Claw.LEFT, Action.CLOSE, 2, 0).pack())
+        raw.receive(0.05)
+        n_events_left = len(h.servo_events(LEFT_PIN))
+        # 10,000 random bytes, with heartbeats in between so the session stays up.
+        for _ in range(20):
+            raw.send_bytes(bytes(rng.randrange(256) for _ in range(500)))
+            raw.send(Msg.HEARTBEAT)
+            raw.receive(0.02)
+        # Corrupted OPENs (one bit flipped anywhere) and the replayed valid one.
+        for k in range(30):
+            f = bytearray(raw.frame(Msg.CLAW, ClawCommand(Claw.RIGHT, Action.OPEN, 100 + k, board_ms + 60000).pack()))
+            bit = rng.randrange(8 * (len(f) - 1)) + 8  # any bit after START
+            f[bit // 8] ^= 1 << (bit % 8)
+            raw.send_bytes(bytes(f))
+            raw.send_bytes(valid)
+            if k % 5 == 0:
+                raw.send(Msg.HEARTBEAT)
+            raw.receive(0.01)
+        raw.send(Msg.HEARTBEAT)
+        after = raw.status()
+        assert after.flags & Flag.ARMED, "the heartbeats kept the session armed through the flood"
+        raw.receive(0.1)
+    finally:
+        raw.close()
+    assert set(widths(h, RIGHT_PIN)) == {CLOSED_US}
+    assert all(e.width_us == CLOSED_US for e in h.servo_events(LEFT_PIN)[n_events_left:])
+    assert after.n_bad_frames > before.n_bad_frames + 20
+    assert after.n_dropped_bytes > before.n_dropped_bytes + 9000
+    # Every replay refused (out of sequence), plus the sync marker of raw.status().
+    assert after.n_rejected >= before.n_rejected + 31
+
+
+def test_board_reset_mid_session_resyncs_and_rearms(start_harness):
+    h = start_harness()
+    link = connect(h)
+    run_for(link, 0.2)
+    h.command("reset")
+    poll_until(link, lambda: link.n_board_resets == 1, 2.0)
+    assert link.hello.reset_cause == ResetCause.EXTERNAL
+    assert not link.armed
+    link.wait_ready(3.0)
+    cmd_id = link.request_open("left")
+    assert cmd_id is not None
+    poll_until(link, lambda: link.command(cmd_id).result != "pending", 0.5)
+    assert link.command(cmd_id).result == "acked"
+
+
+def test_mpu_removed_is_a_fault_and_comes_back(start_harness):
+    h = start_harness()
+    link = connect(h)
+    poll_until(link, lambda: link.imu_status == "ok", 1.0)
+    h.command("mpu 0")
+    poll_until(link, lambda: link.imu_status == "fault", 1.0)
+    assert link.status.imu_health == ImuHealth.ABSENT
+    run_for(link, 0.05)
+    got: list = []
+    run_for(link, 0.3, got)
+    assert sum(len(b) for b in got) == 0, "an absent sensor is not streamed as data"
+    h.command("mpu 1")
+    poll_until(link, lambda: link.imu_status == "ok", 2.5)  # re-probed every IMU_RETRY_MS
+
+
+def test_stuck_mpu_is_a_fault(start_harness):
+    h = start_harness()
+    h.command("dither 0")
+    link = connect(h)
+    poll_until(link, lambda: link.healthy and link.status.imu_health == ImuHealth.STUCK, 2.0)
+    assert link.imu_status == "fault"
+
+
+def test_hung_loop_is_reset_by_the_watchdog_and_the_banner_says_so(start_harness):
+    h = start_harness()
+    link = connect(h)
+    cmd_id = link.request_open("right")
+    poll_until(link, lambda: link.command(cmd_id).result == "acked", 0.5)
+    n = len(h.lines)
+    h.command("hang")
+    h.wait_for(lambda l: l.startswith("RESET watchdog"), 2.0, start=n)
+    poll_until(link, lambda: link.n_board_resets == 1, 2.0)
+    assert link.hello.reset_cause == ResetCause.WATCHDOG
+    assert link.hello.alarms & Alarm.WATCHDOG
+    link.wait_ready(3.0)  # re-arming clears the latched alarm
+    run_for(link, 0.15)
+    assert link.status.alarms == 0
+    assert widths(h, RIGHT_PIN)[-1] == CLOSED_US
