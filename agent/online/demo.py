@@ -24,12 +24,24 @@ from agent.sim.workers import make_worker
 DEMO_WORKER_SEED = 20261213
 
 
+class SimClock:
+    """The virtual cell's time: the board, the link and the agent all run on it, so the demo
+    behaves the same at the camera's pace and as fast as the machine goes."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
 class BoardFedCell:
     """A VirtualCell whose IMU samples are handed to the virtual board instead of the agent."""
 
-    def __init__(self, cells, board: VirtualBoard):
+    def __init__(self, cells, board: VirtualBoard, clock: SimClock):
         self.cells = cells
         self.board = board
+        self.clock = clock
         self.segments = []
         self.hand_at = {"right": [], "left": []}
         self.frame_t = []
@@ -38,10 +50,16 @@ class BoardFedCell:
         t_offset = 0.0
         index_offset = 0
         for cell in self.cells:
+            board_t0 = None
             for item in cell:
-                if len(item.imu):
-                    self.board.feed_imu(item.imu.accel_mps2, item.imu.gyro_rps)
                 f = item.frame
+                self.clock.t = f.t + t_offset
+                if len(item.imu):
+                    if board_t0 is None:
+                        board_t0 = float(item.imu.board_t[0]) - float(item.imu.host_t[0])
+                    # the board's own clock, counted from its reset at the start of the session
+                    self.board.feed_imu(item.imu.accel_mps2, item.imu.gyro_rps,
+                                        item.imu.board_t - board_t0 + t_offset)
                 frame = type(f)(f.index + index_offset, f.t + t_offset, f.depth_mm)
                 tr = item.truth
                 self.frame_t.append(frame.t)
@@ -65,9 +83,10 @@ def _cells(cfg: CellConfig, cycles: int, forever: bool, seed: int):
 
 def run_demo(cfg: CellConfig, model, cycles: int = 2, fast: bool = False, forever: bool = False,
              log_path=None, spotter: str = "network", seed: int = 1, status: bool = True) -> dict:
-    board = VirtualBoard()
-    link = BoardLink(board.serial(), cfg.board)
-    source = BoardFedCell(_cells(cfg, cycles, forever, seed), board)
+    clock = SimClock()
+    board = VirtualBoard(clock=clock)
+    link = BoardLink(board.serial(), cfg.board, clock=clock)
+    source = BoardFedCell(_cells(cfg, cycles, forever, seed), board, clock)
     agent = CellAgent(cfg, model, link, spotter=spotter, log=EventLog(log_path), imu_from_source=False)
     res = run(agent, source, realtime=not fast, status=status)
     segs = np.array(source.segments, float).reshape(-1, 3)

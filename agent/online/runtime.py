@@ -27,8 +27,8 @@ from agent.perception import Perceiver
 from agent.records import NO_GESTURE, Posture, SourceItem
 from agent.recognition.classifier import OnlineScorer
 
-#: how long a finished gesture may wait for the IMU detector to cover its span (s)
-FUSION_WAIT_S = 0.6
+#: how long past the detector's own lag a finished gesture may wait for the IMU verdict (s)
+FUSION_EXTRA_WAIT_S = 0.4
 CLAWS = ("right", "left")
 
 
@@ -221,7 +221,7 @@ class CellAgent:
         keep = []
         for ev in self._pending:
             covered = self.motion.decided_until_s >= ev.t_end
-            if not (covered or final or now - ev.t_end >= FUSION_WAIT_S):
+            if not (covered or final or now - ev.t_end >= self.motion.lag_s + FUSION_EXTRA_WAIT_S):
                 keep.append(ev)
                 continue
             verdict = self.motion.segment_gun_moved(ev.t_start, ev.t_end)[0]
