@@ -282,8 +282,8 @@ def make_figure(cfg: CellConfig, path: Path, worker_id: int = 0) -> None:
                 if name in dbg.hand_px:
                     blob = dbg.hand_blob[name]
                     tip = int(blob[np.argmax(fld.dist.ravel()[blob])])
-                    path = fld.path_to(tip)
-                    ax1.plot(path[:, 0], path[:, 1], color="white", lw=1)
+                    geo = fld.path_to(tip)
+                    ax1.plot(geo[:, 0], geo[:, 1], color="white", lw=1)
                     ax1.plot(*dbg.hand_px[name], "o", ms=7, mfc=colour, mec="black")
             if dbg.head_px is not None:
                 ax1.plot(*dbg.head_px, "o", ms=7, mfc="white", mec="black")

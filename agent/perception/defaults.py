@@ -45,6 +45,8 @@ SHOULDER_MIN_AREA_M2 = 0.004
 
 #: A geodesic is attributed to an arm once it is this far below the shoulder level (m) ...
 SIDE_BELOW_SHOULDER_M = 0.06
+#: ... or this far (m) horizontally from the shoulders' centre (a worker bent over the bench) ...
+SIDE_RADIUS_M = 0.22
 #: ... and this far (m) to the side of the torso's mid-plane.
 SIDE_DEAD_ZONE_M = 0.07
 
@@ -76,3 +78,9 @@ JUMP_PENALTY_MM = 500
 #: (shoulder over forearm) are near the torso; farther out a jump leads to a tool or part in the
 #: hand, the box or the gun at rest, which must not become the "farthest" pixels.
 JUMP_ZONE_RADIUS_M = 0.30
+
+#: The parts box (cfg.box) is a fixture, not the worker: its walls, widened and raised by
+#: BOX_WALL_MARGIN_M, and its bottom up to BOX_FLOOR_MARGIN_M are left out of the upper body
+#: (a hand putting the hose in the box would otherwise continue geodesically into the walls).
+BOX_WALL_MARGIN_M = 0.02
+BOX_FLOOR_MARGIN_M = 0.03

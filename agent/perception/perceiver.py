@@ -19,7 +19,13 @@ from agent.geometry import Camera
 from agent.perception import defaults as D
 from agent.perception.blobs import label_blobs, top_threshold
 from agent.perception.geodesic import GeodesicField, geodesic_field
-from agent.perception.segment import UpperBody, UpperBodySegmenter, check_depth_image, workspace_box_mm
+from agent.perception.segment import (
+    UpperBody,
+    UpperBodySegmenter,
+    box_keep_out_mm,
+    check_depth_image,
+    workspace_box_mm,
+)
 from agent.perception.tree_kernels import LEFT, RIGHT, propagate_sides
 from agent.records import DepthFrame, Posture
 
@@ -102,7 +108,10 @@ class Perceiver:
         self._h_lo = int(math.floor(self._box[4]))
         self._h_hi = int(math.ceil(self._box[5]))
         self._head_max_y_mm = (cfg.bench.y_range_m[0] + D.HEAD_MAX_OVER_BENCH_M) * 1000.0
-        self.segmenter = UpperBodySegmenter(self.camera, self._box, self.jump_limit_mm, D.SUPPORT_MIN_NEIGHBOURS)
+        keep_out = box_keep_out_mm(cfg.box.centre_m, cfg.box.size_m, D.BOX_WALL_MARGIN_M, D.BOX_FLOOR_MARGIN_M)
+        self.segmenter = UpperBodySegmenter(
+            self.camera, self._box, self.jump_limit_mm, D.SUPPORT_MIN_NEIGHBOURS, keep_out
+        )
         self.shape = self.segmenter.shape
         # pixel footprint (m^2 per pixel per m^2 of depth) for areas
         self._area_per_mm2 = 1e-6 / (self.camera.fx * self.camera.fy)
@@ -234,6 +243,7 @@ class Perceiver:
             body.y_mm.ravel(),
             body.h_mm.ravel(),
             shoulder_mm - D.SIDE_BELOW_SHOULDER_M * 1000.0,
+            (D.SIDE_RADIUS_M * 1000.0) ** 2,
             origin[0],
             origin[1],
             axis[0],
@@ -426,3 +436,4 @@ def _touching(lab_flat, a: int, b: int, far, far_lab, w: int, h: int) -> bool:
             if np.any(lab_flat[vv[ok] * w + uu[ok]] == b):
                 return True
     return False
+

@@ -43,6 +43,29 @@ def workspace_box_mm(bench_top_m, min_above_bench_m, max_height_m, x_range_m, y_
     )
 
 
+def box_keep_out_mm(centre_m, size_m, wall_margin_m: float, floor_margin_m: float) -> np.ndarray:
+    """(5, 6) keep-out volumes (mm) of an open parts box: its bottom and its four walls.
+
+    ``centre_m`` is the centre of the box's bottom (as the virtual cell builds it), ``size_m`` its
+    outer size. The walls' volumes reach ``wall_margin_m`` beyond the walls and above their top,
+    the bottom's ``floor_margin_m`` above the bottom: a hand inside the box, above its bottom, stays.
+    """
+    cx, cy, cz = (float(c) * 1000.0 for c in centre_m)
+    sx, sy, sz = (float(s) * 1000.0 for s in size_m)
+    m, f = wall_margin_m * 1000.0, floor_margin_m * 1000.0
+    x0, x1, y0, y1 = cx - sx / 2, cx + sx / 2, cy - sy / 2, cy + sy / 2
+    top = cz + sz + m
+    return np.array(
+        [
+            [x0 - m, x1 + m, y0 - m, y1 + m, cz - m, cz + f],  # bottom
+            [x0 - m, x0 + m, y0 - m, y1 + m, cz - m, top],  # walls: -x, +x, -y, +y
+            [x1 - m, x1 + m, y0 - m, y1 + m, cz - m, top],
+            [x0 - m, x1 + m, y0 - m, y0 + m, cz - m, top],
+            [x0 - m, x1 + m, y1 - m, y1 + m, cz - m, top],
+        ]
+    )
+
+
 class UpperBodySegmenter:
     """Segments frames of one camera.
 
@@ -52,9 +75,11 @@ class UpperBodySegmenter:
     box_mm : (6,) see :func:`workspace_box_mm`.
     jump_limit_mm : int, depth step above which two neighbours do not support each other.
     min_support : int in 0..8, neighbours needed to keep a pixel (0 disables the filter).
+    keep_out_mm : (n, 6) volumes x_lo, x_hi, y_lo, y_hi, z_lo, z_hi (mm) never part of the body
+        (see :func:`box_keep_out_mm`); default none.
     """
 
-    def __init__(self, camera: Camera, box_mm, jump_limit_mm: int, min_support: int):
+    def __init__(self, camera: Camera, box_mm, jump_limit_mm: int, min_support: int, keep_out_mm=None):
         if not 0 <= int(min_support) <= 8:
             raise ValueError(f"min_support: must be within [0, 8], got {min_support!r}")
         box = np.asarray(box_mm, dtype=np.float64)
@@ -62,6 +87,10 @@ class UpperBodySegmenter:
             raise ValueError(f"box_mm: must be 6 finite numbers, got shape {box.shape}")
         if not (box[0] < box[1] and box[2] < box[3] and box[4] < box[5]):
             raise ValueError("box_mm: each (low, high) pair must have low < high")
+        ko = np.zeros((0, 6)) if keep_out_mm is None else np.asarray(keep_out_mm, dtype=np.float64)
+        if ko.ndim != 2 or ko.shape[1] != 6 or not np.all(np.isfinite(ko)):
+            raise ValueError(f"keep_out_mm: must be (n, 6) finite numbers, got shape {ko.shape}")
+        self._keep_out = np.ascontiguousarray(ko)
         self.camera = camera
         self.shape = (camera.height, camera.width)
         d = ray_directions(camera)
@@ -85,6 +114,7 @@ class UpperBodySegmenter:
             self._dz,
             self._pos_mm,
             self._box,
+            self._keep_out,
             self.jump_limit_mm,
             self.min_support,
             mask,
@@ -96,7 +126,7 @@ class UpperBodySegmenter:
 
     def reference(self, depth_mm: np.ndarray) -> UpperBody:
         return upper_body_reference(
-            depth_mm, self.camera, self._box, self.jump_limit_mm, self.min_support
+            depth_mm, self.camera, self._box, self.jump_limit_mm, self.min_support, self._keep_out
         )
 
 
@@ -117,7 +147,9 @@ def check_depth_image(depth_mm, shape: tuple[int, int]) -> None:
         )
 
 
-def upper_body_reference(depth_mm, camera: Camera, box_mm, jump_limit_mm: int, min_support: int) -> UpperBody:
+def upper_body_reference(
+    depth_mm, camera: Camera, box_mm, jump_limit_mm: int, min_support: int, keep_out_mm=None
+) -> UpperBody:
     """Plain-numpy version of the segmentation kernel (tests only)."""
     d = depth_mm.astype(np.float64)
     dirs = ray_directions(camera)
@@ -128,6 +160,8 @@ def upper_body_reference(depth_mm, camera: Camera, box_mm, jump_limit_mm: int, m
     has = depth_mm > 0
     b = box_mm
     m = has & (x >= b[0]) & (x <= b[1]) & (y >= b[2]) & (y <= b[3]) & (z > b[4]) & (z <= b[5])
+    for k in np.zeros((0, 6)) if keep_out_mm is None else keep_out_mm:
+        m &= ~((x >= k[0]) & (x <= k[1]) & (y >= k[2]) & (y <= k[3]) & (z >= k[4]) & (z <= k[5]))
     xi, yi, zi = (np.where(has, np.round(a), 0).astype(np.int32) for a in (x, y, z))
     if min_support > 0:
         h, w = m.shape

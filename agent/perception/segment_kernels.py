@@ -16,6 +16,7 @@ def upper_body(
     dir_z,
     pos_mm,
     box_mm,
+    keep_out_mm,
     jump_limit,
     min_support,
     mask,
@@ -27,7 +28,7 @@ def upper_body(
 
     A pixel is kept when its reading is non-zero, its cell point lies in the workspace box
     ``x in [box[0], box[1]]``, ``y in [box[2], box[3]]``, height in ``(box[4], box[5]]`` (mm),
-    and at least ``min_support`` of its 8 neighbours are kept too with a depth within
+    outside every keep-out volume (known fixtures: the parts box's walls and bottom), and at least ``min_support`` of its 8 neighbours are kept too with a depth within
     ``jump_limit`` of its own. The support test drops flying pixels (in-between readings on
     depth edges) and speckle, which would otherwise bridge body parts in the graph.
 
@@ -37,6 +38,7 @@ def upper_body(
     dir_x, dir_y, dir_z : (H, W) float64, cell-frame ray direction per metre of camera depth.
     pos_mm : (3,) float64, camera centre in the cell frame, mm.
     box_mm : (6,) float64, x_lo, x_hi, y_lo, y_hi, h_lo, h_hi in mm.
+    keep_out_mm : (n, 6) float64, closed volumes x_lo, x_hi, y_lo, y_hi, z_lo, z_hi in mm.
     jump_limit : int mm; min_support : int in 0..8.
     mask : (H, W) uint8 out.  x_mm, y_mm, h_mm : (H, W) int32 out (0 where no reading).
 
@@ -61,7 +63,14 @@ def upper_body(
             y_mm[v, u] = np.int32(np.round(y))
             h_mm[v, u] = np.int32(np.round(z))
             inside = x >= box_mm[0] and x <= box_mm[1] and y >= box_mm[2] and y <= box_mm[3]
-            mask[v, u] = 1 if (inside and z > box_mm[4] and z <= box_mm[5]) else 0
+            keep = inside and z > box_mm[4] and z <= box_mm[5]
+            if keep:
+                for k in range(keep_out_mm.shape[0]):
+                    b = keep_out_mm[k]
+                    if b[0] <= x <= b[1] and b[2] <= y <= b[3] and b[4] <= z <= b[5]:
+                        keep = False
+                        break
+            mask[v, u] = 1 if keep else 0
     if min_support <= 0:
         n = 0
         for v in range(h):

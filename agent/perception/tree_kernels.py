@@ -13,12 +13,14 @@ RIGHT = 2
 
 
 @njit(cache=True)
-def propagate_sides(order, parent, x_mm, y_mm, h_mm, level_mm, ox, oy, ax, ay, dead_mm, side):
+def propagate_sides(order, parent, x_mm, y_mm, h_mm, level_mm, r2_mm, ox, oy, ax, ay, dead_mm, side):
     """Label each reached pixel with the side of the torso where its shortest path left it.
 
     Walking the shortest-path tree from the source in settling order, a pixel inherits its
     parent's side; a pixel whose parent is undecided decides itself once it is below
-    ``level_mm`` and more than ``dead_mm`` from the torso mid-plane: ``LEFT`` if its lateral
+    ``level_mm`` or farther than ``sqrt(r2_mm)`` horizontally from ``(ox, oy)`` (a worker bent
+    over the bench has his shoulders as high as his head), and more than ``dead_mm`` from the
+    torso mid-plane: ``LEFT`` if its lateral
     coordinate ``(x - ox) * ax + (y - oy) * ay`` is negative, else ``RIGHT`` (``(ax, ay)`` is the
     unit vector from the left to the right shoulder). Because the path to a hand runs over that
     hand's shoulder and arm, the label follows the arm even when the hands cross or touch.
@@ -28,7 +30,7 @@ def propagate_sides(order, parent, x_mm, y_mm, h_mm, level_mm, ox, oy, ax, ay, d
     order : (n,) int32 flat indices in settling order (parents come before children).
     parent : (H * W,) int32 predecessor flat index, -1 at the source.
     x_mm, y_mm, h_mm : (H * W,) int32 cell coordinates.
-    level_mm, ox, oy, ax, ay, dead_mm : float, see above.
+    level_mm, r2_mm, ox, oy, ax, ay, dead_mm : float, see above.
     side : (H * W,) int8 out, written only at ``order`` pixels.
     """
     n = order.shape[0]
@@ -38,8 +40,13 @@ def propagate_sides(order, parent, x_mm, y_mm, h_mm, level_mm, ox, oy, ax, ay, d
         s = UNDECIDED
         if p >= 0:
             s = side[p]
-        if s == UNDECIDED and h_mm[node] < level_mm:
-            lat = (x_mm[node] - ox) * ax + (y_mm[node] - oy) * ay
+        if s == UNDECIDED:
+            dx = x_mm[node] - ox
+            dy = y_mm[node] - oy
+            if h_mm[node] >= level_mm and dx * dx + dy * dy <= r2_mm:
+                side[node] = s
+                continue
+            lat = dx * ax + dy * ay
             if lat < -dead_mm:
                 s = LEFT
             elif lat > dead_mm:

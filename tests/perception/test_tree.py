@@ -8,12 +8,13 @@ from agent.perception.geodesic import geodesic_field
 from agent.perception.tree_kernels import LEFT, RIGHT, UNDECIDED, propagate_sides
 
 
-def _reference(order, parent, x, y, h, level, ox, oy, ax, ay, dead):
+def _reference(order, parent, x, y, h, level, r2, ox, oy, ax, ay, dead):
     side = {}
     for node in order:
         p = parent[node]
         s = side[p] if p >= 0 else UNDECIDED
-        if s == UNDECIDED and h[node] < level:
+        far = (x[node] - ox) ** 2 + (y[node] - oy) ** 2 > r2
+        if s == UNDECIDED and (h[node] < level or far):
             lat = (x[node] - ox) * ax + (y[node] - oy) * ay
             s = LEFT if lat < -dead else RIGHT if lat > dead else UNDECIDED
         side[node] = s
@@ -21,8 +22,8 @@ def _reference(order, parent, x, y, h, level, ox, oy, ax, ay, dead):
 
 
 @settings(max_examples=80, deadline=None)
-@given(st.integers(0, 2**31 - 1), st.floats(-np.pi, np.pi), st.floats(0, 30))
-def test_equals_reference_walk(seed, angle, dead):
+@given(st.integers(0, 2**31 - 1), st.floats(-np.pi, np.pi), st.floats(0, 30), st.floats(0, 1e5))
+def test_equals_reference_walk(seed, angle, dead, r2):
     rng = np.random.default_rng(seed)
     h_img, w_img = 14, 17
     depth = rng.integers(1000, 1100, (h_img, w_img)).astype(np.uint16)
@@ -35,8 +36,8 @@ def test_equals_reference_walk(seed, angle, dead):
     hh = (2000 - depth.astype(np.int32)).ravel()
     ax, ay = np.cos(angle), np.sin(angle)
     side = np.zeros(h_img * w_img, np.int8)
-    propagate_sides(f.order, f.parent.ravel(), x, y, hh, 950.0, 80.0, 70.0, ax, ay, dead, side)
-    ref = _reference(f.order, f.parent.ravel(), x, y, hh, 950.0, 80.0, 70.0, ax, ay, dead)
+    propagate_sides(f.order, f.parent.ravel(), x, y, hh, 950.0, r2, 80.0, 70.0, ax, ay, dead, side)
+    ref = _reference(f.order, f.parent.ravel(), x, y, hh, 950.0, r2, 80.0, 70.0, ax, ay, dead)
     assert {int(k): int(side[k]) for k in f.order} == ref
 
 
@@ -52,7 +53,7 @@ def test_a_path_keeps_the_side_it_left_the_torso_by():
     y = np.zeros(105, np.int32)
     h = np.full(105, 900, np.int32)
     side = np.zeros(105, np.int8)
-    propagate_sides(f.order, f.parent.ravel(), x, y, h, 950.0, 0.0, 0.0, 1.0, 0.0, 25.0, side)
+    propagate_sides(f.order, f.parent.ravel(), x, y, h, 950.0, 1e12, 0.0, 0.0, 1.0, 0.0, 25.0, side)
     side = side.reshape(5, 21)
     assert side[0, 10] == UNDECIDED and side[0, 13] == RIGHT
     assert np.all(side[4, :] == RIGHT)  # even where x < 0: it came down the right arm
