@@ -303,19 +303,18 @@ class Perceiver:
         if area_px[sel].sum() < D.SHOULDER_MIN_AREA_M2:
             return fallback
         wts = area_px[sel]
+        wsum = wts.sum()
         xs = x_b[sel].astype(np.float64)
         ys = y_b[sel].astype(np.float64)
-        mx, my = np.average(xs, weights=wts), np.average(ys, weights=wts)
-        cxx = np.average((xs - mx) ** 2, weights=wts)
-        cyy = np.average((ys - my) ** 2, weights=wts)
-        cxy = np.average((xs - mx) * (ys - my), weights=wts)
-        evals, evecs = np.linalg.eigh(np.array([[cxx, cxy], [cxy, cyy]]))
-        ax, ay = evecs[0, 1], evecs[1, 1]
-        if ax < 0 or (ax == 0 and ay < 0):
-            ax, ay = -ax, -ay
-        angle = math.atan2(ay, ax)  # in (-pi/2, pi/2]: the worker faces the robot's half-plane
-        half_len = math.sqrt(3.0 * max(evals[1], 0.0))  # a uniform strip of length L has var L^2/12
-        zs = float(np.average(z_b[sel], weights=wts))
+        mx, my = float(wts @ xs) / wsum, float(wts @ ys) / wsum
+        dx, dy = xs - mx, ys - my
+        cxx, cyy, cxy = float(wts @ (dx * dx)) / wsum, float(wts @ (dy * dy)) / wsum, float(wts @ (dx * dy)) / wsum
+        # principal axis of the 2x2 covariance in closed form
+        lam = 0.5 * (cxx + cyy) + math.sqrt(0.25 * (cxx - cyy) ** 2 + cxy * cxy)
+        angle = 0.5 * math.atan2(2.0 * cxy, cxx - cyy)  # in (-pi/2, pi/2]: facing the robot's half-plane
+        ax, ay = math.cos(angle), math.sin(angle)
+        half_len = math.sqrt(3.0 * max(lam, 0.0))  # a uniform strip of length L has var L^2/12
+        zs = float(wts @ z_b[sel]) / wsum
         shoulders = np.array(
             [[mx - ax * half_len, my - ay * half_len, zs], [mx + ax * half_len, my + ay * half_len, zs]]
         ) / 1000.0

@@ -17,7 +17,7 @@ from agent.perception.segment_kernels import upper_body
 @dataclass(frozen=True)
 class UpperBody:
     mask: np.ndarray  # (H, W) uint8, 1 = upper-body pixel
-    x_mm: np.ndarray  # (H, W) int32 cell x of every pixel with a reading (0 where none)
+    x_mm: np.ndarray  # (H, W) int32 cell x (mm) of the pixels inside the workspace box, 0 elsewhere
     y_mm: np.ndarray  # (H, W) int32 cell y
     h_mm: np.ndarray  # (H, W) int32 cell z (height above the floor)
     n_pixels: int
@@ -160,9 +160,9 @@ def upper_body_reference(
     has = depth_mm > 0
     b = box_mm
     m = has & (x >= b[0]) & (x <= b[1]) & (y >= b[2]) & (y <= b[3]) & (z > b[4]) & (z <= b[5])
+    xi, yi, zi = (np.where(m, np.round(a), 0).astype(np.int32) for a in (x, y, z))
     for k in np.zeros((0, 6)) if keep_out_mm is None else keep_out_mm:
         m &= ~((x >= k[0]) & (x <= k[1]) & (y >= k[2]) & (y <= k[3]) & (z >= k[4]) & (z <= k[5]))
-    xi, yi, zi = (np.where(has, np.round(a), 0).astype(np.int32) for a in (x, y, z))
     if min_support > 0:
         h, w = m.shape
         mp = np.pad(m, 1)

@@ -24,7 +24,7 @@ def upper_body(
     y_mm,
     h_mm,
 ):
-    """Segment the upper body and compute cell coordinates of every pixel with a reading.
+    """Segment the upper body and compute the cell coordinates of its pixels.
 
     A pixel is kept when its reading is non-zero, its cell point lies in the workspace box
     ``x in [box[0], box[1]]``, ``y in [box[2], box[3]]``, height in ``(box[4], box[5]]`` (mm),
@@ -40,7 +40,9 @@ def upper_body(
     box_mm : (6,) float64, x_lo, x_hi, y_lo, y_hi, h_lo, h_hi in mm.
     keep_out_mm : (n, 6) float64, closed volumes x_lo, x_hi, y_lo, y_hi, z_lo, z_hi in mm.
     jump_limit : int mm; min_support : int in 0..8.
-    mask : (H, W) uint8 out.  x_mm, y_mm, h_mm : (H, W) int32 out (0 where no reading).
+    mask : (H, W) uint8 out.
+    x_mm, y_mm, h_mm : (H, W) int32 out, cell coordinates (mm) of the pixels inside the workspace
+        box (before the keep-out and support tests), 0 elsewhere.
 
     Returns
     -------
@@ -49,27 +51,30 @@ def upper_body(
     h, w = depth.shape
     for v in range(h):
         for u in range(w):
+            mask[v, u] = 0
+            x_mm[v, u] = 0
+            y_mm[v, u] = 0
+            h_mm[v, u] = 0
             d = depth[v, u]
             if d == 0:
-                mask[v, u] = 0
-                x_mm[v, u] = 0
-                y_mm[v, u] = 0
-                h_mm[v, u] = 0
+                continue
+            # height first: most pixels (bench, floor) stop here
+            z = pos_mm[2] + d * dir_z[v, u]
+            if not (z > box_mm[4] and z <= box_mm[5]):
                 continue
             x = pos_mm[0] + d * dir_x[v, u]
             y = pos_mm[1] + d * dir_y[v, u]
-            z = pos_mm[2] + d * dir_z[v, u]
+            if not (x >= box_mm[0] and x <= box_mm[1] and y >= box_mm[2] and y <= box_mm[3]):
+                continue
             x_mm[v, u] = np.int32(np.round(x))
             y_mm[v, u] = np.int32(np.round(y))
             h_mm[v, u] = np.int32(np.round(z))
-            inside = x >= box_mm[0] and x <= box_mm[1] and y >= box_mm[2] and y <= box_mm[3]
-            keep = inside and z > box_mm[4] and z <= box_mm[5]
-            if keep:
-                for k in range(keep_out_mm.shape[0]):
-                    b = keep_out_mm[k]
-                    if b[0] <= x <= b[1] and b[2] <= y <= b[3] and b[4] <= z <= b[5]:
-                        keep = False
-                        break
+            keep = True
+            for k in range(keep_out_mm.shape[0]):
+                b = keep_out_mm[k]
+                if b[0] <= x <= b[1] and b[2] <= y <= b[3] and b[4] <= z <= b[5]:
+                    keep = False
+                    break
             mask[v, u] = 1 if keep else 0
     if min_support <= 0:
         n = 0
