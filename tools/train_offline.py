@@ -279,43 +279,56 @@ def write_report(result: dict, out_dir: Path) -> str:
     return text
 
 
-def train_full(data_dir: Path, out: Path, config: str, seed: int, jobs: int) -> Path:
-    """Train on every worker: the model the agent loads (with fusion and spotting values)."""
-    from agent.recognition.model_files import ModelProvenance, save_model
-
-    sessions = wc7.load_sessions(data_dir, jobs=jobs)
+def train_model(sessions, spec: dict, seed: int, cache=None):
+    """Fit ``spec`` on every session: the classifier and the manifest extras the agent needs."""
     by_id = {s.worker_id: s for s in sessions}
-    cache, det_cache = {}, {}
-    if config == "paper":
-        spec, inner = PAPER, []
-    else:
-        spec, inner = select_best(sessions, seed, cache)
+    cache = {} if cache is None else cache
     X = _features(sessions, spec, cache)
     segs = _segments(sessions, X)
     all_segs = [x for s in sessions for x in segs[s.worker_id]]
     clf = fit(all_segs, spec, seed)
     rows = cross_val_scores(sessions, spec, seed, cache)
-    paper_fusion, nb_fusion = learn_fusion(rows, by_id, det_cache)
+    paper_fusion, nb_fusion = learn_fusion(rows, by_id, {})
     mean_frames = {}
     for c in clf.classes_:
         lens = [x[0].shape[0] for x in all_segs if x[1] == int(c)]
         mean_frames[str(int(c))] = float(np.mean(lens))
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).resolve().parent.parent).stdout.strip() or "unknown"
-    except OSError:
-        commit = "unknown"
-    dataset_id, dataset_hash = wc7.dataset_identity(data_dir)
-    prov = ModelProvenance(dataset_id, dataset_hash,
-                           {"configuration": config, "spec": spec, "seed": seed, "n_restarts": N_RESTARTS,
-                            "command": "python tools/train_offline.py " + " ".join(sys.argv[1:]),
-                            "selection": inner},
-                           commit, datetime.now(timezone.utc).replace(microsecond=0).isoformat())
     extras = {
         "features": {"name": spec["feature_set"], "fps": float(sessions[0].fps)},
         "spotting": {"mean_frames": mean_frames, "null_thresholds": null_thresholds(rows)},
         "fusion": {"paper": paper_fusion.to_manifest(), "naive_bayes": nb_fusion.to_manifest(), "use": "paper"},
     }
+    return clf, extras
+
+
+def code_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                             cwd=Path(__file__).resolve().parent.parent).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "agent", "tools"], capture_output=True,
+                               text=True, cwd=Path(__file__).resolve().parent.parent).stdout.strip()
+        return (out or "unknown") + ("+dirty" if dirty else "")
+    except OSError:
+        return "unknown"
+
+
+def train_full(data_dir: Path, out: Path, config: str, seed: int, jobs: int) -> Path:
+    """Train on every worker: the model the agent loads (with fusion and spotting values)."""
+    from agent.recognition.model_files import ModelProvenance, save_model
+
+    sessions = wc7.load_sessions(data_dir, jobs=jobs)
+    cache = {}
+    if config == "paper":
+        spec, inner = PAPER, []
+    else:
+        spec, inner = select_best(sessions, seed, cache)
+    clf, extras = train_model(sessions, spec, seed, cache)
+    dataset_id, dataset_hash = wc7.dataset_identity(data_dir)
+    prov = ModelProvenance(dataset_id, dataset_hash,
+                           {"configuration": config, "spec": spec, "seed": seed, "n_restarts": N_RESTARTS,
+                            "command": "python tools/train_offline.py " + " ".join(sys.argv[1:]),
+                            "selection": inner},
+                           code_commit(), datetime.now(timezone.utc).replace(microsecond=0).isoformat())
     save_model(out, clf, prov, extras=extras, overwrite=True)
     return out
 

@@ -153,7 +153,9 @@ class CellAgent:
                           right not in ("open", "closed"), left not in ("open", "closed"))
 
     # ------------------------------------------------------------------ the frame
-    def process(self, item: SourceItem) -> FrameReport:
+    def process(self, item: SourceItem, posture: Posture | None = None) -> FrameReport:
+        """One frame. ``posture``: perception's result for it if already known (the benchmarks
+        replay cached perception; the live agent always perceives)."""
         frame = item.frame
         t = float(frame.t)
         report = FrameReport(t, int(frame.index), None, self.spotter.runs.current, np.zeros(6))
@@ -173,7 +175,8 @@ class CellAgent:
             if batch is not None and len(batch):
                 self.motion.push(batch)
         try:
-            posture = self.perceiver.process(frame)
+            if posture is None:
+                posture = self.perceiver.process(frame)
         except ValueError as exc:
             self.counters["frames_corrupt"] += 1
             report.dropped = f"corrupt frame: {exc}"

@@ -1,0 +1,226 @@
+#!/usr/bin/env python3
+"""Continuous benchmark: whole workcell-7 sessions through the online agent, leave-one-worker-out.
+
+    python tools/bench_online.py --data data/workcell-7          # writes docs/benchmarks/online.json
+    python tools/bench_online.py --data /tmp/wc-quick --quick    # seconds, a smoke run
+
+For each worker: a model is trained on the six others (the `best` configuration chosen for that
+fold by tools/train_offline.py --jackknife, or the paper's when --spec paper), then the agent
+runs over the worker's unsegmented session with the virtual board on the session's clock.
+Scored: gesture events (precision/recall/F1, start and end within 300 ms), claw opens (hand under
+the claw when commanded / not / takes never opened), latency from the hand arriving under the claw
+to the open command. Both spotting methods are compared. Speed, memory and start-up are measured
+on the full agent (perception included) in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import textwrap
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import train_offline  # noqa: E402
+import wc7  # noqa: E402
+
+from agent.board.link import BoardLink  # noqa: E402
+from agent.board.virtual_board import VirtualBoard  # noqa: E402
+from agent.config import load_config  # noqa: E402
+from agent.feature_stream import postures_from_arrays  # noqa: E402
+from agent.online.demo import SimClock  # noqa: E402
+from agent.online.evaluate import OnlineScore, score_run  # noqa: E402
+from agent.online.runtime import CellAgent  # noqa: E402
+from agent.recognition.model_files import LoadedModel, ModelProvenance  # noqa: E402
+from agent.records import DepthFrame, ImuBatch, SourceItem  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+SPOTTERS = ("network", "window")
+
+
+def replay_session(cfg, model, session, spotter: str) -> OnlineScore:
+    """The agent over one cached session (perception replayed), claws on a virtual board."""
+    clock = SimClock()
+    board = VirtualBoard(clock=clock)
+    link = BoardLink(board.serial(), cfg.board, clock=clock)
+    agent = CellAgent(cfg, model, link, spotter=spotter)
+    postures = postures_from_arrays(session.postures)
+    imu = session.imu
+    t = session.t
+    cuts = np.searchsorted(imu.host_t, t, side="right")
+    prev = 0
+    empty = np.zeros((0, 0), np.uint16)
+    for k, (tk, p) in enumerate(zip(t, postures)):
+        clock.t = float(tk)
+        a, b = prev, cuts[k]
+        prev = b
+        batch = ImuBatch(imu.board_t[a:b], imu.host_t[a:b], imu.counter[a:b], imu.accel_mps2[a:b], imu.gyro_rps[a:b])
+        agent.process(SourceItem(DepthFrame(k, float(tk), empty), batch), posture=p)
+    agent.finish(float(t[-1]))
+    hand_at = {"right": session.truth["hand_at_right_claw"].astype(bool), "left": session.truth["hand_at_left_claw"].astype(bool)}
+    return score_run(agent.gestures, agent.claw_opens, session.segments, t, hand_at)
+
+
+def run_fold(args) -> dict:
+    data_dir, test_worker, spec, seed = args
+    cfg = load_config()
+    sessions = wc7.load_sessions(data_dir, progress=False)
+    train = [s for s in sessions if s.worker_id != test_worker]
+    test = next(s for s in sessions if s.worker_id == test_worker)
+    clf, extras = train_offline.train_model(train, spec, seed)
+    model = LoadedModel(clf, ModelProvenance("fold", "0" * 64), extras, Path(f"fold-{test_worker}"))
+    out = {"test_worker": test_worker, "spec": spec}
+    for sp in SPOTTERS:
+        s = replay_session(cfg, model, test, sp)
+        out[sp] = s.__dict__
+    return out
+
+
+def _merge(folds, spotter) -> OnlineScore:
+    total = OnlineScore()
+    for f in folds:
+        s = OnlineScore(**f[spotter])
+        total.add(s)
+    return total
+
+
+def speed(model_dir: Path, n_frames: int = 240) -> dict:
+    """End-to-end agent frames/s on one core (frames rendered beforehand), per resolution."""
+    from agent.online.runtime import CellAgent
+    from agent.recognition.model_files import load_model
+    from agent.sim import VirtualCell, make_workers
+
+    cfg = load_config()
+    model = load_model(model_dir)
+    out = {}
+    worker = make_workers(7, seed=7)[3]
+    for w, h in ((320, 240), (640, 480)):
+        cell = VirtualCell(cfg, worker, n_cycles=1, seed=99, resolution=(w, h))
+        items = [cell.item(k) for k in range(0, min(n_frames, cell.n_frames))]
+        agent = CellAgent(cfg.with_camera(cell.camera_config), model, None)
+        agent.process(items[0])
+        t0 = time.perf_counter()
+        per = []
+        for it in items[1:]:
+            a = time.perf_counter()
+            agent.process(it)
+            per.append(time.perf_counter() - a)
+        total = time.perf_counter() - t0
+        out[f"fps_{w}"] = (len(items) - 1) / total
+        out[f"ms_per_frame_median_{w}"] = 1000 * float(np.median(per))
+    return out
+
+
+STARTUP_CHILD = textwrap.dedent("""
+    import sys, time
+    t_start = float(sys.argv[1])
+    from agent.config import load_config
+    from agent.recognition.model_files import load_model
+    from agent.online.runtime import CellAgent
+    from agent.recording import RecordingReader
+    cfg = load_config()
+    rec = RecordingReader(sys.argv[3])
+    agent = CellAgent(cfg.with_camera(rec.camera_config), load_model(sys.argv[2]), None)
+    agent.process(rec[0])
+    import resource
+    print(time.time() - t_start, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+""")
+
+
+def startup_and_rss(model_dir: Path, recording: Path) -> dict:
+    """Process start -> first processed frame (warm numba cache), and peak RSS of a demo run."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    runs = []
+    for _ in range(3):  # the first run warms the cache
+        t0 = time.time()
+        r = subprocess.run([sys.executable, "-c", STARTUP_CHILD, repr(t0), str(model_dir), str(recording)],
+                           capture_output=True, text=True, env=env, check=True)
+        runs.append([float(x) for x in r.stdout.split()])
+    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    subprocess.run([sys.executable, "-m", "agent", "--fast", "--cycles", "1", "--quiet", "--model", str(model_dir)],
+                   capture_output=True, text=True, env=env, check=True, cwd=ROOT)
+    rss_demo = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+    return {"startup_s": min(r[0] for r in runs[1:]), "startup_cold_s": runs[0][0],
+            "rss_mib": max(rss_demo if rss_demo > before / 1024.0 else 0.0, max(r[1] for r in runs))}
+
+
+def write_markdown(result: dict, path: Path) -> None:
+    lines = ["<!-- online -->", "## Online agent (continuous, leave-one-worker-out)", "",
+             f"Command: `{result['command']}`; dataset {result['dataset'][0]} ({result['dataset'][1][:12]}...), "
+             f"{result['n_folds']} folds; every session whole and unsegmented, the model never saw the worker.", "",
+             "| spotter | event precision | event recall | event F1 | opens correct | wrong opens | takes opened | latency median / p95 |",
+             "|---|---|---|---|---|---|---|---|"]
+    for sp in SPOTTERS:
+        r = result["spotters"][sp]
+        lines.append(f"| {sp} | {r['event_precision']:.3f} | {r['event_recall']:.3f} | {r['event_f1']:.3f} | "
+                     f"{r['correct_opens']} | {r['wrong_opens']} | {100 * r['claw_open_rate']:.1f} % ({r['takes'] - r['missed_opens']}/{r['takes']}) | "
+                     f"{r['open_latency_median_ms']:.0f} / {r['open_latency_p95_ms']:.0f} ms |")
+    lines += ["", f"End to end on one core (perception included, frames rendered beforehand): "
+                  f"{result['fps_320']:.0f} frames/s at 320x240 ({result['ms_per_frame_median_320']:.2f} ms median), "
+                  f"{result['fps_640']:.0f} frames/s at 640x480 ({result['ms_per_frame_median_640']:.2f} ms). "
+                  f"Peak RSS {result['rss_mib']:.0f} MiB; process start to first frame {result['startup_s']:.2f} s with a warm "
+                  f"numba cache ({result['startup_cold_s']:.1f} s cold). The paper: 12 frames/s in C++.",
+              "<!-- /online -->"]
+    _replace_section(path, "online", "\n".join(lines))
+
+
+def _replace_section(path: Path, name: str, text: str) -> None:
+    body = path.read_text() if path.exists() else "# Benchmarks\n"
+    a, b = f"<!-- {name} -->", f"<!-- /{name} -->"
+    if a in body and b in body:
+        body = body[: body.index(a)] + text + body[body.index(b) + len(b):]
+    else:
+        body = body.rstrip() + "\n\n" + text + "\n"
+    path.write_text(body)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    ap.add_argument("--data", type=Path, default=ROOT / "data" / "workcell-7")
+    ap.add_argument("--jackknife", type=Path, default=ROOT / "docs" / "benchmarks" / "tables" / "jackknife.json",
+                    help="the per-fold choices of tools/train_offline.py --jackknife")
+    ap.add_argument("--spec", choices=("best", "paper"), default="best")
+    ap.add_argument("--model", type=Path, default=ROOT / "models" / "default", help="model for the speed runs")
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks" / "online.json")
+    args = ap.parse_args(argv)
+    sessions = wc7.load_sessions(args.data, jobs=args.jobs)
+    workers = [s.worker_id for s in sessions]
+    chosen = {}
+    if args.spec == "best" and args.jackknife.exists():
+        jk = json.loads(args.jackknife.read_text())
+        chosen = {f["test_worker"]: f["best"]["spec"] for f in jk["folds"] if "best" in f}
+    specs = {w: chosen.get(w, train_offline.PAPER) for w in workers}
+    t0 = time.time()
+    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+        folds = list(pool.map(run_fold, [(args.data, w, specs[w], args.seed) for w in workers]))
+    result = {"command": "python tools/bench_online.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+              "dataset": list(wc7.dataset_identity(args.data)), "n_folds": len(folds), "minutes": (time.time() - t0) / 60,
+              "specs": specs, "spotters": {sp: _merge(folds, sp).summary() for sp in SPOTTERS}}
+    best = max(SPOTTERS, key=lambda sp: result["spotters"][sp]["event_f1"])
+    result["spotter"] = best
+    result.update({k: result["spotters"][best][k] for k in ("event_f1", "event_precision", "event_recall", "wrong_opens",
+                                                           "claw_open_rate", "open_latency_p95_ms", "open_latency_median_ms")})
+    result["wrong_opens"] = int(sum(result["spotters"][sp]["wrong_opens"] for sp in SPOTTERS))
+    result.update(speed(args.model, 60 if args.quick else 240))
+    result.update(startup_and_rss(args.model, sessions[0].path))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=1, default=float))
+    if not args.quick:
+        write_markdown(result, ROOT / "docs" / "benchmarks.md")
+    print(json.dumps({k: v for k, v in result.items() if k not in ("specs",)}, indent=1, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
