@@ -172,6 +172,8 @@ def run_fold(args) -> dict:
             "spec": spec, "inner": inner, "y_true": y.tolist(), "y_depth": depth.tolist(),
             "y_fused_paper": fused_paper.tolist(), "y_fused_nb": fused_nb.tolist(),
             "gun_verdict": verdicts, "depth_only": depth_only.tolist(),
+            "log_lik_per_frame": pf.tolist(), "log_lik": raw.tolist(),
+            "spans": [[x[2], x[3]] for x in test],
             "fusion_paper": paper_fusion.to_manifest(), "fusion_nb": nb_fusion.to_manifest(),
         }
     return out
