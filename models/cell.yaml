@@ -63,6 +63,14 @@ imu:
   accel_range_g: 4.0
   gyro_range_dps: 500.0
 
+gun_motion:
+  # The screwgun motion detector (agent/fusion, docs/fusion.md has every key and why).
+  gyro_threshold_rps: 0.05       # bias-free rate above this is motion
+  accel_threshold_mps2: 0.3      # deviation from the running median of the accel vector
+  min_moving_s: 0.25             # shorter moving runs are dropped (knocks, twitches)
+  max_gap_s: 0.1                 # missing runs longer than this make the state unknown
+  segment_min_moving_s: 0.3      # a gesture "moved the gun" with at least this much motion
+
 interlock:
   interlock_radius_m: 0.12     # a hand farther than this from the claw point never opens it
   max_frame_age_s: 0.15        # perception / gesture results older than this deny

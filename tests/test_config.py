@@ -32,6 +32,8 @@ def test_default_config_loads_and_round_trips(raw):
         (("virtual_cell", "depth_noise", "random_dropout_prob"), 1.5, "virtual_cell.depth_noise.random_dropout_prob"),
         (("board", "port"), 3, "board.port: must be a string"),
         (("format_version",), 9, "format_version: unsupported version 9"),
+        (("gun_motion", "on_fraction"), 0.3, "gun_motion: MotionDetectorConfig.off_fraction: must be below"),
+        (("gun_motion", "gyro_threshold_rps"), -1.0, "gun_motion: MotionDetectorConfig.gyro_threshold_rps: must be > 0"),
     ],
 )
 def test_bad_values_name_the_key(raw, path, value, message):

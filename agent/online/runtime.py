@@ -117,7 +117,7 @@ class CellAgent:
         self.fusion_kind = use
         self.gesture_cols = [int(np.nonzero(classes == g)[0][0]) for g in range(1, 6)]
         self.perceiver = Perceiver(cfg)
-        self.motion = GunMotionDetector(cfg.imu)
+        self.motion = GunMotionDetector(cfg.imu, cfg.gun_motion)
         self.assembly = AssemblyMachine.from_config(cfg)
         self.interlock = Interlock.from_config(cfg)
         self.board = board
