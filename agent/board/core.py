@@ -269,7 +269,8 @@ class BoardCore:
     def rx_byte(self, byte: int, now_ms: int) -> None:
         """One byte from the host at ``now_ms``."""
         self.tick(now_ms)
-        for f in self.parser.push(byte):
+        self.parser.push(byte)
+        while (f := self.parser.next()) is not None:
             self._handle(f)
 
     def rx(self, data: bytes, now_ms: int) -> None:

@@ -80,24 +80,22 @@ class FrameParser:
         self.n_bad_frames = 0
         self.n_dropped_bytes = 0
 
-    def push(self, byte: int) -> list[Frame]:
-        """Add one byte; returns the frames it completed (usually none or one)."""
+    def push(self, byte: int) -> None:
+        """Add one byte; then call :meth:`next` until it returns None (as the firmware does,
+        which handles each frame before it scans on, so counters read in between agree)."""
         self._buf.append(byte)
-        out = []
-        while True:
-            f = self._next()
-            if f is None:
-                return out
-            out.append(f)
 
     def feed(self, data: bytes) -> list[Frame]:
         """Add many bytes; returns the frames they completed, in order."""
         out: list[Frame] = []
         for b in data:
-            out.extend(self.push(b))
+            self._buf.append(b)
+            while (f := self.next()) is not None:
+                out.append(f)
         return out
 
-    def _next(self) -> Frame | None:
+    def next(self) -> Frame | None:
+        """The next CRC-valid frame among the held bytes, or None if more bytes are needed."""
         buf = self._buf
         while buf:
             if buf[0] != PROTO_START_BYTE:

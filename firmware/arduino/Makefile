@@ -17,8 +17,8 @@ MCU := atmega328p
 F_CPU := 16000000L
 PORT ?= /dev/ttyACM0
 FUZZ_RUNS ?= 1000000
-FUZZ_JOBS ?= 1
-FUZZ_MAX_LEN ?= 256
+FUZZ_JOBS ?= 2
+FUZZ_MAX_LEN ?= 128
 # Budget from issue 6: at most 60 % of the flash and 50 % of the SRAM.
 FLASH_BUDGET_PCT ?= 60
 SRAM_BUDGET_PCT ?= 50

@@ -14,10 +14,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.board import BoardLink
+from agent.board import BoardLink, VirtualBoard
+from agent.board.frames import encode_frame
 from agent.board.protocol import (
     ACCEL_LSB_PER_G,
     GYRO_LSB_PER_DPS,
+    Ack,
     PROTO_VERSION,
     Action,
     Alarm,
@@ -313,3 +315,76 @@ def test_hung_loop_is_reset_by_the_watchdog_and_the_banner_says_so(start_harness
     run_for(link, 0.15)
     assert link.status.alarms == 0
     assert widths(h, RIGHT_PIN)[-1] == CLOSED_US
+
+
+def _script(rng: random.Random, deadline_ms: int) -> list[bytes]:
+    """A session's worth of byte sequences, each one step; built once, sent to both boards."""
+    c = RawClient.__new__(RawClient)  # only for its frame numbering
+    c.seq = 200
+    steps: list[list[bytes]] = []
+    hb = lambda: c.frame(Msg.HEARTBEAT)  # noqa: E731
+    claw = lambda claw, action, cmd, dl: c.frame(Msg.CLAW, ClawCommand(claw, action, cmd, dl).pack())  # noqa: E731
+    steps.append([c.frame(Msg.HOST_HELLO, bytes((PROTO_VERSION,)), seq=c.seq)])
+    steps.append([hb(), c.frame(Msg.STATUS_REQ)])
+    steps.append([hb(), claw(Claw.RIGHT, Action.OPEN, 1, deadline_ms)])  # NACK: not armed
+    steps.append([hb(), c.frame(Msg.ARM)])
+    beat = hb()
+    opened = claw(Claw.RIGHT, Action.OPEN, 2, deadline_ms)
+    steps.append([beat, opened])
+    steps.append([hb(), claw(Claw.LEFT, Action.OPEN, 3, 0)])  # expired
+    steps.append([hb(), claw(5, Action.OPEN, 4, deadline_ms), claw(Claw.LEFT, 7, 5, deadline_ms)])
+    steps.append([hb(), c.frame(Msg.CLAW, bytes(9)), c.frame(0x55, b"\x01\x02")])
+    steps.append([hb(), opened])  # replay
+    bad = bytearray(claw(Claw.LEFT, Action.OPEN, 6, deadline_ms))
+    bad[-1] ^= 0x40
+    steps.append([hb(), bytes(bad), bytes(rng.randrange(256) for _ in range(300)), hb(), c.frame(Msg.STATUS_REQ)])
+    steps.append([hb(), claw(Claw.RIGHT, Action.CLOSE, 7, 0), c.frame(Msg.DISARM)])
+    steps.append([c.frame(Msg.HOST_HELLO, bytes((PROTO_VERSION + 1,)), seq=c.seq)])
+    steps.append([hb()])  # no session
+    steps.append([c.frame(Msg.HOST_HELLO, bytes((PROTO_VERSION,)), seq=c.seq), hb(), c.frame(Msg.ARM), c.frame(Msg.DISARM)])
+    return [b"".join(s) for s in steps]
+
+
+def _replies(raw: RawClient, data: bytes, marker_seq: int) -> list[tuple[int, bytes]]:
+    """Send one step and a marker; the replies up to the marker's ERROR, board clock masked."""
+    marker = encode_frame(marker_seq, 0x7F)
+    raw.send_bytes(data + marker)
+    frames = raw.until(lambda f: f.type == Msg.ERROR and f.payload[1:] == bytes((0x7F, marker_seq)), 3.0)
+    out = []
+    for f in frames:
+        p = bytearray(f.payload)
+        if f.type == Msg.HELLO:
+            p[14:18] = b"\0\0\0\0"
+        if f.type == Msg.STATUS:
+            p[0:4] = b"\0\0\0\0"
+        out.append((f.type, bytes(p)))
+    return out
+
+
+def test_virtual_board_replies_like_the_firmware(start_harness):
+    h = start_harness("--no-mpu")  # no IMU traffic: every byte on the wire is a reply
+    sim = RawClient(h.pty)
+    vb = VirtualBoard(imu_present=False)
+    virt = RawClient(vb.serial())
+    try:
+        # Both boot, report the missing sensor (three failed reads), and go quiet.
+        sim.until(lambda f: f.type == Msg.STATUS and f.payload[8] == ImuHealth.ABSENT, 2.0)
+        vb.feed_imu(np.zeros((3, 3)), np.zeros((3, 3)))
+        boot = [f.type for f in virt.receive(0.0)]
+        assert boot == [Msg.HELLO, Msg.STATUS]
+        script = _script(random.Random(9), deadline_ms=600_000)
+        n_compared = 0
+        for i, step in enumerate(script):
+            want = _replies(sim, step, 100 + i)
+            got = _replies(virt, step, 100 + i)
+            assert got == want, f"step {i}: firmware {want}\nvirtual  {got}"
+            n_compared += len(want)
+            if i == 4:  # the accepted OPEN: let a PWM period show it on the pin
+                opened_seq = step[6 + 2]  # after the 6-byte HEARTBEAT frame: START, LEN, SEQ
+                assert want[-2] == (Msg.ACK, Ack(Msg.CLAW, opened_seq, 2, Reason.OK).pack())
+                assert vb.claw_state("right") == "open"
+                time.sleep(0.06)
+        assert n_compared >= 30
+        assert set(widths(h, RIGHT_PIN)) <= {CLOSED_US, OPEN_US} and OPEN_US in widths(h, RIGHT_PIN)
+    finally:
+        sim.close()
