@@ -81,7 +81,7 @@ class _RunTracker:
         self.run_start_t = None
         self.run_start_k = 0
         self.k = 0
-        self.streak_label = NO_GESTURE
+        self.streak_label = None  # the label a switch is being confirmed for (None: no streak)
         self.streak = 0
         self.streak_start = (None, 0)
 
@@ -90,7 +90,7 @@ class _RunTracker:
         self.times.clear()
         self.current = NO_GESTURE
         self.run_start_t = None
-        self.streak = 0
+        self.streak, self.streak_label = 0, None
 
     def push(self, symbol: int, t: float, belief: np.ndarray) -> list:
         """``belief`` (6,) over none, G1..G5; returns finished events."""
@@ -109,10 +109,9 @@ class _RunTracker:
                 events += self._finish(start_t, start_k)
                 self.current = cand
                 self.run_start_t, self.run_start_k = start_t, start_k
-                self.streak = 0
+                self.streak, self.streak_label = 0, None
         else:
-            self.streak = 0
-            self.streak_label = NO_GESTURE if cand == self.current else cand
+            self.streak, self.streak_label = 0, None
         return events
 
     def flush(self) -> list:
