@@ -200,6 +200,8 @@ class BoardLink:
         :attr:`healthy`, :attr:`state`, :attr:`fault` and :attr:`events`).
         """
         now = self._clock()
+        if self.state not in ("closed", "backoff") and not self._is_open():
+            self._lost(now, "port closed")  # e.g. the cable pulled: the driver closed the port
         if self.state in ("closed", "backoff") and now >= self._retry_at:
             self._try_open(now)
         if self._is_open():

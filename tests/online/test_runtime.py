@@ -1,0 +1,215 @@
+"""The frame loop under faults: what must happen, and above all what must not (no claw opens)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agent.board.link import BoardLink
+from agent.board.virtual_board import VirtualBoard
+from agent.online.demo import SimClock
+from agent.online.loop import run
+from agent.online.runtime import CellAgent, EventLog
+from agent.records import DepthFrame, ImuBatch, SourceItem
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _agent(cfg, model, board=True, **kw):
+    clock = SimClock()
+    vb = VirtualBoard(clock=clock) if board else None
+    link = BoardLink(vb.serial(), cfg.board, clock=clock) if board else None
+    return CellAgent(cfg, model, link, **kw), clock, vb, link
+
+
+def _feed(agent, clock, items, board=None):
+    reports = []
+    for it in items:
+        clock.t = it.frame.t
+        if board is not None and len(it.imu):
+            board.feed_imu(it.imu.accel_mps2, it.imu.gyro_rps)
+        reports.append(agent.process(it))
+    return reports
+
+
+def test_the_agent_opens_claws_only_with_the_hand_under_them(cfg, model, items):
+    agent, clock, vb, link = _agent(cfg, model, imu_from_source=False)
+    _feed(agent, clock, items, vb)
+    truth_at = {it.frame.t: it.truth for it in items}
+    for o in agent.claw_opens:
+        tr = truth_at[o["t"]]
+        assert (tr.hand_at_right_claw if o["claw"] == "right" else tr.hand_at_left_claw), o
+    assert agent.counters["frames"] == len(items)
+
+
+def test_no_board_no_open(cfg, model, items):
+    agent, clock, _, _ = _agent(cfg, model, board=False)
+    _feed(agent, clock, items)
+    assert agent.claw_opens == []
+
+
+def test_disarmed_board_never_opens(cfg, model, items):
+    clock = SimClock()
+    vb = VirtualBoard(clock=clock)
+    link = BoardLink(vb.serial(), cfg.board, clock=clock, auto_arm=False)
+    agent = CellAgent(cfg, model, link)
+    _feed(agent, clock, items, vb)
+    assert agent.claw_opens == []
+    assert vb.claw_state("right") == "closed" and vb.claw_state("left") == "closed"
+
+
+def test_unplugged_board_recognition_goes_on_and_nothing_is_sent_late(cfg, model, items):
+    agent, clock, vb, link = _agent(cfg, model)
+    half = len(items) // 2
+    _feed(agent, clock, items[:40], vb)
+    vb.unplug()
+    _feed(agent, clock, items[40:half], vb)
+    assert not link.healthy
+    opens_while_unplugged = [o for o in agent.claw_opens if items[40].frame.t <= o["t"] < items[half].frame.t]
+    assert opens_while_unplugged == []
+    assert agent.counters["frames"] == half
+    vb.plug()
+    before = len(agent.claw_opens)
+    _feed(agent, clock, items[half : half + 5], vb)
+    # nothing decided while unplugged is delivered on reconnection
+    assert all(o["t"] >= items[half].frame.t for o in agent.claw_opens[before:])
+    _feed(agent, clock, items[half + 5 :], vb)
+    assert link.n_reconnects >= 1 or link.healthy
+
+
+def test_frames_out_of_order_or_duplicated_are_dropped_and_counted(cfg, model, items):
+    agent, clock, vb, _ = _agent(cfg, model)
+    seq = items[:10] + [items[5], items[9], items[3]] + items[10:20]
+    reports = _feed(agent, clock, seq, vb)
+    assert agent.counters["frames_out_of_order"] == 3
+    assert agent.counters["frames"] == 20
+    assert [r.dropped for r in reports[10:13]] == ["out of order or duplicated"] * 3
+
+
+def test_corrupt_frames_are_rejected_without_stopping(cfg, model, items):
+    agent, clock, vb, _ = _agent(cfg, model)
+    bad = [SourceItem(DepthFrame(1000 + i, items[-1].frame.t + 0.1 * (i + 1), d))
+           for i, d in enumerate([np.zeros((5, 5), np.uint16), np.zeros((240, 320), np.float32),
+                                  np.zeros((240, 320, 3), np.uint16)])]
+    _feed(agent, clock, items[:30] + bad, vb)
+    assert agent.counters["frames_corrupt"] == 3
+    assert agent.counters["frames"] == 30
+
+
+def test_imu_dead_means_depth_only_and_flagged(cfg, model, items):
+    agent, clock, vb, _ = _agent(cfg, model)
+    dead = [SourceItem(it.frame, ImuBatch.empty(), it.truth) for it in items]
+    _feed(agent, clock, dead, vb)
+    agent.finish(items[-1].frame.t)
+    assert agent.gestures, "recognition must go on without the IMU"
+    assert all(g["fused"].startswith("depth-only") and g["label"] == g["original_label"] for g in agent.gestures)
+
+
+class _FlakySource:
+    """Raises twice, stalls once, then delivers again."""
+
+    def __init__(self, items):
+        self.items = items
+
+    def __iter__(self):
+        for k, it in enumerate(self.items):
+            if k == 20:
+                raise OSError("camera unplugged")
+            yield it
+
+
+def test_source_failure_closes_claws_and_the_loop_recovers(cfg, model, items):
+    class Source:
+        def __init__(self):
+            self.calls = 0
+
+        def __iter__(self):
+            return self
+
+        def __next__(self):
+            self.calls += 1
+            k = self.calls - 1
+            if k in (20, 21):
+                raise OSError("camera unplugged")
+            if k == 30:
+                time.sleep(0.6)
+            if k >= 60:
+                raise StopIteration
+            return items[k]
+
+    agent, clock, vb, link = _agent(cfg, model)
+    log = []
+    agent.log = type("L", (), {"write": lambda self, e: log.append(e), "close": lambda self: None})()
+    res = run(agent, Source())
+    assert res.n_frames == 58  # two frames lost to the errors, the rest processed
+    assert res.degraded_episodes == 2  # the failure and the stall
+    reasons = [e["reason"] for e in log if e["kind"] == "claws_closed"]
+    assert "frame source failed" in reasons and "frame source stalled" in reasons and reasons[-1] == "stopped"
+
+
+def test_event_log_is_jsonl_and_flushed(cfg, model, items, tmp_path):
+    path = tmp_path / "events.jsonl"
+    agent, clock, vb, _ = _agent(cfg, model, log=EventLog(path))
+    _feed(agent, clock, items[:200], vb)
+    # flushed as it happens: readable while the agent still runs
+    lines = path.read_text().splitlines()
+    assert lines and all(isinstance(json.loads(line), dict) for line in lines)
+
+
+def test_sigterm_closes_claws_flushes_the_log_and_exits_0(tmp_path):
+    log = tmp_path / "ev.jsonl"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    p = subprocess.Popen([sys.executable, "-m", "agent", "--forever", "--quiet", "--log", str(log)],
+                         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and not (log.exists() and log.stat().st_size > 0):
+            time.sleep(0.2)
+        assert log.exists(), "the demo never logged an event"
+        p.send_signal(signal.SIGTERM)
+        out, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, err
+    events = [json.loads(line) for line in log.read_text().splitlines()]
+    assert events[-1] == {"kind": "claws_closed", "reason": "stopped"}
+
+
+def test_tampered_model_refuses_to_start(tmp_path):
+    import shutil
+
+    from agent import models_dir
+
+    bad = tmp_path / "model"
+    shutil.copytree(models_dir() / "default", bad)
+    with open(bad / "arrays.npz", "r+b") as f:
+        f.seek(200)
+        f.write(b"\x00\x01\x02")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    r = subprocess.run([sys.executable, "-m", "agent", "--model", str(bad), "--fast", "--quiet"], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1
+    assert "model error" in r.stderr and "checksum" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_bad_config_names_the_key(tmp_path):
+    import yaml
+
+    from agent import default_config_path
+
+    data = yaml.safe_load(default_config_path().read_text())
+    data["interlock"]["interlock_radius_m"] = -1
+    p = tmp_path / "cell.yaml"
+    p.write_text(yaml.safe_dump(data))
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    r = subprocess.run([sys.executable, "-m", "agent", "--config", str(p), "--fast", "--quiet"], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 1
+    assert "interlock.interlock_radius_m: must be > 0" in r.stderr and len(r.stderr.strip().splitlines()) == 1
