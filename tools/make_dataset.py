@@ -122,6 +122,7 @@ def main(argv=None) -> int:
         "recordings": results,
     }
     manifest["dataset_hash"] = hashlib.sha256("".join(r["sha256"] for r in results).encode()).hexdigest()
+    manifest["generation_s"] = round(time.time() - t0, 1)
     (args.out / "dataset.yaml").write_text(yaml.safe_dump(manifest, sort_keys=False))
     dt = time.time() - t0
     print(f"{manifest['dataset_id']}: {n_workers} workers, {manifest['n_gestures']} gestures "
