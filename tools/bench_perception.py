@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import platform
 import subprocess
@@ -66,24 +67,20 @@ def stream(cfg: CellConfig, worker_ids, n_cycles: int, stride: int = 1, resoluti
 
 
 class Run:
-    """One perceiver variant fed a stream; collects its estimates (and optionally timings)."""
+    """One perceiver variant fed a stream; collects its estimates."""
 
-    def __init__(self, cfg: CellConfig, timed: bool = False, **kw):
+    def __init__(self, cfg: CellConfig, **kw):
         from agent.perception import Perceiver
 
         self.perceiver = Perceiver(cfg, **kw)
-        self.timed = timed
-        self.est, self.ang, self.merged, self.ms = [], [], [], []
+        self.est, self.ang, self.merged = [], [], []
         self._session = None
 
     def feed(self, session: int, frame: DepthFrame):
         if session != self._session:
             self.perceiver.reset()
             self._session = session
-        t0 = time.perf_counter()
         po = self.perceiver.process(frame)
-        if self.timed:
-            self.ms.append((time.perf_counter() - t0) * 1000.0)
         self.est.append(np.stack([po.head_m, po.left_hand_m, po.right_hand_m]))
         self.ang.append(po.torso_angle_rad)
         self.merged.append(po.hands_merged)
@@ -170,6 +167,11 @@ def variants(cfg: CellConfig) -> dict:
         ),
         "as_configured": (cfg, {}, "chosen method on models/cell.yaml as it is (step 0, 4 cm above the bench)"),
         "no_step_weight": (flat, {}, "chosen, but |d depth| only (step 0): flat regions are free"),
+        "bench_margin_4cm": (
+            dataclasses.replace(chosen, workspace=cfg.workspace),
+            {},
+            "chosen, but upper body from 4 cm above the bench (models/cell.yaml) instead of 2 cm",
+        ),
         "farthest_point": (chosen, {"hand_tip_fraction": 1e-9}, "chosen, hand point = the blob's farthest pixel"),
         "no_penalised_jumps": (chosen, {"max_jump_mm": 0, "jump_penalty_mm": 0}, "chosen, jumps above the limit cut"),
         "two_largest_blobs": (chosen, {"hand_strategy": "paper"}, "chosen, hands = two largest far blobs of the whole body"),
@@ -177,20 +179,25 @@ def variants(cfg: CellConfig) -> dict:
 
 
 # ---------------------------------------------------------------------------- speed
-def geodesic_timing(pairs, jump_limit_mm, step, max_jump, penalty, n_repeat=1):
-    """Median ms of the numba geodesic and of numpy CSR + scipy dijkstra over (depth, mask, src, jump_ok)."""
+def geodesic_timing(pairs, jump_limit_mm, step, max_jump, penalty):
+    """Median ms of the numba geodesic and of numpy CSR + scipy dijkstra over (depth, mask, src,
+    jump_ok), interleaved frame by frame (both see the same load), best of N_TIMING_PASSES."""
     from agent.perception.geodesic import geodesic_field, geodesic_field_reference
 
-    ours, ref = [], []
-    for depth, mask, src, zone in pairs:
-        t0 = time.perf_counter()
-        f = geodesic_field(depth, mask, src, jump_limit_mm, step, max_jump, penalty, zone)
-        ours.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        r = geodesic_field_reference(depth, mask, src, jump_limit_mm, step, max_jump, penalty, zone)
-        ref.append(time.perf_counter() - t0)
-        assert np.array_equal(np.where(f.dist < 0, np.inf, f.dist), r), "numba and scipy distances differ"
-    return float(np.median(ours) * 1000), float(np.median(ref) * 1000)
+    best_ours, best_ref = math.inf, math.inf
+    for k in range(N_TIMING_PASSES):
+        ours, ref = [], []
+        for depth, mask, src, zone in pairs:
+            t0 = time.perf_counter()
+            f = geodesic_field(depth, mask, src, jump_limit_mm, step, max_jump, penalty, zone)
+            ours.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            r = geodesic_field_reference(depth, mask, src, jump_limit_mm, step, max_jump, penalty, zone)
+            ref.append(time.perf_counter() - t0)
+            if k == 0 and not np.array_equal(np.where(f.dist < 0, np.inf, f.dist), r):
+                raise AssertionError("numba and scipy geodesic distances differ")
+        best_ours, best_ref = min(best_ours, float(np.median(ours))), min(best_ref, float(np.median(ref)))
+    return best_ours * 1000, best_ref * 1000
 
 
 def speed_pairs(p, frames):
@@ -212,8 +219,31 @@ def speed_pairs(p, frames):
     return out
 
 
+#: Timed passes over the same frames; the best pass's median is reported (the machine is shared:
+#: other processes only ever add time, so the best pass is the closest to the code's own cost).
+N_TIMING_PASSES = 3
+
+
+def perception_ms(cfg: CellConfig, frames) -> float:
+    """Median ms per frame of ``Perceiver.process`` over ``frames`` (best of N_TIMING_PASSES)."""
+    from agent.perception import Perceiver
+
+    best = math.inf
+    for _ in range(N_TIMING_PASSES):
+        p = Perceiver(cfg)
+        p.process(frames[0])  # compiled and warm
+        p.reset()
+        ms = []
+        for f in frames:
+            t0 = time.perf_counter()
+            p.process(f)
+            ms.append((time.perf_counter() - t0) * 1000.0)
+        best = min(best, float(np.median(ms)))
+    return best
+
+
 def first_frame_seconds(depth: np.ndarray, resolution) -> float:
-    """Seconds from process start to the first Posture, numba cache warm (second of two runs)."""
+    """Seconds from process start to the first Posture, numba cache warm (best of 3 starts)."""
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -232,11 +262,12 @@ def first_frame_seconds(depth: np.ndarray, resolution) -> float:
             "print(time.perf_counter() - t0)\n"
         )
         env = dict(os.environ, PYTHONPATH=str(REPO))
-        out = None
-        for _ in range(2):
+        subprocess.run([sys.executable, "-c", code], capture_output=True, env=env, cwd=REPO, check=True)  # warm
+        times = []
+        for _ in range(3):
             res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=REPO, check=True)
-            out = float(res.stdout.strip().splitlines()[-1])
-        return out
+            times.append(float(res.stdout.strip().splitlines()[-1]))
+        return min(times)
 
 
 # ---------------------------------------------------------------------------- figure
@@ -368,7 +399,8 @@ def markdown(res: dict) -> str:
     sp = res["speed"]
     lines += [
         "",
-        "Speed, one process, median ms per frame (same run):",
+        f"Speed, one process on one core, median ms per frame over {sp['320']['n_frames']} frames, best of "
+        f"{N_TIMING_PASSES} passes (the machine is shared), numba and scipy interleaved frame by frame:",
         "",
         "| resolution | whole perception | geodesic (numba Dial) | numpy CSR + scipy dijkstra | ratio |",
         "|---|---|---|---|---|",
@@ -421,7 +453,7 @@ def main(argv=None) -> int:
     t_start = time.perf_counter()
 
     vs = variants(cfg)
-    runs = {name: Run(c, timed=(name == "chosen"), **kw) for name, (c, kw, _) in vs.items()}
+    runs = {name: Run(c, **kw) for name, (c, kw, _) in vs.items()}
     truth = {"t": [], "session": [], "label": [], "points": [], "visible": [], "torso": []}
     speed_frames = []
     for s, it in stream(cfg, workers, n_cycles, 1, None, max_frames):
@@ -453,12 +485,12 @@ def main(argv=None) -> int:
     geo_args = (pc.jump_limit_mm, pc.step_weight_mm_per_px, D.MAX_JUMP_MM, D.JUMP_PENALTY_MM)
     speed = {}
     g320 = geodesic_timing(speed_pairs(Perceiver(chosen, keep_debug=True), speed_frames), *geo_args)
-    speed["320"] = {"resolution": "320x240", "ms_per_frame": float(np.median(runs["chosen"].ms)),
-                    "n_frames": len(runs["chosen"].ms), "geodesic_ms": g320[0], "scipy_ms": g320[1]}
+    speed["320"] = {"resolution": "320x240", "ms_per_frame": perception_ms(chosen, speed_frames),
+                    "n_frames": len(speed_frames), "geodesic_ms": g320[0], "scipy_ms": g320[1]}
     run640 = None
     frames640, truth640 = [], {"t": [], "session": [], "label": [], "points": [], "visible": [], "torso": []}
     c640 = chosen.with_camera(chosen.camera.at_resolution(640, 480))
-    run640 = Run(c640, timed=True)
+    run640 = Run(c640)
     for s, it in stream(chosen, [0], 1, 1, (640, 480), n_speed):
         run640.feed(s, it.frame)
         frames640.append(it.frame)
@@ -467,7 +499,7 @@ def main(argv=None) -> int:
                          ("visible", tr.visible), ("torso", tr.torso_angle_rad)):
             truth640[key].append(val)
     g640 = geodesic_timing(speed_pairs(Perceiver(c640, keep_debug=True), frames640), *geo_args)
-    speed["640"] = {"resolution": "640x480", "ms_per_frame": float(np.median(run640.ms)), "n_frames": len(run640.ms),
+    speed["640"] = {"resolution": "640x480", "ms_per_frame": perception_ms(c640, frames640), "n_frames": len(frames640),
                     "geodesic_ms": g640[0], "scipy_ms": g640[1]}
     e640, a640, _ = run640.arrays()
     acc640 = score(FrameSet(**{k: np.array(v) for k, v in truth640.items()}), e640, a640)

@@ -4,6 +4,7 @@ Main entry point: ``Perceiver(cfg).process(frame) -> Posture``. Calibration of t
 :func:`fit_bench_plane` and :func:`calibrated_config`. Conventions: docs/perception.md.
 """
 
+from agent.perception.calibrate import CalibrationError, calibrated_config, fit_bench_plane
 from agent.perception.perceiver import PerceptionDebug, Perceiver
 
-__all__ = ["Perceiver", "PerceptionDebug"]
+__all__ = ["Perceiver", "PerceptionDebug", "fit_bench_plane", "calibrated_config", "CalibrationError"]

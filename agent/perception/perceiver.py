@@ -166,7 +166,7 @@ class Perceiver:
             dbg.body = body
         if body.n_pixels == 0:
             return self._absent(t, dbg, "no upper-body pixels")
-        idx = np.flatnonzero(body.mask)
+        idx = body.index
         d_b = depth.ravel()[idx].astype(np.float64)
         area_px = d_b * d_b * self._area_per_mm2  # (n,) m^2 per pixel
         if area_px.sum() < D.BODY_MIN_AREA_M2:

@@ -21,6 +21,7 @@ class UpperBody:
     y_mm: np.ndarray  # (H, W) int32 cell y
     h_mm: np.ndarray  # (H, W) int32 cell z (height above the floor)
     n_pixels: int
+    index: np.ndarray  # (n_pixels,) int32 flat indices of the mask's pixels, raster order
 
 
 def ray_directions(camera: Camera) -> np.ndarray:
@@ -103,10 +104,11 @@ class UpperBodySegmenter:
     def __call__(self, depth_mm: np.ndarray) -> UpperBody:
         check_depth_image(depth_mm, self.shape)
         h, w = self.shape
-        mask = np.empty((h, w), np.uint8)
-        x = np.empty((h, w), np.int32)
-        y = np.empty((h, w), np.int32)
-        z = np.empty((h, w), np.int32)
+        mask = np.zeros((h, w), np.uint8)
+        x = np.zeros((h, w), np.int32)
+        y = np.zeros((h, w), np.int32)
+        z = np.zeros((h, w), np.int32)
+        kept = np.empty(h * w, np.int32)
         n = upper_body(
             np.ascontiguousarray(depth_mm),
             self._dx,
@@ -121,8 +123,9 @@ class UpperBodySegmenter:
             x,
             y,
             z,
+            kept,
         )
-        return UpperBody(mask, x, y, z, int(n))
+        return UpperBody(mask, x, y, z, int(n), kept[:n])
 
     def reference(self, depth_mm: np.ndarray) -> UpperBody:
         return upper_body_reference(
@@ -176,4 +179,4 @@ def upper_body_reference(
                 dn = dp[1 + dv : 1 + dv + h, 1 + du : 1 + du + w]
                 count += mn & (np.abs(dn - depth_mm.astype(np.int64)) <= jump_limit_mm)
         m = m & (count >= min_support)
-    return UpperBody(m.astype(np.uint8), xi, yi, zi, int(m.sum()))
+    return UpperBody(m.astype(np.uint8), xi, yi, zi, int(m.sum()), np.flatnonzero(m).astype(np.int32))

@@ -23,6 +23,7 @@ def upper_body(
     x_mm,
     y_mm,
     h_mm,
+    kept,
 ):
     """Segment the upper body and compute the cell coordinates of its pixels.
 
@@ -40,21 +41,21 @@ def upper_body(
     box_mm : (6,) float64, x_lo, x_hi, y_lo, y_hi, h_lo, h_hi in mm.
     keep_out_mm : (n, 6) float64, closed volumes x_lo, x_hi, y_lo, y_hi, z_lo, z_hi in mm.
     jump_limit : int mm; min_support : int in 0..8.
-    mask : (H, W) uint8 out.
+    mask : (H, W) uint8 out, zeroed by the caller.
     x_mm, y_mm, h_mm : (H, W) int32 out, cell coordinates (mm) of the pixels inside the workspace
-        box (before the keep-out and support tests), 0 elsewhere.
+        box (before the keep-out and support tests), 0 elsewhere; zeroed by the caller.
+    kept : (H * W,) int32 out; the first ``n_kept`` entries are the kept pixels' flat indices in
+        raster order.
 
     Returns
     -------
     n_kept : int
     """
     h, w = depth.shape
+    # the outputs arrive zeroed (np.zeros: untouched pages cost nothing); only box pixels are written
+    n_cand = 0
     for v in range(h):
         for u in range(w):
-            mask[v, u] = 0
-            x_mm[v, u] = 0
-            y_mm[v, u] = 0
-            h_mm[v, u] = 0
             d = depth[v, u]
             if d == 0:
                 continue
@@ -71,42 +72,46 @@ def upper_body(
             h_mm[v, u] = np.int32(np.round(z))
             keep = True
             for k in range(keep_out_mm.shape[0]):
-                b = keep_out_mm[k]
-                if b[0] <= x <= b[1] and b[2] <= y <= b[3] and b[4] <= z <= b[5]:
+                if (
+                    keep_out_mm[k, 0] <= x <= keep_out_mm[k, 1]
+                    and keep_out_mm[k, 2] <= y <= keep_out_mm[k, 3]
+                    and keep_out_mm[k, 4] <= z <= keep_out_mm[k, 5]
+                ):
                     keep = False
                     break
-            mask[v, u] = 1 if keep else 0
+            if keep:
+                mask[v, u] = 1
+                kept[n_cand] = v * w + u
+                n_cand += 1
     if min_support <= 0:
-        n = 0
-        for v in range(h):
-            for u in range(w):
-                n += mask[v, u]
-        return n
-    # support pass: decide on the first-pass mask, write the result in a second sweep
-    keep = np.zeros((h, w), np.uint8)
-    n = 0
-    for v in range(h):
-        for u in range(w):
-            if mask[v, u] == 0:
+        return n_cand
+    # support pass on the first-pass mask; the survivors are compacted in place (raster order kept)
+    survives = np.empty(n_cand, np.bool_)
+    for i in range(n_cand):
+        node = kept[i]
+        v = node // w
+        u = node - v * w
+        d0 = np.int64(depth[v, u])
+        count = 0
+        for dv in range(-1, 2):
+            vv = v + dv
+            if vv < 0 or vv >= h:
                 continue
-            d0 = np.int64(depth[v, u])
-            count = 0
-            for dv in range(-1, 2):
-                vv = v + dv
-                if vv < 0 or vv >= h:
+            for du in range(-1, 2):
+                uu = u + du
+                if (du == 0 and dv == 0) or uu < 0 or uu >= w:
                     continue
-                for du in range(-1, 2):
-                    uu = u + du
-                    if (du == 0 and dv == 0) or uu < 0 or uu >= w:
-                        continue
-                    if mask[vv, uu] != 0:
-                        dd = np.int64(depth[vv, uu]) - d0
-                        if -jump_limit <= dd <= jump_limit:
-                            count += 1
-            if count >= min_support:
-                keep[v, u] = 1
-                n += 1
-    for v in range(h):
-        for u in range(w):
-            mask[v, u] = keep[v, u]
+                if mask[vv, uu] != 0:
+                    dd = np.int64(depth[vv, uu]) - d0
+                    if -jump_limit <= dd <= jump_limit:
+                        count += 1
+        survives[i] = count >= min_support
+    n = 0
+    for i in range(n_cand):
+        node = kept[i]
+        if survives[i]:
+            kept[n] = node
+            n += 1
+        else:
+            mask[node // w, node % w] = 0
     return n

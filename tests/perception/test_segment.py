@@ -37,7 +37,7 @@ def test_kernel_equals_reference(tilt, yaw, support, seed, hole_share):
     depth = np.clip(depth, 0, 65535).astype(np.uint16)
     depth[rng.random(depth.shape) < hole_share] = 0
     got, ref = seg(depth), seg.reference(depth)
-    for name in ("mask", "x_mm", "y_mm", "h_mm"):
+    for name in ("mask", "x_mm", "y_mm", "h_mm", "index"):
         np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
     assert got.n_pixels == ref.n_pixels == int(got.mask.sum())
 
