@@ -12,7 +12,7 @@ SUPPORT_MIN_NEIGHBOURS = 2
 #: The upper body ends this far (m) beyond the claws' take points along y (towards the robot):
 #: a hand in a claw reaches a few cm past the take point; farther is the robot's arm, which
 #: carries the claws into the workspace box and, touching a hand, would extend its geodesic.
-REACH_BEYOND_CLAWS_M = 0.05
+REACH_BEYOND_CLAWS_M = 0.0
 
 #: Fewer upper-body pixels than this area (m^2, summed pixel footprints) = nobody there.
 BODY_MIN_AREA_M2 = 0.02
