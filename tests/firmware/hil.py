@@ -80,6 +80,14 @@ class Harness:
                 out.append(ServoEvent(pin, int(p[2]), int(p[3]), int(p[4]) / 1e6))
         return out
 
+    def sram(self) -> tuple[int, int]:
+        """(static bytes, deepest stack bytes) the harness measured; call after :meth:`close`."""
+        for _, l in reversed(self.lines):
+            p = l.split()
+            if p[0] == "SRAM":
+                return int(p[2]), int(p[4])
+        raise RuntimeError("the harness reported no SRAM use")
+
     def close(self) -> None:
         if self.proc.poll() is None:
             try:
@@ -162,6 +170,14 @@ class RawClient:
         self.send(Msg.HOST_HELLO, bytes((PROTO_VERSION,)), seq=self.seq)
         hello = self.until(lambda f: f.type == Msg.HELLO and decode_payload(f.type, f.payload).flags & 1, timeout_s)
         return decode_payload(Msg.HELLO, hello[-1].payload)
+
+    def sram(self) -> tuple[int, int]:
+        """(static bytes, deepest stack bytes) the harness measured; call after :meth:`close`."""
+        for _, l in reversed(self.lines):
+            p = l.split()
+            if p[0] == "SRAM":
+                return int(p[2]), int(p[4])
+        raise RuntimeError("the harness reported no SRAM use")
 
     def close(self) -> None:
         if isinstance(self.port, serial.Serial):

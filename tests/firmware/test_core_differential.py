@@ -15,7 +15,7 @@ import pytest
 
 from agent.board.core import BoardCore
 from agent.board.frames import encode_frame
-from agent.board.protocol import PROTO_VERSION, Action, Claw, ClawCommand, Msg
+from agent.board.protocol import PROTO_VERSION, Action, ClawCommand, Msg
 
 
 class CCore:

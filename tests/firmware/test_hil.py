@@ -161,8 +161,9 @@ def test_open_right_reaches_open_width_then_closes_after_hold(start_harness):
     assert reach_s <= 0.030, f"open width reached {reach_s * 1000:.1f} ms after the command"
     closed_again = [e for e in ev if e.width_us == CLOSED_US and e.sim_us > opened[0].sim_us]
     assert closed_again
-    hold_ms = (closed_again[0].sim_us - opened[0].sim_us) / 1000.0
-    assert HOLD_MS - 20 <= hold_ms <= HOLD_MS + 40, hold_ms
+    # Rising edges; each change shows at the next 20 ms period start, hence the period of slack.
+    hold_ms = ((closed_again[0].sim_us - CLOSED_US) - (opened[0].sim_us - OPEN_US)) / 1000.0
+    assert HOLD_MS - 21 <= hold_ms <= HOLD_MS + 41, hold_ms
     assert all(w == CLOSED_US for w in widths(h, LEFT_PIN)), "the left claw never moved"
     assert link.claw_state("right") == "closed"
 
@@ -256,6 +257,10 @@ def test_garbage_corrupt_and_replayed_frames_move_nothing(start_harness):
         raw.close()
     assert set(widths(h, RIGHT_PIN)) == {CLOSED_US}
     assert all(e.width_us == CLOSED_US for e in h.servo_events(LEFT_PIN)[n_events_left:])
+    # Peak SRAM under the flood: static data plus the deepest stack, within the 50 % budget.
+    h.close()
+    static_b, stack_b = h.sram()
+    assert static_b + stack_b <= 1024, (static_b, stack_b)
     assert after.n_bad_frames > before.n_bad_frames + 20
     assert after.n_dropped_bytes > before.n_dropped_bytes + 9000
     # Every replay refused (out of sequence), plus the sync marker of raw.status().

@@ -21,6 +21,7 @@
  *   SERVO <pin> <width_us> <sim_us> <mono_us>   a pulse width changed; times of its falling edge
  *   RESET <cause> <sim_us> <mono_us>            cause = watchdog | external
  *   OK <command>                                a command from stdin was applied
+ *   SRAM static <bytes> stack <bytes> free <bytes>   on quit: static data, deepest stack, gap
  *   ERR <message>
  * Commands (stdin, one per line):
  *   imu AX AY AZ GX GY GZ    raw LSB the sensor serves from now on
@@ -300,6 +301,8 @@ static void on_servo_pin(struct avr_irq_t *irq, uint32_t value, void *param)
 /* ---- resets and the hang ----------------------------------------------------------- */
 
 static uint32_t exit_loop_pc; /* byte address of _exit (cli; rjmp .) */
+static uint32_t heap_start;   /* first SRAM byte after .data, .bss and .noinit (_end) */
+static uint16_t min_sp = 0xFFFF;
 
 static void external_reset(void)
 {
@@ -397,6 +400,8 @@ static void find_exit_symbol(elf_firmware_t *fw)
     for (uint32_t i = 0; i < fw->symbolcount; i++)
         if (strcmp(fw->symbol[i]->symbol, "_exit") == 0)
             exit_loop_pc = fw->symbol[i]->addr;
+        else if (strcmp(fw->symbol[i]->symbol, "_end") == 0)
+            heap_start = fw->symbol[i]->addr & 0xFFFF; /* data symbols carry a 0x800000 offset */
 #endif
 }
 
@@ -483,6 +488,9 @@ int main(int argc, char **argv)
             int state = avr_run(avr);
             if (ocr_apply)
                 apply_ocr();
+            uint16_t sp = (uint16_t)(avr->data[0x5D] | (avr->data[0x5E] << 8));
+            if (sp < min_sp)
+                min_sp = sp;
             if (state == cpu_Done || state == cpu_Crashed) {
                 say("ERR the simulated CPU stopped (state %d)", state);
                 _exit(3);
@@ -496,6 +504,10 @@ int main(int argc, char **argv)
         if (ahead_of > now + 200)
             usleep((useconds_t)(ahead_of - now));
     }
+    /* Peak SRAM: static data up to __heap_start, plus the deepest stack seen. */
+    if (heap_start && min_sp != 0xFFFF)
+        say("SRAM static %u stack %u free %d", heap_start - 0x100, avr->ramend - min_sp,
+            (int)min_sp - (int)heap_start);
     fflush(report);
     _exit(0);
 }
