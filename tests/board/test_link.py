@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import serial
 
 from agent.board import BoardLink, BoardVersionError, VirtualBoard
 from agent.board.frames import FrameParser, encode_frame
-from agent.board.protocol import PROTO_VERSION, Alarm, Flag, Hello, Msg, ResetCause
+from agent.board.protocol import PROTO_VERSION, Alarm, Hello, Msg, ResetCause
 from agent.config import BoardConfig
 
 from .test_virtual_board import FakeClock
