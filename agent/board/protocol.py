@@ -171,6 +171,15 @@ class Hello:
     def fw_version_str(self) -> str:
         return ".".join(str(x) for x in self.fw_version)
 
+    @property
+    def firmware_version(self) -> str:
+        """'major.minor.patch' (the same as :attr:`fw_version_str`)."""
+        return self.fw_version_str
+
+    @property
+    def protocol_version(self) -> int:
+        return self.proto_version
+
 
 @dataclass(frozen=True)
 class Status:

@@ -100,3 +100,4 @@ def test_decode_payload_checks_type_and_length():
         decode_payload(Msg.HEARTBEAT, b"")
     h = Hello(1, (1, 2, 3), 4, 1, 2, 1, 1, 10, 300, 1500, 123456)
     assert Hello.unpack(h.pack()) == h and h.fw_version_str == "1.2.3"
+    assert h.firmware_version == "1.2.3" and h.protocol_version == 1
