@@ -32,6 +32,7 @@ class Harness:
     def __init__(self, harness_bin: Path, elf: Path, *args: str, kill_after_s: int = HARNESS_KILL_AFTER_S):
         self.lines: list[tuple[float, str]] = []
         self._cond = threading.Condition()
+        self._reader: threading.Thread | None = None
         self.proc = subprocess.Popen(
             ["timeout", "-s", "KILL", str(kill_after_s), str(harness_bin), str(elf), *args],
             stdin=subprocess.PIPE,
@@ -49,10 +50,13 @@ class Harness:
         self._reader.start()
 
     def _read(self) -> None:
-        for line in self.proc.stdout:
-            with self._cond:
-                self.lines.append((time.monotonic(), line.strip()))
-                self._cond.notify_all()
+        try:
+            for line in self.proc.stdout:
+                with self._cond:
+                    self.lines.append((time.monotonic(), line.strip()))
+                    self._cond.notify_all()
+        except (ValueError, OSError):
+            pass  # closed under us by close() after a kill
 
     def command(self, line: str, timeout_s: float = 5.0) -> None:
         n = len(self.lines)
@@ -97,6 +101,8 @@ class Harness:
             except (OSError, subprocess.TimeoutExpired):
                 self.proc.kill()
                 self.proc.wait(timeout=2)
+        if self._reader is not None:
+            self._reader.join(timeout=2)  # the harness has exited: its stdout is at EOF
         for f in (self.proc.stdin, self.proc.stdout):
             try:
                 f.close()
