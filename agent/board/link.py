@@ -206,6 +206,8 @@ class BoardLink:
             self._try_open(now)
         if self._is_open():
             self._read(now)
+        if self._is_open() and self._tx_pending:
+            self._flush_pending(now)  # the rest of a frame the port took only in part
         if self._is_open():
             self._timers(now)
         self._expire_commands(now)

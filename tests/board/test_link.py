@@ -349,3 +349,36 @@ def test_argument_errors():
         link.request_open("middle")
     with pytest.raises(ValueError, match="backoff_s"):
         BoardLink("loop://", CFG, backoff_s=(2.0, 1.0))
+
+
+class ShortWrites(Tap):
+    """A port that takes at most 5 bytes per write, like a full OS buffer."""
+
+    def write(self, data):
+        n = min(5, len(data))
+        self.written.append(bytes(data[:n]))
+        return self.inner.write(data[:n])
+
+
+def test_partial_writes_complete_in_order_and_block_new_commands(board, clock):
+    port = ShortWrites(board.serial())
+    link = BoardLink(port, CFG, clock=clock)
+    until(link, clock, lambda: link.armed, 2.0)  # every frame went out in pieces, none mangled
+    assert FrameParser().feed(b"".join(port.written)) and board.core.parser.n_bad_frames == 0
+    until(link, clock, lambda: link._tx_pending == b"" and link.healthy, 1.0)
+    cmd_id = link.request_open("right")
+    assert cmd_id is not None
+    assert link._tx_pending  # the CLAW frame is half out ...
+    assert link.request_open("left") is None  # ... so nothing new starts behind it
+    run(link, clock, 0.03)
+    assert link.command(cmd_id).result == "acked" and board.claw_state("right") == "open"
+    assert board.core.parser.n_bad_frames == 0
+
+
+def test_no_command_while_unhealthy(board, clock):
+    link, tap = make_link(board, clock, tap=True)
+    until(link, clock, lambda: link.armed, 1.0)
+    tap.silent = True
+    run(link, clock, link.link_timeout_s + 2 * STEP_S)
+    assert link.request_open("right") is None
+    assert Msg.CLAW not in tap.types_written()
