@@ -59,6 +59,10 @@ STANDARD_GRAVITY_MPS2 = 9.80665
 _CLAWS = {"right": Claw.RIGHT, "left": Claw.LEFT}
 
 
+def _cause_name(code: int) -> str:
+    return ResetCause(code).name if code in ResetCause._value2member_map_ else f"code {code}"
+
+
 class BoardError(RuntimeError):
     """The board cannot be used (see the message)."""
 
@@ -419,9 +423,10 @@ class BoardLink:
             self._event(now, "version_mismatch", str(self.fault))
             self._set_state("version_mismatch", now)
             return
+        self.fault = None  # e.g. the board was reflashed with the right firmware
         if h.flags & Flag.SESSION:
             if self.state == "hello_sent":
-                self._event(now, "session", f"firmware {h.fw_version_str}, reset cause {ResetCause(h.reset_cause).name}")
+                self._event(now, "session", f"firmware {h.fw_version_str}, reset cause {_cause_name(h.reset_cause)}")
                 self._delay = self._backoff[0]
                 self._set_state("wait_heartbeat", now)
                 self._send_heartbeat(now)
@@ -429,7 +434,7 @@ class BoardLink:
         # A banner: the board has just reset.
         if self.state in ("hello_sent", "wait_heartbeat", "arming", "ready"):
             self.n_board_resets += 1
-            cause = ResetCause(h.reset_cause).name if h.reset_cause in ResetCause._value2member_map_ else h.reset_cause
+            cause = _cause_name(h.reset_cause)
             self._event(now, "board_reset", f"reset cause {cause}")
             log.warning("board on %s reset (cause %s); resynchronising", self.port_name, cause)
             self._fail_pending(now, "board reset")

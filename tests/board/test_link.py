@@ -382,3 +382,15 @@ def test_no_command_while_unhealthy(board, clock):
     run(link, clock, link.link_timeout_s + 2 * STEP_S)
     assert link.request_open("right") is None
     assert Msg.CLAW not in tap.types_written()
+
+
+def test_a_reflashed_board_clears_the_version_fault(clock):
+    port = WrongVersionPort()
+    link = BoardLink(port, CFG, clock=clock)
+    run(link, clock, 0.1)
+    assert isinstance(link.fault, BoardVersionError)
+    good = Hello(PROTO_VERSION, (1, 0, 0), 99, 0, 0, 1, 1, 10, 300, 1500, 5)  # unknown reset cause code
+    port.out += encode_frame(1, Msg.HELLO, good.pack())
+    run(link, clock, 0.1)
+    assert link.fault is None and link.state == "hello_sent" and port.n_writes >= 1
+    assert link.n_board_resets == 0
