@@ -180,20 +180,20 @@ def variants(cfg: CellConfig) -> dict:
 
 # ---------------------------------------------------------------------------- speed
 def geodesic_timing(pairs, jump_limit_mm, step, max_jump, penalty):
-    """Median ms of the numba geodesic and of numpy CSR + scipy dijkstra over (depth, mask, src,
-    jump_ok), interleaved frame by frame (both see the same load), best of N_TIMING_PASSES."""
+    """Median CPU ms of the numba geodesic and of numpy CSR + scipy dijkstra over (depth, mask,
+    src, jump_ok), interleaved frame by frame, best of N_TIMING_PASSES."""
     from agent.perception.geodesic import geodesic_field, geodesic_field_reference
 
     best_ours, best_ref = math.inf, math.inf
     for k in range(N_TIMING_PASSES):
         ours, ref = [], []
         for depth, mask, src, zone in pairs:
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             f = geodesic_field(depth, mask, src, jump_limit_mm, step, max_jump, penalty, zone)
-            ours.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
+            ours.append(time.thread_time() - t0)
+            t0 = time.thread_time()
             r = geodesic_field_reference(depth, mask, src, jump_limit_mm, step, max_jump, penalty, zone)
-            ref.append(time.perf_counter() - t0)
+            ref.append(time.thread_time() - t0)
             if k == 0 and not np.array_equal(np.where(f.dist < 0, np.inf, f.dist), r):
                 raise AssertionError("numba and scipy geodesic distances differ")
         best_ours, best_ref = min(best_ours, float(np.median(ours))), min(best_ref, float(np.median(ref)))
@@ -224,26 +224,30 @@ def speed_pairs(p, frames):
 N_TIMING_PASSES = 3
 
 
-def perception_ms(cfg: CellConfig, frames) -> float:
-    """Median ms per frame of ``Perceiver.process`` over ``frames`` (best of N_TIMING_PASSES)."""
+def perception_ms(cfg: CellConfig, frames) -> tuple[float, float]:
+    """Median (CPU, wall) ms per frame of ``Perceiver.process`` over ``frames``, best of
+    N_TIMING_PASSES. CPU = the perceiving thread's CPU time: the work done on one core, which
+    other processes on a shared machine do not inflate (wall time does; both are reported)."""
     from agent.perception import Perceiver
 
-    best = math.inf
+    best_cpu, best_wall = math.inf, math.inf
     for _ in range(N_TIMING_PASSES):
         p = Perceiver(cfg)
         p.process(frames[0])  # compiled and warm
         p.reset()
-        ms = []
+        cpu, wall = [], []
         for f in frames:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             p.process(f)
-            ms.append((time.perf_counter() - t0) * 1000.0)
-        best = min(best, float(np.median(ms)))
-    return best
+            cpu.append((time.thread_time() - c0) * 1000.0)
+            wall.append((time.perf_counter() - t0) * 1000.0)
+        best_cpu, best_wall = min(best_cpu, float(np.median(cpu))), min(best_wall, float(np.median(wall)))
+    return best_cpu, best_wall
 
 
-def first_frame_seconds(depth: np.ndarray, resolution) -> float:
-    """Seconds from process start to the first Posture, numba cache warm (best of 3 starts)."""
+def first_frame_seconds(depth: np.ndarray, resolution) -> tuple[float, float]:
+    """(wall, CPU) seconds from process start to the first Posture, numba cache warm, best of 3
+    fresh processes (after one that warms the cache)."""
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -259,15 +263,17 @@ def first_frame_seconds(depth: np.ndarray, resolution) -> float:
             f"cfg = cfg.with_camera(cfg.camera.at_resolution({resolution[0]}, {resolution[1]}))\n"
             f"d = np.load({str(path)!r}, allow_pickle=False)\n"
             "Perceiver(cfg).process(DepthFrame(0, 0.0, d))\n"
-            "print(time.perf_counter() - t0)\n"
+            "print(time.perf_counter() - t0, time.process_time())\n"
         )
         env = dict(os.environ, PYTHONPATH=str(REPO))
         subprocess.run([sys.executable, "-c", code], capture_output=True, env=env, cwd=REPO, check=True)  # warm
-        times = []
+        wall, cpu = [], []
         for _ in range(3):
             res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=REPO, check=True)
-            times.append(float(res.stdout.strip().splitlines()[-1]))
-        return min(times)
+            a, b = res.stdout.strip().splitlines()[-1].split()
+            wall.append(float(a))
+            cpu.append(float(b))
+        return min(wall), min(cpu)
 
 
 # ---------------------------------------------------------------------------- figure
@@ -399,20 +405,24 @@ def markdown(res: dict) -> str:
     sp = res["speed"]
     lines += [
         "",
-        f"Speed, one process on one core, median ms per frame over {sp['320']['n_frames']} frames, best of "
-        f"{N_TIMING_PASSES} passes (the machine is shared), numba and scipy interleaved frame by frame:",
+        f"Speed, one thread, median CPU ms per frame over {sp['320']['n_frames']} frames, best of "
+        f"{N_TIMING_PASSES} passes, numba and scipy interleaved frame by frame. CPU time of the perceiving "
+        "thread is the work done on one core; wall time is inflated by whatever else runs on the machine "
+        f"(1-minute load average {res['meta']['load_average_1min']:.1f} on {os.cpu_count()} cores during this run):",
         "",
-        "| resolution | whole perception | geodesic (numba Dial) | numpy CSR + scipy dijkstra | ratio |",
-        "|---|---|---|---|---|",
+        "| resolution | whole perception (CPU) | (wall) | geodesic (numba Dial) | numpy CSR + scipy dijkstra | ratio |",
+        "|---|---|---|---|---|---|",
     ]
     for r in ("320", "640"):
         s = sp[r]
         lines.append(
-            f"| {s['resolution']} | {s['ms_per_frame']:.2f} | {s['geodesic_ms']:.3f} | {s['scipy_ms']:.2f} | {s['scipy_ms'] / s['geodesic_ms']:.1f}x |"
+            f"| {s['resolution']} | {s['ms_per_frame']:.2f} | {s['wall_ms_per_frame']:.2f} | {s['geodesic_ms']:.3f} | "
+            f"{s['scipy_ms']:.2f} | {s['scipy_ms'] / s['geodesic_ms']:.1f}x |"
         )
     lines += [
         "",
-        f"First frame after process start (numba cache warm): {res['first_frame_s']:.2f} s. "
+        f"First frame after process start (numba cache warm), wall: {res['first_frame_s']:.2f} s "
+        f"(CPU {res['first_frame_cpu_s']:.2f} s). "
         f"Accuracy at 640x480 (worker 0): hand median {_fmt(res['accuracy_640']['hand_err_median_m'], 'cm')}, "
         f"head median {_fmt(res['accuracy_640']['head_err_median_m'], 'cm')}.",
         "",
@@ -485,7 +495,8 @@ def main(argv=None) -> int:
     geo_args = (pc.jump_limit_mm, pc.step_weight_mm_per_px, D.MAX_JUMP_MM, D.JUMP_PENALTY_MM)
     speed = {}
     g320 = geodesic_timing(speed_pairs(Perceiver(chosen, keep_debug=True), speed_frames), *geo_args)
-    speed["320"] = {"resolution": "320x240", "ms_per_frame": perception_ms(chosen, speed_frames),
+    cpu, wall = perception_ms(chosen, speed_frames)
+    speed["320"] = {"resolution": "320x240", "ms_per_frame": cpu, "wall_ms_per_frame": wall,
                     "n_frames": len(speed_frames), "geodesic_ms": g320[0], "scipy_ms": g320[1]}
     run640 = None
     frames640, truth640 = [], {"t": [], "session": [], "label": [], "points": [], "visible": [], "torso": []}
@@ -499,11 +510,12 @@ def main(argv=None) -> int:
                          ("visible", tr.visible), ("torso", tr.torso_angle_rad)):
             truth640[key].append(val)
     g640 = geodesic_timing(speed_pairs(Perceiver(c640, keep_debug=True), frames640), *geo_args)
-    speed["640"] = {"resolution": "640x480", "ms_per_frame": perception_ms(c640, frames640), "n_frames": len(frames640),
+    cpu, wall = perception_ms(c640, frames640)
+    speed["640"] = {"resolution": "640x480", "ms_per_frame": cpu, "wall_ms_per_frame": wall, "n_frames": len(frames640),
                     "geodesic_ms": g640[0], "scipy_ms": g640[1]}
     e640, a640, _ = run640.arrays()
     acc640 = score(FrameSet(**{k: np.array(v) for k, v in truth640.items()}), e640, a640)
-    first = first_frame_seconds(speed_frames[len(speed_frames) // 2].depth_mm, (320, 240))
+    first, first_cpu = first_frame_seconds(speed_frames[len(speed_frames) // 2].depth_mm, (320, 240))
 
     res = {
         "head_err_median_m": overall["head_err_median_m"],
@@ -515,6 +527,7 @@ def main(argv=None) -> int:
         "ms_per_frame_640": speed["640"]["ms_per_frame"],
         "geodesic_speedup_vs_scipy": min(speed[r]["scipy_ms"] / speed[r]["geodesic_ms"] for r in ("320", "640")),
         "first_frame_s": first,
+        "first_frame_cpu_s": first_cpu,
         "overall": overall,
         "per_gesture": per_gesture,
         "variants": var,
@@ -532,6 +545,7 @@ def main(argv=None) -> int:
             "session_seed_base": SESSION_SEED,
             "swap_eval_min_separation_m": SWAP_EVAL_MIN_SEPARATION_M,
             "seconds": round(time.perf_counter() - t_start, 1),
+            "load_average_1min": os.getloadavg()[0],
         },
     }
     for key, (op, target) in TARGETS.items():

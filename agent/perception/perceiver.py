@@ -143,20 +143,18 @@ class Perceiver:
             self.debug = dbg
         return posture
 
-    def _absent(self, t: float, dbg, reason: str, head=None) -> Posture:
+    def _absent(self, t: float, dbg, reason: str) -> Posture:
+        """Nobody (recognisable) in the cell: everything NaN, tracks forgotten."""
         if dbg is not None:
             dbg.reason = reason
         self._prev = {LEFT: None, RIGHT: None}
-        found = head is not None
         return Posture(
             t=t,
-            present=found,
-            head_m=np.array(head if found else _NAN3),
+            present=False,
+            head_m=np.array(_NAN3),
             left_hand_m=np.array(_NAN3),
             right_hand_m=np.array(_NAN3),
             torso_angle_rad=math.nan,
-            head_found=found,
-            confidence=np.array([1.0 if found else 0.0, 0.0, 0.0]),
         )
 
     def _process(self, depth: np.ndarray, t: float, dbg) -> Posture:

@@ -109,6 +109,24 @@ def test_pure_noise_never_raises_and_finds_no_worker(cfg, seed):
         assert not post.present
 
 
+def test_worker_leaving_the_view(cfg, session):
+    cell, items = session
+    it = items[len(items) // 2]
+    cam = Camera.from_config(cfg.camera)
+    (_, v_head), _ = cam.project(it.truth.points_m[0])
+    p = Perceiver(cfg)
+    empty = cell.empty_frame(2)
+    # the worker walks out through the bottom of the image (away from the bench), row by row
+    for k, keep_rows in enumerate(range(240, 0, -20)):
+        depth = empty.copy()
+        depth[:keep_rows] = it.frame.depth_mm[:keep_rows]
+        post = p.process(DepthFrame(k, 0.1 * k, depth))
+        if keep_rows < v_head - 30:  # the whole head is out of view: arms alone are no worker
+            _assert_absent(post)
+        elif keep_rows >= 240:
+            assert post.present and post.head_found
+
+
 def test_robot_arm_reaching_into_the_workspace_is_not_a_worker(cfg, session):
     cell, _ = session
     cam = Camera.from_config(cfg.camera)
