@@ -86,3 +86,40 @@ def top_threshold_reference(values, mask, lo: int, hi: int, fraction: float) -> 
         return lo, int(x.size)
     t = int(too_many.max()) + 1
     return t, int((x >= t).sum())
+
+
+def label_pixels(flat_idx, shape, classes=None) -> tuple[np.ndarray, int]:
+    """8-connected blobs of a set of pixels, labelled on their bounding box only.
+
+    Parameters
+    ----------
+    flat_idx : (n,) integer flat indices ``v * W + u`` of distinct pixels of an ``shape`` image.
+    shape : (H, W).
+    classes : (n,) uint8 in 1..255, optional; pixels join only within a class (default: one class).
+
+    Returns
+    -------
+    labels : (n,) int32, the blob (1..n_blobs) of each pixel, numbered in raster order of the
+        blobs' first pixels (as :func:`label_blobs` numbers them).
+    n_blobs : int
+    """
+    idx = np.asarray(flat_idx)
+    if idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer):
+        raise ValueError(f"flat_idx: must be a 1-D integer array, got {idx.dtype} ndim={idx.ndim}")
+    h, w = (int(s) for s in shape)
+    if idx.size == 0:
+        return np.zeros(0, np.int32), 0
+    if idx.min() < 0 or idx.max() >= h * w:
+        raise ValueError(f"flat_idx: indices must be within [0, {h * w}), got [{idx.min()}, {idx.max()}]")
+    if classes is None:
+        cls = np.ones(idx.size, np.uint8)
+    else:
+        cls = np.asarray(classes)
+        if cls.shape != idx.shape or cls.dtype != np.uint8 or (cls.size and cls.min() == 0):
+            raise ValueError("classes: must be a uint8 array of flat_idx's shape with values in 1..255")
+    u, v = idx % w, idx // w
+    u0, v0 = int(u.min()), int(v.min())
+    crop = np.zeros((int(v.max()) - v0 + 1, int(u.max()) - u0 + 1), np.uint8)
+    crop[v - v0, u - u0] = cls
+    labels, sizes = label_blobs(crop)
+    return labels[v - v0, u - u0], int(sizes.shape[0] - 1)

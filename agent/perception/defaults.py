@@ -10,8 +10,9 @@ Kept here, in one place, with units in their names, until they move into ``agent
 SUPPORT_MIN_NEIGHBOURS = 2
 
 #: The upper body ends this far (m) beyond the claws' take points along y (towards the robot):
-#: a hand in a claw reaches a few cm past the take point; farther is the robot's arm, which
-#: carries the claws into the workspace box and, touching a hand, would extend its geodesic.
+#: beyond is the claws' body and the robot's arm, which reach into the workspace box and, touching
+#: a hand, would extend its geodesic. 0 did better than 0.02 and 0.05 on the virtual cell (the
+#: claw's body joined the hand blob).
 REACH_BEYOND_CLAWS_M = 0.0
 
 #: Fewer upper-body pixels than this area (m^2, summed pixel footprints) = nobody there.

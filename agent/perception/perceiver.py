@@ -17,7 +17,7 @@ import numpy as np
 from agent.config import CellConfig
 from agent.geometry import Camera
 from agent.perception import defaults as D
-from agent.perception.blobs import label_blobs, top_threshold
+from agent.perception.blobs import label_pixels, top_threshold
 from agent.perception.geodesic import GeodesicField, geodesic_field
 from agent.perception.segment import (
     UpperBody,
@@ -185,12 +185,9 @@ class Perceiver:
             body.h_mm, cand_img.reshape(h, w), self._h_lo, self._h_hi, self.cfg.perception.head_top_fraction
         )
         is_top = on_worker_side & (z_b >= thr)
-        top_img = np.zeros(h * w, np.uint8)
         top_idx = idx[is_top]
-        top_img[top_idx] = 1
-        labels, sizes = label_blobs(top_img.reshape(h, w))
-        top_lab = labels.ravel()[top_idx]
-        head_area = np.bincount(top_lab, weights=area_px[is_top], minlength=sizes.shape[0])
+        top_lab, n_top = label_pixels(top_idx, (h, w))
+        head_area = np.bincount(top_lab, weights=area_px[is_top], minlength=n_top + 1)
         k = int(np.argmax(head_area))
         if head_area[k] < D.HEAD_MIN_AREA_M2:
             return self._absent(t, dbg, "no head-sized blob among the highest pixels")
@@ -324,31 +321,27 @@ class Perceiver:
         order = fld.order
         n = order.shape[0]
         frac = self.cfg.perception.hand_far_fraction
-        cls = np.zeros(h * w, np.uint8)
         if self.hand_strategy == "per_side":
             s_ord = side[order]
             k = max(1, int(math.ceil(0.5 * frac * n)))
-            cands = []
-            for s in (LEFT, RIGHT):
-                c = order[s_ord == s][-k:]
-                cls[c] = s
-                cands.append(c)
-            far = np.sort(np.concatenate(cands))  # any order: per-blob dist ranks come from fld.dist
+            cands = [order[s_ord == s][-k:] for s in (LEFT, RIGHT)]
+            far = np.concatenate(cands)
+            far_cls = np.concatenate([np.full(c.size, s, np.uint8) for c, s in zip(cands, (LEFT, RIGHT))])
         else:
             k = max(1, int(math.ceil(frac * n)))
             far = order[-k:]
-            cls[far] = 1
+            far_cls = np.ones(far.size, np.uint8)
         if far.size == 0:
             return {}, False, far
-        labels, sizes = label_blobs(cls.reshape(h, w))
-        lab_flat = labels.ravel()
-        far_lab = lab_flat[far]
+        far_lab, n_blobs = label_pixels(far, (h, w), far_cls)
         d_far = depth.ravel()[far].astype(np.float64)
         a_far = d_far * d_far * self._area_per_mm2
-        area = np.bincount(far_lab, weights=a_far, minlength=sizes.shape[0])
+        area = np.bincount(far_lab, weights=a_far, minlength=n_blobs + 1)
+        blob_cls = np.zeros(n_blobs + 1, np.uint8)
+        blob_cls[far_lab] = far_cls
         s_far = side[far]
-        n_l = np.bincount(far_lab, weights=(s_far == LEFT), minlength=sizes.shape[0])
-        n_r = np.bincount(far_lab, weights=(s_far == RIGHT), minlength=sizes.shape[0])
+        n_l = np.bincount(far_lab, weights=(s_far == LEFT), minlength=n_blobs + 1)
+        n_r = np.bincount(far_lab, weights=(s_far == RIGHT), minlength=n_blobs + 1)
         dist_far = fld.dist.ravel()[far]
 
         def make(lab: int, s: int, own_side_only: bool = False) -> _Hand:
@@ -376,11 +369,11 @@ class Perceiver:
         if self.hand_strategy == "per_side":
             chosen = {}
             for s in (LEFT, RIGHT):
-                mine = [lab for lab in big if cls[far[np.argmax(far_lab == lab)]] == s]
+                mine = [lab for lab in big if blob_cls[lab] == s]
                 if mine:
                     chosen[s] = mine[0]
                     hands[s] = make(mine[0], s)
-            merged = len(chosen) == 2 and _touching(lab_flat, chosen[LEFT], chosen[RIGHT], far, far_lab, w, h)
+            merged = len(chosen) == 2 and _touching(far[far_lab == chosen[LEFT]], far[far_lab == chosen[RIGHT]], w)
             return hands, merged, far
         # paper: the two largest blobs, sides by the arms their geodesics came down
         two = big[:2]
@@ -420,17 +413,15 @@ def _relabel(hd: _Hand, s: int) -> _Hand:
     return _Hand(hd.point_m, hd.px, hd.area_m2, s, hd.purity, hd.blob)
 
 
-def _touching(lab_flat, a: int, b: int, far, far_lab, w: int, h: int) -> bool:
-    """True if a pixel of blob ``a`` has an 8-neighbour in blob ``b``."""
-    px = far[far_lab == a]
-    u, v = px % w, px // w
-    for dv in (-1, 0, 1):
-        for du in (-1, 0, 1):
-            if du == 0 and dv == 0:
-                continue
-            uu, vv = u + du, v + dv
-            ok = (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
-            if np.any(lab_flat[vv[ok] * w + uu[ok]] == b):
-                return True
-    return False
-
+def _touching(a_px: np.ndarray, b_px: np.ndarray, w: int) -> bool:
+    """True if a pixel of ``a_px`` is an 8-neighbour of a pixel of ``b_px`` (flat indices)."""
+    ua, va = a_px % w, a_px // w
+    ub, vb = b_px % w, b_px // w
+    # candidates: b pixels within the a blob's bounding box grown by one
+    near = (ub >= ua.min() - 1) & (ub <= ua.max() + 1) & (vb >= va.min() - 1) & (vb <= va.max() + 1)
+    if not near.any():
+        return False
+    ub, vb = ub[near], vb[near]
+    du = np.abs(ua[:, None] - ub[None, :])
+    dv = np.abs(va[:, None] - vb[None, :])
+    return bool(np.any((du <= 1) & (dv <= 1)))

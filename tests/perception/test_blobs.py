@@ -83,3 +83,29 @@ def test_label_bad_input():
         label_blobs(np.zeros((2, 2), np.float64))
     with pytest.raises(ValueError, match="mask: must be 2-D"):
         label_blobs(np.zeros(4, np.uint8))
+
+
+@settings(max_examples=150, deadline=None)
+@given(arrays(np.uint8, st.tuples(st.integers(1, 14), st.integers(1, 14)), elements=st.integers(0, 2)), st.randoms())
+def test_label_pixels_equals_full_image_labelling(classes, rnd):
+    from agent.perception.blobs import label_pixels
+
+    idx = np.flatnonzero(classes)
+    perm = np.array(rnd.sample(range(idx.size), idx.size), dtype=np.int64)
+    idx = idx[perm] if idx.size else idx  # any order
+    got, n = label_pixels(idx, classes.shape, classes.ravel()[idx] if idx.size else None)
+    full, sizes = label_blobs(classes)
+    assert n == sizes.shape[0] - 1
+    np.testing.assert_array_equal(got, full.ravel()[idx])
+
+
+def test_label_pixels_bad_input():
+    from agent.perception.blobs import label_pixels
+
+    with pytest.raises(ValueError, match="flat_idx"):
+        label_pixels(np.array([0.5]), (2, 2))
+    with pytest.raises(ValueError, match="flat_idx"):
+        label_pixels(np.array([4]), (2, 2))
+    with pytest.raises(ValueError, match="classes"):
+        label_pixels(np.array([0, 1]), (2, 2), np.array([1, 0], np.uint8))
+    assert label_pixels(np.zeros(0, np.int64), (2, 2))[1] == 0
