@@ -43,7 +43,7 @@ CANDIDATES = [
     {"feature_set": "paper+velocity", "n_clusters": 40, "n_states": 6, "topology": "left-right", "standardize": True},
     {"feature_set": "normalised", "n_clusters": 45, "n_states": 8, "topology": "left-right", "standardize": True},
 ]
-N_RESTARTS = 3
+N_RESTARTS = 2
 NULL_QUANTILE = 0.01  # null rejection: keep a span if it scores above this quantile of its class
 NULL_MARGIN = 0.5  # ... minus this many nats per frame
 GESTURES = (1, 2, 3, 4, 5)
@@ -81,6 +81,9 @@ def _segments(sessions, X, with_null=True):
 
 def cross_val_scores(sessions, spec, seed, cache, n_groups: int = 3):
     """Out-of-fold gesture scores of every gesture segment of ``sessions`` (grouped by worker)."""
+    key = ("cv", json.dumps(spec, sort_keys=True), tuple(s.worker_id for s in sessions), seed, n_groups)
+    if key in cache:
+        return cache[key]
     X = _features(sessions, spec, cache)
     segs = _segments(sessions, X)
     workers = [s.worker_id for s in sessions]
@@ -96,11 +99,16 @@ def cross_val_scores(sessions, spec, seed, cache, n_groups: int = 3):
             raw, pf = gesture_scores(clf, test)
             for x, r, p in zip(test, raw, pf):
                 rows.append((w, x[1], x[2], x[3], r, p, x[0].shape[0]))
+    cache[key] = rows
     return rows
 
 
 def select_best(sessions, seed, cache) -> tuple[dict, list]:
-    """Pick the candidate with the best out-of-fold accuracy on ``sessions`` only."""
+    """Pick the candidate with the best out-of-fold accuracy on ``sessions`` only.
+
+    The chosen candidate's out-of-fold scores are kept in ``cache`` so the fusion and
+    null-rejection thresholds reuse them instead of cross-validating again.
+    """
     results = []
     for spec in CANDIDATES:
         rows = cross_val_scores(sessions, spec, seed, cache)
@@ -144,8 +152,8 @@ def null_thresholds(rows) -> dict:
 
 def run_fold(args) -> dict:
     """Train on every worker but ``test_worker``; test on it. Both configurations."""
-    data_dir, test_worker, seed, configs = args
-    sessions = wc7.load_sessions(data_dir, progress=False)
+    data_dir, test_worker, seed, configs, fingerprint = args
+    sessions = wc7.load_sessions(data_dir, progress=False, fingerprint=fingerprint)
     by_id = {s.worker_id: s for s in sessions}
     train_s = [s for s in sessions if s.worker_id != test_worker]
     test_s = by_id[test_worker]
@@ -244,7 +252,7 @@ def jackknife(data_dir: Path, seed: int = 0, jobs: int = 2, configs=("paper", "b
         tqdm = None
     folds = []
     with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
-        it = pool.map(run_fold, [(data_dir, w, seed, tuple(configs)) for w in workers])
+        it = pool.map(run_fold, [(data_dir, w, seed, tuple(configs), sessions[0].fingerprint) for w in workers])
         if tqdm:
             it = tqdm(it, total=len(workers), desc="jackknife folds", unit="fold")
         folds = list(it)

@@ -41,6 +41,7 @@ class Session:
     truth: dict  # per-frame truth arrays: label, points_m, visible, gun_moving, hand_at_*_claw
     segments: np.ndarray  # (n, 3): label, t_start, t_end
     imu: ImuBatch
+    fingerprint: str = ""  # the perception cache it came from
 
 
 def perception_fingerprint(cfg: CellConfig) -> str:
@@ -87,12 +88,18 @@ def _perceive(args) -> str:
     return str(cache_path)
 
 
-def load_sessions(data_dir: Path, config_path=None, jobs: int = 2, progress=True) -> list[Session]:
-    """Every recording of the dataset after perception (computed once, then cached)."""
+def load_sessions(data_dir: Path, config_path=None, jobs: int = 2, progress=True, fingerprint: str | None = None) -> list[Session]:
+    """Every recording of the dataset after perception (computed once, then cached).
+
+    ``fingerprint``: use the cache made under this perception fingerprint (worker processes
+    get their parent's, so they never recompute perception if the code changed meanwhile).
+    """
     data_dir = Path(data_dir)
     manifest = load_manifest(data_dir)
     cfg = load_config(config_path)
-    fp = perception_fingerprint(cfg)
+    # GESTURE_AGENT_PERCEPTION_FP pins an existing cache (development: compare recognisers on the
+    # same perception while perception code is being changed)
+    fp = fingerprint or os.environ.get("GESTURE_AGENT_PERCEPTION_FP") or perception_fingerprint(cfg)
     CACHE_DIR.mkdir(parents=True, exist_ok=True)
     todo, paths = [], []
     for r in manifest["recordings"]:
@@ -117,13 +124,15 @@ def load_sessions(data_dir: Path, config_path=None, jobs: int = 2, progress=True
             bar.close()
     sessions = []
     for r, cache in paths:
+        if not cache.exists():
+            raise SystemExit(f"{cache}: perception cache missing (fingerprint {fp})")
         with np.load(cache, allow_pickle=False) as z:
             a = {k: z[k] for k in z.files}
         post = {k[len("posture_"):]: v for k, v in a.items() if k.startswith("posture_")}
         truth = {k[len("truth_"):]: v for k, v in a.items() if k.startswith("truth_")}
         imu = ImuBatch(a["imu_board_t"], a["imu_host_t"], a["imu_counter"], a["imu_accel"], a["imu_gyro"])
         sessions.append(Session(r["worker_id"], data_dir / r["file"], float(a["fps"]), post["t"], post, truth,
-                                a["segments"], imu))
+                                a["segments"], imu, fp))
     return sessions
 
 

@@ -232,10 +232,12 @@ class SessionScript:
             self._hold_at(side, start, f"{side}_hand")
         if move_gun:
             self._gun_aside()
-        if self.rng.random() < self.w.sloppiness:
-            # a sideways re-grip of the right hand, looking much like a short fetch
-            self.pose_to(self._dur(0.35), right=self.work + np.array([0.17, 0.0, 0.0]) + self._jit(0.02))
-            self.hold(self._dur(0.15))
+        if self.rng.random() < 0.35 + 0.6 * self.w.sloppiness:
+            # the right hand reaches to the side, next to where the gun lies (the clamp, the
+            # second hose end): from above much like fetching the gun, as on the real bench
+            side = 0.6 * self.gun_pos + 0.4 * (self.work + np.array([0.17, 0.0, -0.1]))
+            self.pose_to(self._dur(0.45), right=side + np.array([0.0, 0.0, 0.06]) + self._jit(0.02))
+            self.hold(self._dur(0.12))
         meet = self.work + self._jit(0.015)
         self.pose_to(self._dur(0.5), left=meet + np.array([-0.045, 0, 0]), right=meet + np.array([0.045, 0, 0]))
         n_push = int(self.rng.integers(2, 5))
@@ -333,7 +335,10 @@ class SessionScript:
             if self.rng.random() < sc.swapped_share_of_nominal:
                 order[0], order[1] = order[1], order[0]
             self.variants.append(variant + ("/swapped" if order[0] == 2 else ""))
+            # case 2: the gun moved without screwing; most often between gestures (tidying the
+            # bench), else while joining or before boxing
             case2 = self.rng.random() < sc.case2_gun_move_share
+            case2_idle = case2 and self.rng.random() < 0.5
             case2_at = int(self.rng.choice([i for i, g in enumerate(order) if g in (3, 5)])) if case2 else -1
             knock = self.rng.random() < sc.knock_share
             knock_at = int(self.rng.choice([i for i, g in enumerate(order) if g == 3])) if knock else -1
@@ -344,14 +349,17 @@ class SessionScript:
                 elif g == 2:
                     a, b = self.take("left")
                 elif g == 3:
-                    a, b, moved = self.join(knock=i == knock_at, move_gun=i == case2_at)
+                    a, b, moved = self.join(knock=i == knock_at, move_gun=i == case2_at and not case2_idle)
                 elif g == 4:
                     a, b = self.screw()
                     moved = True
                 else:
-                    a, b, moved = self.box(move_gun=i == case2_at)
+                    a, b, moved = self.box(move_gun=i == case2_at and not case2_idle)
                 self.segments.append(Segment(g, a, b, cycle, moved))
                 self.idle(self.w.pause_s)
+                if case2_idle and i == case2_at:
+                    self._gun_aside()
+                    self.idle(self.w.pause_s)
             self.idle(1.2)
         self.idle(0.8)
 

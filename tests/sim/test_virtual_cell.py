@@ -149,13 +149,24 @@ def test_case2_cycles_move_the_gun_without_screwing(cfg, workers):
 
     session = dc.replace(cfg.virtual_cell.session, case2_gun_move_share=1.0)
     cfg2 = dc.replace(cfg, virtual_cell=dc.replace(cfg.virtual_cell, session=session))
-    cell = VirtualCell(cfg2, workers[1], n_cycles=2, seed=2)
+    cell = VirtualCell(cfg2, workers[1], n_cycles=4, seed=2)
     moved = [s for s in cell.segments if s.gun_moved and s.label != 4]
-    assert len(moved) == 2 and all(s.label in (3, 5) for s in moved)
+    assert all(s.label in (3, 5) for s in moved)
     imu = cell.imu
     for s in moved:
         m = (imu.t_true >= s.t_start) & (imu.t_true < s.t_end)
         assert imu.moving[m].any()
+    # every cycle moves the gun once outside its screwings: in a join, before boxing, or between gestures
+    screwing = np.zeros_like(imu.moving)
+    for s in cell.segments:
+        if s.label == 4:
+            screwing |= (imu.t_true >= s.t_start) & (imu.t_true < s.t_end)
+    outside = imu.moving & ~screwing
+    starts = imu.t_true[np.flatnonzero(np.diff(outside.astype(int)) == 1) + 1]
+    assert len(starts) == 4
+    in_segment = [any(s.t_start <= t < s.t_end for s in moved) for t in starts]
+    # the moves inside gestures are exactly the segments flagged gun_moved; the others are idle
+    assert sum(in_segment) == len(moved)
 
 
 def test_imu_clock_is_offset_and_drifting(cell):
