@@ -147,6 +147,12 @@ class BoardConfig:
     baudrate: int = _f(115200, _positive)
     heartbeat_period_s: float = _f(0.1, _positive)
     ack_timeout_s: float = _f(0.05, _positive)
+    banner_timeout_s: float = _f(2.5, _positive)
+    link_timeout_s: float = _f(0.4, _positive)
+    reopen_after_s: float = _f(3.0, _positive)
+    backoff_initial_s: float = _f(0.25, _positive)
+    backoff_max_s: float = _f(4.0, _positive)
+    auto_arm: bool = _f(True)
 
 
 @dataclass(frozen=True)

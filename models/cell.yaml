@@ -81,10 +81,16 @@ assembly:
   prior_floor: 0.1             # prior weight of an unexpected next gesture (1 = flat prior)
 
 board:
-  port: ""            # empty = virtual board
+  port: ""                 # serial device of the Arduino, e.g. /dev/ttyACM0 (empty: virtual board)
   baudrate: 115200
-  heartbeat_period_s: 0.1
-  ack_timeout_s: 0.05
+  heartbeat_period_s: 0.1  # the firmware closes both claws 300 ms after the last heartbeat
+  ack_timeout_s: 0.05      # a claw command unanswered this long is dropped, never resent late
+  banner_timeout_s: 2.5    # wait this long for the banner after opening (the Uno's bootloader)
+  link_timeout_s: 0.4      # nothing heard for this long: the link is unhealthy and resynchronises
+  reopen_after_s: 3.0      # still nothing: close and reopen the port
+  backoff_initial_s: 0.25  # first delay between reconnection attempts (doubling) ...
+  backoff_max_s: 4.0       # ... up to this
+  auto_arm: true           # arm after the handshake and again after an alarm or a board reset
 
 # Only the built-in virtual cell reads this section (agent/sim); a real cell may omit it.
 virtual_cell:

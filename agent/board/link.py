@@ -98,15 +98,18 @@ class BoardLink:
         ``baudrate``, ``heartbeat_period_s``, ``ack_timeout_s`` (defaults: the config's).
     clock : callable
         Monotonic seconds; host timestamps of IMU samples use it.
+    auto_arm, banner_timeout_s, link_timeout_s, reopen_after_s, backoff_s
+        Default to the config's values (``models/cell.yaml``, section ``board``); given here,
+        they override it.
     auto_arm : bool
         Arm as soon as the board has a session and a heartbeat, and again after an alarm or a
         reset.  With False, call :meth:`arm`.
     banner_timeout_s : float
         How long to wait for the banner after opening before sending HELLO unasked (an Uno
         with its bootloader takes about 1.6 s).
-    link_timeout_s : float, optional
+    link_timeout_s : float
         No frame from the board for this long: the link is unhealthy and resynchronises
-        (default: 3 heartbeat periods + 0.1 s).
+        (3 heartbeat periods + 0.1 s by default).
     reopen_after_s : float
         Still nothing this long after that: close and reopen the port.
     backoff_s : (float, float)
@@ -119,16 +122,22 @@ class BoardLink:
         config=None,
         *,
         clock: Callable[[], float] = time.monotonic,
-        auto_arm: bool = True,
-        banner_timeout_s: float = 2.5,
+        auto_arm: bool | None = None,
+        banner_timeout_s: float | None = None,
         link_timeout_s: float | None = None,
-        reopen_after_s: float = 3.0,
-        backoff_s: tuple[float, float] = (0.25, 4.0),
+        reopen_after_s: float | None = None,
+        backoff_s: tuple[float, float] | None = None,
     ) -> None:
         if config is None:
             from agent.config import BoardConfig
 
             config = BoardConfig()
+        # the cell config is the one home of these values; arguments override it (tests)
+        auto_arm = config.auto_arm if auto_arm is None else auto_arm
+        banner_timeout_s = config.banner_timeout_s if banner_timeout_s is None else banner_timeout_s
+        link_timeout_s = config.link_timeout_s if link_timeout_s is None else link_timeout_s
+        reopen_after_s = config.reopen_after_s if reopen_after_s is None else reopen_after_s
+        backoff_s = (config.backoff_initial_s, config.backoff_max_s) if backoff_s is None else backoff_s
         if isinstance(port, str) and not port:
             raise ValueError("port: empty; give a device, a pyserial URL or VirtualBoard().serial()")
         for name, value in (("banner_timeout_s", banner_timeout_s), ("reopen_after_s", reopen_after_s)):
@@ -142,9 +151,7 @@ class BoardLink:
         self.banner_timeout_s = float(banner_timeout_s)
         self.heartbeat_period_s = float(config.heartbeat_period_s)
         self.ack_timeout_s = float(config.ack_timeout_s)
-        self.link_timeout_s = (
-            float(link_timeout_s) if link_timeout_s is not None else 3 * self.heartbeat_period_s + 0.1
-        )
+        self.link_timeout_s = float(link_timeout_s)
         self.reopen_after_s = float(reopen_after_s)
         self._backoff = (float(backoff_s[0]), float(backoff_s[1]))
 
