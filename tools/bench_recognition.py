@@ -4,12 +4,14 @@ Writes the speed figures into ``docs/benchmarks/recognition.json`` (other keys o
 kept) and the "Recognition speed" section of ``docs/benchmarks.md`` (between
 ``<!-- recognition-speed -->`` and ``<!-- /recognition-speed -->``; other sections untouched).
 
+    python tools/bench_recognition.py              # speed + the LOWO accuracy keys
     python tools/bench_recognition.py --speed-only
 
 Every figure is the minimum over several repeats, ours and the reference measured alternately so
 machine load hits both alike; ratios are what to compare across machines. The accuracy part
-(leave-one-worker-out Table I on workcell-7) is driven by ``tools/train_offline.py``, which does
-not exist yet: without ``--speed-only`` this script says so and exits 2.
+(leave-one-worker-out Table I on workcell-7) is computed by ``tools/train_offline.py
+--jackknife``; this script copies its figures (``docs/benchmarks/tables/jackknife.json``) into
+``recognition.json`` and exits 2 if the jackknife has not been run.
 """
 
 from __future__ import annotations
@@ -354,20 +356,27 @@ def render_section(figures: dict) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--speed-only", action="store_true",
-                    help="run only the speed measurements (the accuracy part needs "
-                         "tools/train_offline.py)")
+                    help="run only the speed measurements (not the jackknife's accuracy keys)")
+    ap.add_argument("--jackknife", type=Path, default=REPO / "docs" / "benchmarks" / "tables" / "jackknife.json",
+                    help="result of tools/train_offline.py --jackknife")
     ap.add_argument("--repeat", type=int, default=5, help="timing repeats (minimum is kept)")
     ap.add_argument("--json", type=Path, default=JSON_PATH, help="JSON file to update")
     ap.add_argument("--markdown", type=Path, default=MD_PATH, help="Markdown file to update")
     args = ap.parse_args(argv)
+    accuracy = {}
     if not args.speed_only:
-        print("bench_recognition: the accuracy benchmark (LOWO Table I on workcell-7) runs "
-              "through tools/train_offline.py, which is not written yet; use --speed-only",
-              file=sys.stderr)
-        return 2
+        if not args.jackknife.exists():
+            print(f"bench_recognition: {args.jackknife} missing: run tools/train_offline.py --jackknife "
+                  "first (or use --speed-only)", file=sys.stderr)
+            return 2
+        jk = json.loads(args.jackknife.read_text(encoding="utf-8"))
+        accuracy = {"lowo_accuracy_depth_paper": jk["tables"]["paper/depth"]["accuracy"],
+                    "lowo_accuracy_depth_best": jk["tables"]["best/depth"]["accuracy"],
+                    "jackknife_minutes": jk["minutes"], "lowo_dataset": jk["dataset"]}
     if args.repeat < 1:
         ap.error("--repeat must be >= 1")
     figures = run_speed(args.repeat)
+    merge_json(args.json, accuracy)
     merge_json(args.json, figures)
     md = args.markdown.read_text(encoding="utf-8") if args.markdown.exists() else ""
     args.markdown.parent.mkdir(parents=True, exist_ok=True)
