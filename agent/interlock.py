@@ -262,6 +262,7 @@ class Interlock:
         interlock_radius_m: float,
         max_frame_age_s: float,
         tunables: InterlockTunables | None = None,
+        position_margin_m: float = 0.0,
     ) -> None:
         self.claw_m = {"right": _point("right_claw_m", right_claw_m), "left": _point("left_claw_m", left_claw_m)}
         for claw, p in self.claw_m.items():
@@ -271,6 +272,10 @@ class Interlock:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
         self.interlock_radius_m = float(interlock_radius_m)
+        if not (math.isfinite(position_margin_m) and 0 <= position_margin_m < interlock_radius_m):
+            raise ValueError(f"position_margin_m: must be within [0, interlock_radius_m), got {position_margin_m!r}")
+        #: perception is not exact: the perceived hand must be this much inside the radius
+        self.open_radius_m = self.interlock_radius_m - float(position_margin_m)
         self.max_frame_age_s = float(max_frame_age_s)
         self.tunables = tunables if tunables is not None else InterlockTunables()
 
@@ -285,6 +290,7 @@ class Interlock:
             cfg.interlock.interlock_radius_m,
             cfg.interlock.max_frame_age_s,
             tunables,
+            cfg.interlock.position_margin_m,
         )
 
     def decide(
@@ -324,7 +330,7 @@ class Interlock:
             "frame_current": self._fresh(now, hands.t),
             "hand_found": found and bool(np.all(np.isfinite(hand))),
             "hands_distinct": not hands.hands_merged,
-            "hand_at_claw": bool(distance <= self.interlock_radius_m),
+            "hand_at_claw": bool(distance <= self.open_radius_m),
             "link_healthy": board.link_healthy,
             "board_armed": board.armed,
             "claw_loaded": loaded,

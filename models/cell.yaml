@@ -75,6 +75,7 @@ interlock:
   interlock_radius_m: 0.12     # a hand farther than this from the claw point never opens it
   max_frame_age_s: 0.15        # perception / gesture results older than this deny
   min_take_confidence: 0.5     # lowest G1/G2 confidence that may open a claw
+  position_margin_m: 0.04      # the perceived hand must be this far inside the radius (perception error)
 
 assembly:
   cycle_timeout_s: 60.0        # no progress for this long abandons the cycle

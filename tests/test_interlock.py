@@ -25,7 +25,8 @@ from agent.interlock import (
 from agent.records import Posture
 
 CFG = load_config()
-RADIUS = CFG.interlock.interlock_radius_m
+#: the perceived hand must be within the radius less the perception margin
+RADIUS = CFG.interlock.interlock_radius_m - CFG.interlock.position_margin_m
 MAX_AGE = CFG.interlock.max_frame_age_s
 CLAW_M = {"right": np.array(CFG.robot.right_claw_m), "left": np.array(CFG.robot.left_claw_m)}
 OTHER = {"right": "left", "left": "right"}
@@ -440,3 +441,17 @@ def test_random_inputs_never_open_unless_every_condition_holds(kw):
         assert d.open is (d.failed == ())
         assert set(d.failed) <= set(CONDITIONS)
     json.dumps(decision.to_dict())
+
+
+def test_the_perception_margin_tightens_the_radius():
+    assert CFG.interlock.position_margin_m > 0
+    il = interlock()
+    assert il.open_radius_m == pytest.approx(CFG.interlock.interlock_radius_m - CFG.interlock.position_margin_m)
+    # a hand perceived inside the radius but within the margin of its edge does not open
+    edge = CFG.interlock.interlock_radius_m - 0.5 * CFG.interlock.position_margin_m
+    for claw in CLAWS:
+        hand = CLAW_M[claw] + np.array([edge, 0.0, 0.0])
+        d = getattr(decide(**replace(inputs(claw), hands={f"{claw}_hand_m": hand})), claw)
+        assert not d.open and "hand_at_claw" in d.failed
+    with pytest.raises(ValueError, match="position_margin_m"):
+        Interlock(CFG.robot.right_claw_m, CFG.robot.left_claw_m, 0.1, 0.1, None, 0.1)
