@@ -141,37 +141,31 @@ def score_by_gesture(frames: FrameSet, est, ang) -> dict:
 # ---------------------------------------------------------------------------- variants
 def chosen_config(cfg: CellConfig) -> tuple[CellConfig, dict]:
     """The configuration benchmarked as "chosen": the cell config with RECOMMENDED overrides."""
-    ws = dataclasses.replace(cfg.workspace, **RECOMMENDED["workspace"])
-    pc = dataclasses.replace(cfg.perception, **RECOMMENDED["perception"])
+    ws = dataclasses.replace(cfg.workspace, **RECOMMENDED.get("workspace", {}))
+    pc = dataclasses.replace(cfg.perception, **RECOMMENDED.get("perception", {}))
     return dataclasses.replace(cfg, workspace=ws, perception=pc), RECOMMENDED
 
 
 #: Config values the evaluation below chose and that differ from models/cell.yaml (see
 #: docs/perception.md): proposed for the cell config, applied here explicitly.
 RECOMMENDED = {
-    "workspace": {"min_height_above_bench_m": 0.02},
-    "perception": {"step_weight_mm_per_px": 6},
+    "workspace": {"min_height_above_bench_m": 0.015},
 }
 
 
 def variants(cfg: CellConfig) -> dict:
     """name -> (config, Perceiver keyword arguments, description)."""
     chosen, _ = chosen_config(cfg)
-    flat = dataclasses.replace(chosen, perception=dataclasses.replace(chosen.perception, step_weight_mm_per_px=0))
+    stepped = dataclasses.replace(chosen, perception=dataclasses.replace(chosen.perception, step_weight_mm_per_px=6))
     return {
-        "chosen": (chosen, {}, "per-arm farthest blobs, |d depth| + 6 mm/px step, penalised jumps near the torso, blob centroid"),
+        "chosen": (chosen, {}, "per-arm farthest blobs, |d depth| weights, penalised jumps near the torso, blob centroid"),
         "paper": (
             cfg,
             {"hand_strategy": "paper", "step_weight_mm_per_px": 0, "max_jump_mm": 0, "jump_penalty_mm": 0},
             "the paper as written, on models/cell.yaml: |d depth| weights, jumps cut, two largest far blobs",
         ),
-        "as_configured": (cfg, {}, "chosen method on models/cell.yaml as it is (step 0, 4 cm above the bench)"),
-        "no_step_weight": (flat, {}, "chosen, but |d depth| only (step 0): flat regions are free"),
-        "bench_margin_4cm": (
-            dataclasses.replace(chosen, workspace=cfg.workspace),
-            {},
-            "chosen, but upper body from 4 cm above the bench (models/cell.yaml) instead of 2 cm",
-        ),
+        "as_configured": (cfg, {}, "chosen method on models/cell.yaml as it is (upper body from 4 cm above the bench)"),
+        "with_step_weight": (stepped, {}, "chosen, plus a 6 mm/px in-plane step on every edge (flat regions not free)"),
         "farthest_point": (chosen, {"hand_tip_fraction": 1e-9}, "chosen, hand point = the blob's farthest pixel"),
         "no_penalised_jumps": (chosen, {"max_jump_mm": 0, "jump_penalty_mm": 0}, "chosen, jumps above the limit cut"),
         "two_largest_blobs": (chosen, {"hand_strategy": "paper"}, "chosen, hands = two largest far blobs of the whole body"),
