@@ -232,7 +232,10 @@ class CellAgent:
             res = self.fusion.apply(ll, verdict, ll * ev.n_frames)
             if res.depth_only:
                 self.counters["fused_depth_only"] += 1
-            details = {**ev.to_dict(), "label": int(res.label), "original_label": int(ev.label),
+            # depth_label: the segment classified by its likelihoods (the paper's decision);
+            # spotted_label: what the spotter's run was; label: after the IMU fusion
+            details = {**ev.to_dict(), "label": int(res.label), "depth_label": int(res.depth_label),
+                       "spotted_label": int(ev.label),
                        "fused": "depth-only (IMU unknown)" if res.depth_only else f"{self.fusion_kind}:{res.rule}",
                        "gun": GunMotion(int(res.gun)).name.lower()}
             if res.label == NO_GESTURE:

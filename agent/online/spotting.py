@@ -37,13 +37,11 @@ class GestureEvent:
     margin: float  # score minus the best other gesture's score on the same span
     log_likelihoods: np.ndarray = field(repr=False)  # (n_classes,) raw, per frame, classes order
     n_frames: int = 0
-    fused: str = "depth-only"  # filled in by late fusion
-    original_label: int = 0  # the depth-only label if fusion changed it
 
     def to_dict(self) -> dict:
         return {"label": self.label, "t_start": round(self.t_start, 3), "t_end": round(self.t_end, 3),
                 "score": round(float(self.score), 4), "margin": round(float(self.margin), 4),
-                "n_frames": self.n_frames, "fused": self.fused, "original_label": self.original_label}
+                "n_frames": self.n_frames}
 
 
 @dataclass

@@ -108,7 +108,7 @@ def test_imu_dead_means_depth_only_and_flagged(cfg, model, items):
     _feed(agent, clock, dead, vb)
     agent.finish(items[-1].frame.t)
     assert agent.gestures, "recognition must go on without the IMU"
-    assert all(g["fused"].startswith("depth-only") and g["label"] == g["original_label"] for g in agent.gestures)
+    assert all(g["fused"].startswith("depth-only") and g["label"] == g["depth_label"] for g in agent.gestures)
 
 
 class _FlakySource:
