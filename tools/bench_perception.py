@@ -146,10 +146,11 @@ def chosen_config(cfg: CellConfig) -> tuple[CellConfig, dict]:
     return dataclasses.replace(cfg, workspace=ws, perception=pc), RECOMMENDED
 
 
-#: Config values the evaluation below chose and that differ from models/cell.yaml (see
-#: docs/perception.md): proposed for the cell config, applied here explicitly.
+#: Config values the evaluation below chose (see docs/perception.md), applied explicitly so the
+#: "chosen" figures do not depend on what models/cell.yaml says today; proposed for the file.
 RECOMMENDED = {
     "workspace": {"min_height_above_bench_m": 0.015},
+    "perception": {"step_weight_mm_per_px": 0},
 }
 
 
@@ -164,7 +165,7 @@ def variants(cfg: CellConfig) -> dict:
             {"hand_strategy": "paper", "step_weight_mm_per_px": 0, "max_jump_mm": 0, "jump_penalty_mm": 0},
             "the paper as written, on models/cell.yaml: |d depth| weights, jumps cut, two largest far blobs",
         ),
-        "as_configured": (cfg, {}, "chosen method on models/cell.yaml as it is (upper body from 4 cm above the bench)"),
+        "as_configured": (cfg, {}, "chosen method on models/cell.yaml as it is"),
         "with_step_weight": (stepped, {}, "chosen, plus a 6 mm/px in-plane step on every edge (flat regions not free)"),
         "farthest_point": (chosen, {"hand_tip_fraction": 1e-9}, "chosen, hand point = the blob's farthest pixel"),
         "no_penalised_jumps": (chosen, {"max_jump_mm": 0, "jump_penalty_mm": 0}, "chosen, jumps above the limit cut"),
