@@ -41,7 +41,7 @@ box:
   centre_m: [-0.62, 0.22, 0.92]
   size_m: [0.30, 0.34, 0.14]
 
-gun_rest_m: [0.20, 0.16, 0.92]   # where the screwgun lies, right of the work point
+gun_rest_m: [0.27, 0.27, 0.92]   # where the screwgun lies: right of the work point, clear of the resting hand
 
 workspace:
   # The worker's region of the cell: perception ignores everything outside it (the robot's arms
