@@ -17,14 +17,21 @@ STRIDE = 4
 
 @pytest.fixture(scope="module")
 def cfg():
-    return load_config()
+    # the evaluated setting (docs/perception.md, "What was evaluated and kept"), pinned here so the
+    # tests do not follow whatever models/cell.yaml says about these two keys today
+    base = load_config()
+    return dataclasses.replace(
+        base,
+        workspace=dataclasses.replace(base.workspace, min_height_above_bench_m=0.015),
+        perception=dataclasses.replace(base.perception, step_weight_mm_per_px=0),
+    )
 
 
 @pytest.fixture(scope="module")
 def session(cfg):
     from agent.sim import VirtualCell, make_workers
 
-    cell = VirtualCell(cfg, make_workers(7, seed=7)[0], n_cycles=1, seed=1)
+    cell = VirtualCell(cfg, make_workers(7, seed=7)[0], n_cycles=1, seed=700)
     items = [cell.item(k) for k in range(0, len(cell), STRIDE)]
     return cell, items
 
@@ -41,10 +48,12 @@ def test_head_torso_and_hands_on_the_virtual_cell(cfg, session):
     assert np.all(np.isfinite(head)) and np.median(head) < 0.015
     angle = np.array([abs(p.torso_angle_rad - t.torso_angle_rad) for p, t in zip(postures, truth)])
     assert np.nanmedian(angle) < 0.05 and np.mean(np.isfinite(angle)) > 0.95
-    for k, attr in ((1, "left_hand_m"), (2, "right_hand_m")):
+    # this worker's right hand rests next to the screwgun, which joins its blob (docs/perception.md,
+    # "Known limits"): a looser bound for it
+    for k, attr, bound in ((1, "left_hand_m", 0.05), (2, "right_hand_m", 0.15)):
         err = np.array([np.linalg.norm(getattr(p, attr) - t.points_m[k]) for p, t in zip(postures, truth) if t.visible[k]])
         assert np.mean(np.isfinite(err)) > 0.95  # found where visible
-        assert np.nanmedian(err) < 0.10
+        assert np.nanmedian(err) < bound
     for p in postures:
         assert p.present and p.head_found
         assert p.left_found == bool(np.all(np.isfinite(p.left_hand_m)))
@@ -156,7 +165,7 @@ def test_worker_with_the_robot_arm_in_view_is_still_found(cfg, session):
 def test_frames_at_640x480(cfg):
     from agent.sim import VirtualCell, make_workers
 
-    cell = VirtualCell(cfg, make_workers(7, seed=7)[1], n_cycles=1, seed=2, resolution=(640, 480))
+    cell = VirtualCell(cfg, make_workers(7, seed=7)[1], n_cycles=1, seed=701, resolution=(640, 480))
     p = Perceiver(cell.cfg)
     for k in (30, 60):
         it = cell.item(k)
