@@ -64,6 +64,10 @@ HAND_TIP_FRACTION = 1.0
 #: "paper": the two largest blobs among the farthest pixels of the whole body.
 HAND_STRATEGY = "per_side"
 
+#: "paper" strategy: a single far blob with at least this share of its arm-labelled pixels on
+#: each arm is both hands touching (reported for both, each from its own arm's pixels).
+MERGED_SIDE_SHARE = 0.25
+
 #: Relabel left/right only when swapping matches the previous frame better by this much (m).
 SWAP_MARGIN_M = 0.05
 #: Tracks older than this (s) are forgotten.

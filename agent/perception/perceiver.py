@@ -380,7 +380,7 @@ class Perceiver:
         merged = False
         if len(two) == 1:
             lab = two[0]
-            if min(n_l[lab], n_r[lab]) >= 0.25 * max(1.0, n_l[lab] + n_r[lab]):
+            if min(n_l[lab], n_r[lab]) >= D.MERGED_SIDE_SHARE * max(1.0, n_l[lab] + n_r[lab]):
                 merged = True
                 hands[LEFT] = make(lab, LEFT, own_side_only=True)
                 hands[RIGHT] = make(lab, RIGHT, own_side_only=True)
