@@ -59,6 +59,7 @@ class SpotterParams:
     confirm_frames: int = 2  # ... for this many consecutive frames
     min_gesture_s: float = 0.5  # shorter runs are dropped
     window_s: float = 1.6  # WindowSpotter's window
+    lag_frames: int = 4  # NetworkSpotter: runs use beliefs smoothed with this many later frames
     buffer_s: float = 12.0  # longest gesture kept for scoring
 
 
@@ -176,6 +177,9 @@ class NetworkSpotter:
         self.null_index = int(np.nonzero(self.classes == NO_GESTURE)[0][0])
         self.first = True
         self.runs = _RunTracker(bank, self.classes, thresholds, params, fps)
+        self.lag = int(params.lag_frames)
+        self._recent: deque = deque(maxlen=self.lag + 1)  # (flat alpha, symbol, t) of the last frames
+        self._prior_key = None
         self.set_prior(None)
 
     def set_prior(self, log_prior6) -> None:
@@ -198,25 +202,65 @@ class NetworkSpotter:
                 row[self.null_index] = w[gest].sum()  # after a gesture, null as likely as any next
             entry[m] = row / row.sum()
         self.entry = entry
+        self._T = self._transition_matrix()
+
+    def _transition_matrix(self) -> np.ndarray:
+        """(n_models * n_states,)^2 transition matrix of the network (for the smoothing pass)."""
+        b = self.bank
+        n, k = self.n_models, b.n_states
+        T = np.zeros((n * k, n * k))
+        for m2 in range(n):
+            for m in range(n):
+                block = self.exit_prob[m2] * self.entry[m2, m] * np.broadcast_to(b.startprobs[m], (k, k))
+                if m == m2:
+                    block = block + (1.0 - self.exit_prob[m]) * b.transmats[m]
+                T[m2 * k : (m2 + 1) * k, m * k : (m + 1) * k] = block
+        return T
 
     def reset(self) -> None:
         self.first = True
+        self._recent.clear()
         self.runs.reset()
+
+    def _smoothed(self, i: int) -> np.ndarray:
+        """Belief (6,) at ``self._recent[i]`` given every later frame kept (fixed-lag smoothing)."""
+        em = self.bank.emissionprobs
+        beta = np.ones(self.alpha.size)
+        for j in range(len(self._recent) - 1, i, -1):
+            beta = self._T @ (em[:, :, self._recent[j][1]].ravel() * beta)
+            beta /= beta.sum()
+        g = self._recent[i][0] * beta
+        total = g.sum()
+        post = (g / total if total > 0 else self._recent[i][0]).reshape(self.alpha.shape).sum(axis=1)
+        return _belief6(self.classes, post)
 
     def step(self, symbol: int, t: float, log_prior6=None) -> SpotterStep:
         if log_prior6 is not None:
-            self.set_prior(log_prior6)
+            key = tuple(np.round(np.asarray(log_prior6, float), 9))
+            if key != self._prior_key:
+                self._prior_key = key
+                self.set_prior(log_prior6)
         network_step(self.bank.startprobs, self.bank.transmats, self.bank.emissionprobs, self.exit_prob,
                      self.entry, self.alpha, self._new, int(symbol), self.first)
         self.first = False
         self.alpha, self._new = self._new, self.alpha
         model_posterior(self.alpha, self._post)
-        belief = _belief6(self.classes, self._post)
-        events = self.runs.push(int(symbol), t, belief)
+        belief = _belief6(self.classes, self._post)  # filtered: what is believed now (the interlock)
+        self._recent.append((self.alpha.ravel().copy(), int(symbol), t))
+        events = []
+        if len(self._recent) == self._recent.maxlen:
+            _, sym0, t0 = self._recent[0]
+            events = self.runs.push(sym0, t0, self._smoothed(0))
         return SpotterStep(belief, self.runs.current, events)
 
     def flush(self) -> list:
-        return self.runs.flush()
+        events = []
+        start = 1 if len(self._recent) == self._recent.maxlen else 0
+        for i in range(start, len(self._recent)):
+            _, sym, t = self._recent[i]
+            events += self.runs.push(sym, t, self._smoothed(i))
+        self._recent.clear()
+        return events + self.runs.flush()
 
 
 class WindowSpotter:

@@ -119,3 +119,28 @@ def test_network_needs_a_null_model(bank):
         NetworkSpotter(bank, [1, 2, 3], [20, 25, 25], {}, 10.0)
     with pytest.raises(ValueError, match="mean_frames"):
         NetworkSpotter(bank, [0, 1, 2], [0.5, 25, 25], {}, 10.0)
+
+
+def test_network_matrix_and_fixed_lag_smoothing_equal_forward_backward(bank):
+    rng = np.random.default_rng(4)
+    sp = NetworkSpotter(bank, [0, 1, 2], [20, 25, 25], {}, 10.0, SpotterParams(lag_frames=40))
+    syms = rng.integers(0, K, 30)
+    for k, s in enumerate(syms):
+        sp.step(int(s), k / 10)
+    T = sp._T
+    em = bank.emissionprobs
+    start = (sp.entry[0][:, None] * bank.startprobs).ravel()
+    # forward with the dense matrix equals the numba kernel's filtered beliefs
+    a = start * em[:, :, syms[0]].ravel()
+    alphas = [a / a.sum()]
+    for s in syms[1:]:
+        a = (alphas[-1] @ T) * em[:, :, s].ravel()
+        alphas.append(a / a.sum())
+    np.testing.assert_allclose(alphas[-1], sp.alpha.ravel(), rtol=1e-10, atol=1e-300)
+    beta = np.ones_like(start)
+    for s in syms[:0:-1]:
+        beta = T @ (em[:, :, s].ravel() * beta)
+        beta /= beta.sum()
+    g = alphas[0] * beta
+    post = (g / g.sum()).reshape(sp.alpha.shape).sum(axis=1)
+    np.testing.assert_allclose(sp._smoothed(0)[[0, 1, 2]], post, rtol=1e-9)
