@@ -48,7 +48,7 @@ workspace:
   # and body stay at y > y_range_m[1] except for the claw tips).
   x_range_m: [-0.85, 0.85]
   y_range_m: [-0.75, 0.62]
-  min_height_above_bench_m: 0.02
+  min_height_above_bench_m: 0.015   # a hand lying flat on the bench is about 3.4 cm thick
   max_height_m: 2.20
 
 perception:
@@ -56,7 +56,7 @@ perception:
   head_top_fraction: 0.10
   hand_far_fraction: 0.06
   head_to_shoulder_drop_m: 0.25
-  step_weight_mm_per_px: 6   # in-plane step cost added to |delta depth| (0 = the paper: flat regions free); docs/perception.md
+  step_weight_mm_per_px: 0   # >0 adds an in-plane step cost to |delta depth|; 0 tracked better (docs/perception.md)
 
 imu:
   sample_rate_hz: 100.0
