@@ -38,14 +38,15 @@ robot:
   reload_s: 2.5        # time the robot needs to put a new part in an emptied claw
 
 box:
-  centre_m: [-0.62, 0.22, 0.92]
+  centre_m: [-0.62, 0.22, 0.92]   # the middle of the box's floor
   size_m: [0.30, 0.34, 0.14]
 
 gun_rest_m: [0.27, 0.27, 0.92]   # where the screwgun lies: right of the work point, clear of the resting hand
 
 workspace:
-  # The worker's region of the cell: perception ignores everything outside it (the robot's arms
-  # and body stay at y > y_range_m[1] except for the claw tips).
+  # The worker's region of the cell: perception ignores everything outside it. The robot's body
+  # is beyond it; its arms and claws reach in up to the take points (perception cuts the upper
+  # body there, docs/perception.md).
   x_range_m: [-0.85, 0.85]
   y_range_m: [-0.75, 0.62]
   min_height_above_bench_m: 0.015   # a hand lying flat on the bench is about 3.4 cm thick
