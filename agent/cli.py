@@ -279,7 +279,7 @@ def cmd_calibrate(args) -> int:
         frames = [cell.empty_frame(k) for k in range(args.frames)]
     try:
         data = calibrated_config(cfg, frames)
-    except CalibrationError as exc:
+    except (CalibrationError, ValueError) as exc:
         raise SystemExit(f"gesture-agent: calibration failed: {exc}") from None
     out = Path(args.out)
     out.write_text("# written by gesture-agent calibrate\n" + yaml.safe_dump(data, sort_keys=False))

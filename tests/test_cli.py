@@ -1,0 +1,59 @@
+"""The gesture-agent command: check, calibrate, sim (the demo and faults are in tests/online)."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+from agent.config import load_config
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _run(*args, timeout=120):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run([sys.executable, "-m", "agent", *args], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_check_reports_config_and_model_one_line_each():
+    r = _run("check")
+    assert r.returncode == 0, r.stdout + r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert lines[0].startswith("config ok:") and lines[1].startswith("model ok:")
+    assert lines[2].startswith("board: not checked")
+
+
+def test_check_fails_on_a_bad_model_dir(tmp_path):
+    (tmp_path / "manifest.yaml").write_text("format: nope\n")
+    r = _run("check", "--model", str(tmp_path))
+    assert r.returncode == 1
+    assert any(line.startswith("model error:") for line in r.stdout.splitlines())
+
+
+def test_check_fails_on_an_absent_board():
+    r = _run("check", "--port", "/dev/does-not-exist", "--timeout", "0.5")
+    assert r.returncode == 1
+    assert any(line.startswith("board error:") for line in r.stdout.splitlines())
+
+
+def test_calibrate_writes_a_config_that_loads(tmp_path):
+    out = tmp_path / "cell.yaml"
+    r = _run("calibrate", "--frames", "5", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    cfg = load_config(out)
+    ref = load_config()
+    assert abs(cfg.bench.top_height_m - ref.bench.top_height_m) < 0.01
+    assert abs(cfg.camera.tilt_deg - ref.camera.tilt_deg) < 0.5
+    assert yaml.safe_load(out.read_text())["format_version"] == 1
+
+
+def test_sim_records_a_session(tmp_path):
+    rec = tmp_path / "s.garec"
+    r = _run("sim", "--cycles", "1", "--worker", "2", "--out", str(rec))
+    assert r.returncode == 0, r.stderr
+    assert "rendered" in r.stdout and rec.stat().st_size > 100_000
+    r = _run("sim", "--worker", "9")
+    assert r.returncode == 2 and "--worker must be within 1..7" in r.stderr
