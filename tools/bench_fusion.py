@@ -62,7 +62,7 @@ def dead_imu(folds, config: str) -> dict:
     for f in folds:
         r = f[config]
         pf, raw = np.array(r["log_lik_per_frame"]), np.array(r["log_lik"])
-        for key in ("fusion_paper", "fusion_nb"):
+        for key in ("fusion_paper", "fusion_runner_up", "fusion_nb"):
             fusion = fusion_from_manifest(r[key])
             labels, depth_only = fusion.predict(pf, [int(GunMotion.UNKNOWN)] * len(pf), raw)
             same += int(np.sum(labels == np.array(r["y_depth"])))
@@ -89,7 +89,7 @@ def main(argv=None) -> int:
     tables = jk["tables"]
     result = {"dataset": jk["dataset"], "jackknife_minutes": jk["minutes"]}
     for cfgname in ("paper", "best"):
-        for kind in ("depth", "fused_paper", "fused_nb"):
+        for kind in ("depth", "fused_paper", "fused_runner_up", "fused_nb"):
             key = f"{cfgname}/{kind}"
             if key not in tables:
                 continue
@@ -97,10 +97,14 @@ def main(argv=None) -> int:
             result[f"lowo_accuracy_{kind}_{cfgname}"] = tables[key]["accuracy"]
             r, p = g4_scores(m)
             result[f"g4_recall_{kind}_{cfgname}"], result[f"g4_precision_{kind}_{cfgname}"] = r, p
-    # the headline keys: the paper's fusion rule, on each configuration
-    result["lowo_accuracy_fused_paper"] = result.get("lowo_accuracy_fused_paper_paper")
-    result["lowo_accuracy_fused_best"] = max(result.get("lowo_accuracy_fused_paper_best", 0), result.get("lowo_accuracy_fused_nb_best", 0))
-    best_kind = "fused_paper" if result.get("lowo_accuracy_fused_paper_best", 0) >= result.get("lowo_accuracy_fused_nb_best", 0) else "fused_nb"
+    # the headline keys. `paper`: the paper's configuration with the paper's rule, in the
+    # reading its Table II implies (a rejected G4 falls back to the runner-up); the literal
+    # reading (rejected = no gesture, counted as an error) is reported beside it.
+    result["lowo_accuracy_fused_paper"] = result.get("lowo_accuracy_fused_runner_up_paper")
+    result["lowo_accuracy_fused_paper_literal"] = result.get("lowo_accuracy_fused_paper_paper")
+    kinds = ("fused_paper", "fused_runner_up", "fused_nb")
+    best_kind = max(kinds, key=lambda k: result.get(f"lowo_accuracy_{k}_best", 0.0))
+    result["lowo_accuracy_fused_best"] = result.get(f"lowo_accuracy_{best_kind}_best")
     result["best_fusion_rule"] = best_kind
     result["g4_recall"] = result.get(f"g4_recall_{best_kind}_best")
     result["g4_precision"] = result.get(f"g4_precision_{best_kind}_best")
@@ -125,10 +129,9 @@ def write_markdown(result: dict, jk: dict, path: Path) -> None:
              f"thresholds) was learned on its six training workers only. Produced by `python tools/train_offline.py "
              f"--jackknife` ({jk['minutes']:.1f} min) and `python tools/bench_fusion.py`. A `none` column counts "
              f"segments the fusion rejected; they count as errors (the paper's Table II leaves them out).", ""]
-    titles = {"depth": "Table I (depth only)", "fused_paper": "Table II (depth + gun IMU, paper's late fusion)",
-              "fused_nb": "Table II' (depth + gun IMU, naive-Bayes fusion)"}
+    titles = train_offline.TITLES
     for cfgname in ("paper", "best"):
-        for kind in ("depth", "fused_paper", "fused_nb"):
+        for kind in ("depth", "fused_paper", "fused_runner_up", "fused_nb"):
             key = f"{cfgname}/{kind}"
             if key in jk["tables"]:
                 m = np.array(jk["tables"][key]["confusion"])

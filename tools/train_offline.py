@@ -42,6 +42,7 @@ CANDIDATES = [
     {"feature_set": "normalised+velocity", "n_clusters": 40, "n_states": 6, "topology": "left-right", "standardize": True},
     {"feature_set": "paper+velocity", "n_clusters": 40, "n_states": 6, "topology": "left-right", "standardize": True},
     {"feature_set": "normalised", "n_clusters": 45, "n_states": 8, "topology": "left-right", "standardize": True},
+    {"feature_set": "normalised+velocity", "n_clusters": 60, "n_states": 10, "topology": "left-right", "standardize": True},
 ]
 N_RESTARTS = 2
 NULL_QUANTILE = 0.01  # null rejection: keep a span if it scores above this quantile of its class
@@ -137,8 +138,11 @@ def learn_fusion(rows, sessions_by_id, detector_cache):
     for r in rows:
         verdicts += gun_verdicts(sessions_by_id[r[0]], [(r[2], r[3])], detector_cache)
     paper = PaperLateFusion().fit(pf, labels, verdicts, raw)
+    # the paper's Table II reads as if a rejected G4 fell back to the next-best gesture
+    # (G3 gains 21 correct while its row loses 52 segments): that reading, fitted the same way
+    runner_up = PaperLateFusion(reject_to="runner_up").fit(pf, labels, verdicts, raw)
     nb = NaiveBayesLateFusion().fit(pf, labels, verdicts, raw)
-    return paper, nb
+    return paper, runner_up, nb
 
 
 def null_thresholds(rows) -> dict:
@@ -172,17 +176,19 @@ def run_fold(args) -> dict:
         y = np.array([x[1] for x in test])
         depth = np.array(GESTURES)[np.argmax(raw, axis=1)]
         rows = cross_val_scores(train_s, spec, seed, cache)
-        paper_fusion, nb_fusion = learn_fusion(rows, by_id, det_cache)
+        paper_fusion, ru_fusion, nb_fusion = learn_fusion(rows, by_id, det_cache)
         verdicts = gun_verdicts(test_s, [(x[2], x[3]) for x in test], det_cache)
         fused_paper, depth_only = paper_fusion.predict(pf, verdicts, raw)
+        fused_ru, _ = ru_fusion.predict(pf, verdicts, raw)
         fused_nb, _ = nb_fusion.predict(pf, verdicts, raw)
         out[name] = {
             "spec": spec, "inner": inner, "y_true": y.tolist(), "y_depth": depth.tolist(),
-            "y_fused_paper": fused_paper.tolist(), "y_fused_nb": fused_nb.tolist(),
+            "y_fused_paper": fused_paper.tolist(), "y_fused_runner_up": fused_ru.tolist(), "y_fused_nb": fused_nb.tolist(),
             "gun_verdict": verdicts, "depth_only": depth_only.tolist(),
             "log_lik_per_frame": pf.tolist(), "log_lik": raw.tolist(),
             "spans": [[x[2], x[3]] for x in test],
-            "fusion_paper": paper_fusion.to_manifest(), "fusion_nb": nb_fusion.to_manifest(),
+            "fusion_paper": paper_fusion.to_manifest(), "fusion_runner_up": ru_fusion.to_manifest(),
+            "fusion_nb": nb_fusion.to_manifest(),
         }
     return out
 
@@ -260,7 +266,7 @@ def jackknife(data_dir: Path, seed: int = 0, jobs: int = 2, configs=("paper", "b
               "minutes": (time.time() - t0) / 60.0, "tables": {}}
     for name in configs:
         y = np.concatenate([f[name]["y_true"] for f in folds])
-        for kind in ("depth", "fused_paper", "fused_nb"):
+        for kind in ("depth", "fused_paper", "fused_runner_up", "fused_nb"):
             p = np.concatenate([f[name]["y_" + kind] for f in folds])
             m = confusion(y, p)
             result["tables"][f"{name}/{kind}"] = {"confusion": m.tolist(), "accuracy": accuracy(m)}
@@ -268,10 +274,15 @@ def jackknife(data_dir: Path, seed: int = 0, jobs: int = 2, configs=("paper", "b
     return result
 
 
+TITLES = {"depth": "Table I (depth only)",
+          "fused_paper": "Table II (depth + gun IMU, paper's late fusion, rejected G4 = no gesture)",
+          "fused_runner_up": "Table II (depth + gun IMU, paper's late fusion, rejected G4 = runner-up)",
+          "fused_nb": "Table II' (depth + gun IMU, naive-Bayes fusion)"}
+
+
 def write_report(result: dict, out_dir: Path) -> str:
     out_dir.mkdir(parents=True, exist_ok=True)
-    titles = {"depth": "Table I (depth only)", "fused_paper": "Table II (depth + gun IMU, paper's late fusion)",
-              "fused_nb": "Table II' (depth + gun IMU, naive-Bayes fusion)"}
+    titles = TITLES
     parts = []
     for key, t in result["tables"].items():
         name, kind = key.split("/")
@@ -298,7 +309,7 @@ def train_model(sessions, spec: dict, seed: int, cache=None):
     all_segs = [x for s in sessions for x in segs[s.worker_id]]
     clf = fit(all_segs, spec, seed)
     rows = cross_val_scores(sessions, spec, seed, cache)
-    paper_fusion, nb_fusion = learn_fusion(rows, by_id, {})
+    paper_fusion, ru_fusion, nb_fusion = learn_fusion(rows, by_id, {})
     mean_frames = {}
     for c in clf.classes_:
         lens = [x[0].shape[0] for x in all_segs if x[1] == int(c)]
@@ -306,7 +317,8 @@ def train_model(sessions, spec: dict, seed: int, cache=None):
     extras = {
         "features": {"name": spec["feature_set"], "fps": float(sessions[0].fps)},
         "spotting": {"mean_frames": mean_frames, "null_thresholds": null_thresholds(rows)},
-        "fusion": {"paper": paper_fusion.to_manifest(), "naive_bayes": nb_fusion.to_manifest(), "use": "paper"},
+        "fusion": {"paper": paper_fusion.to_manifest(), "paper_runner_up": ru_fusion.to_manifest(),
+                   "naive_bayes": nb_fusion.to_manifest(), "use": "naive_bayes"},
     }
     return clf, extras
 

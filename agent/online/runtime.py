@@ -19,7 +19,7 @@ import numpy as np
 from agent.assembly import AssemblyMachine
 from agent.config import CellConfig
 from agent.feature_stream import FeatureStream
-from agent.fusion import GunMotionDetector, NaiveBayesLateFusion, PaperLateFusion
+from agent.fusion import GunMotionDetector, fusion_from_manifest
 from agent.fusion.motion import GunMotion
 from agent.interlock import BoardState, HandsObservation, Interlock, TakeHypothesis
 from agent.online.spotting import GestureEvent, NetworkSpotter, SpotterParams, WindowSpotter
@@ -78,7 +78,8 @@ class CellAgent:
     board : the board link (``poll``, ``healthy``, ``armed``, ``claw_state``, ``request_open``,
         ``close_all``, ``imu_status``) or None (no claws: recognition only)
     spotter : "network" (HMM network with filler model) or "window" (sliding window)
-    fusion : "paper" or "naive_bayes"; None = as the model manifest says
+    fusion : a rule of the manifest's ``extras.fusion`` ("paper", "paper_runner_up",
+        "naive_bayes"); None = the one the manifest names
     """
 
     def __init__(self, cfg: CellConfig, model, board=None, spotter: str = "network", fusion: str | None = None,
@@ -108,12 +109,9 @@ class CellAgent:
             raise ValueError(f"spotter must be 'network' or 'window', got {spotter!r}")
         self.spotter_kind = spotter
         use = fusion or ex["fusion"].get("use", "paper")
-        if use == "paper":
-            self.fusion = PaperLateFusion.from_manifest(ex["fusion"]["paper"])
-        elif use == "naive_bayes":
-            self.fusion = NaiveBayesLateFusion.from_manifest(ex["fusion"]["naive_bayes"])
-        else:
-            raise ValueError(f"fusion must be 'paper' or 'naive_bayes', got {use!r}")
+        if use not in ex["fusion"] or not isinstance(ex["fusion"][use], dict):
+            raise ValueError(f"{model.path}: manifest extras.fusion has no {use!r} rule")
+        self.fusion = fusion_from_manifest(ex["fusion"][use])
         self.fusion_kind = use
         self.gesture_cols = [int(np.nonzero(classes == g)[0][0]) for g in range(1, 6)]
         self.perceiver = Perceiver(cfg)
