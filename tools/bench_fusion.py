@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import train_offline  # noqa: E402
 import wc7  # noqa: E402
 
-from agent.fusion import GunMotionDetector, fusion_from_manifest  # noqa: E402
+from agent.fusion import fusion_from_manifest  # noqa: E402
 from agent.fusion.motion import GunMotion  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -35,9 +35,7 @@ def motion_scores(sessions) -> dict:
     tp = fp = fn = 0
     rest_false = rest_n = unknown = n = 0
     for s in sessions:
-        det = GunMotionDetector()
-        det.push(s.imu)
-        det.close()
+        det = wc7.session_gun_detector(s)
         state = det.states_at(s.t)
         truth = s.truth["gun_moving"].astype(bool)
         pred = state == GunMotion.MOVING

@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import wc7  # noqa: E402
 
 from agent.feature_stream import check_feature_set  # noqa: E402
-from agent.fusion import GunMotionDetector, NaiveBayesLateFusion, PaperLateFusion  # noqa: E402
+from agent.fusion import NaiveBayesLateFusion, PaperLateFusion  # noqa: E402
 from agent.recognition.classifier import SequenceClassifier  # noqa: E402
 
 PAPER = {"feature_set": "paper", "n_clusters": 15, "n_states": 4, "topology": "ergodic", "standardize": False}
@@ -122,10 +122,7 @@ def select_best(sessions, seed, cache) -> tuple[dict, list]:
 def gun_verdicts(session, spans, detector_cache):
     key = session.worker_id
     if key not in detector_cache:
-        det = GunMotionDetector()
-        det.push(session.imu)
-        det.close()
-        detector_cache[key] = det
+        detector_cache[key] = wc7.session_gun_detector(session)
     det = detector_cache[key]
     return [int(det.segment_gun_moved(a, b)[0]) for a, b in spans]
 

@@ -136,6 +136,25 @@ def load_sessions(data_dir: Path, config_path=None, jobs: int = 2, progress=True
     return sessions
 
 
+def session_gun_detector(session: Session, cfg: CellConfig | None = None):
+    """The gun motion detector run over a whole session, keeping every decision for queries.
+
+    The live agent keeps the last ``gun_motion.history_s`` (300 s) of decisions, plenty for a
+    gesture that just ended; offline we ask about any segment of a session, so keep them all.
+    """
+    import dataclasses
+
+    from agent.fusion import GunMotionDetector
+
+    cfg = cfg or load_config()
+    span = float(session.imu.host_t[-1] - session.imu.host_t[0]) if len(session.imu) else 0.0
+    motion = dataclasses.replace(cfg.gun_motion, history_s=max(cfg.gun_motion.history_s, span + 60.0))
+    det = GunMotionDetector(cfg.imu, motion)
+    det.push(session.imu)
+    det.close()
+    return det
+
+
 def dataset_identity(data_dir: Path) -> tuple[str, str]:
     m = load_manifest(data_dir)
     return m["dataset_id"], m["dataset_hash"]
