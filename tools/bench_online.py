@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import textwrap
@@ -130,13 +129,19 @@ STARTUP_CHILD = textwrap.dedent("""
     rec = RecordingReader(sys.argv[3])
     agent = CellAgent(cfg.with_camera(rec.camera_config), load_model(sys.argv[2]), None)
     agent.process(rec[0])
-    import resource
-    print(time.time() - t_start, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+    first = time.time() - t_start
+    for k in range(1, min(len(rec), 600)):  # 40 s of work: the agent's steady state
+        agent.process(rec[k])
+    # VmHWM: this process's own peak (ru_maxrss would carry over the forking parent's)
+    hwm = [line for line in open("/proc/self/status") if line.startswith("VmHWM")][0]
+    print(first, int(hwm.split()[1]) / 1024.0)
 """)
 
 
 def startup_and_rss(model_dir: Path, recording: Path) -> dict:
-    """Process start -> first processed frame (warm numba cache), and peak RSS of a demo run."""
+    """Process start -> first processed frame (warm numba cache); peak RSS of the agent replaying
+    a recording (warm cache: a cold run's numba compilation is not the agent's working set), and
+    of the whole demo (virtual cell and virtual board included) beside it."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     runs = []
     for _ in range(3):  # the first run warms the cache
@@ -144,12 +149,12 @@ def startup_and_rss(model_dir: Path, recording: Path) -> dict:
         r = subprocess.run([sys.executable, "-c", STARTUP_CHILD, repr(t0), str(model_dir), str(recording)],
                            capture_output=True, text=True, env=env, check=True)
         runs.append([float(x) for x in r.stdout.split()])
-    before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    subprocess.run([sys.executable, "-m", "agent", "--fast", "--cycles", "1", "--quiet", "--model", str(model_dir)],
-                   capture_output=True, text=True, env=env, check=True, cwd=ROOT)
-    rss_demo = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+    demo = subprocess.run([sys.executable, "-c", "import sys, runpy; sys.argv = ['agent', '--fast', '--cycles', '1', "
+                           f"'--quiet', '--model', {str(model_dir)!r}]\ntry:\n    runpy.run_module('agent', run_name='__main__')\n"
+                           "except SystemExit:\n    pass\nprint(int([l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1]) / 1024.0)"],
+                          capture_output=True, text=True, env=env, check=True, cwd=ROOT)
     return {"startup_s": min(r[0] for r in runs[1:]), "startup_cold_s": runs[0][0],
-            "rss_mib": max(rss_demo if rss_demo > before / 1024.0 else 0.0, max(r[1] for r in runs))}
+            "rss_mib": max(r[1] for r in runs[1:]), "rss_demo_mib": float(demo.stdout.split()[-1])}
 
 
 def write_markdown(result: dict, path: Path) -> None:
@@ -166,7 +171,7 @@ def write_markdown(result: dict, path: Path) -> None:
     lines += ["", f"End to end on one core (perception included, frames rendered beforehand): "
                   f"{result['fps_320']:.0f} frames/s at 320x240 ({result['ms_per_frame_median_320']:.2f} ms median), "
                   f"{result['fps_640']:.0f} frames/s at 640x480 ({result['ms_per_frame_median_640']:.2f} ms). "
-                  f"Peak RSS {result['rss_mib']:.0f} MiB; process start to first frame {result['startup_s']:.2f} s with a warm "
+                  f"Peak RSS {result['rss_mib']:.0f} MiB replaying a recording ({result['rss_demo_mib']:.0f} MiB for the whole demo with the virtual cell); process start to first frame {result['startup_s']:.2f} s with a warm "
                   f"numba cache ({result['startup_cold_s']:.1f} s cold). The paper: 12 frames/s in C++.",
               "<!-- /online -->"]
     _replace_section(path, "online", "\n".join(lines))
@@ -193,8 +198,17 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "benchmarks" / "online.json")
+    ap.add_argument("--resources-only", action="store_true",
+                    help="re-measure start-up and memory only, keeping the other figures of --out")
     args = ap.parse_args(argv)
     sessions = wc7.load_sessions(args.data, jobs=args.jobs)
+    if args.resources_only:
+        result = json.loads(args.out.read_text())
+        result.update(startup_and_rss(args.model, sessions[0].path))
+        args.out.write_text(json.dumps(result, indent=1, default=float))
+        write_markdown(result, ROOT / "docs" / "benchmarks.md")
+        print({k: result[k] for k in ("startup_s", "startup_cold_s", "rss_mib", "rss_demo_mib")})
+        return 0
     workers = [s.worker_id for s in sessions]
     chosen = {}
     if args.spec == "best" and args.jackknife.exists():
