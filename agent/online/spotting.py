@@ -59,7 +59,8 @@ class SpotterParams:
     confirm_frames: int = 2  # ... for this many consecutive frames
     min_gesture_s: float = 0.5  # shorter runs are dropped
     window_s: float = 1.6  # WindowSpotter's window
-    lag_frames: int = 4  # NetworkSpotter: runs use beliefs smoothed with this many later frames
+    lag_frames: int = 12  # NetworkSpotter: runs use beliefs smoothed over this many later frames (0.8 s at 15 fps)
+    null_after_gesture: float = 0.5  # NetworkSpotter: share of gesture exits that enter the null model
     buffer_s: float = 12.0  # longest gesture kept for scoring
 
 
@@ -175,6 +176,9 @@ class NetworkSpotter:
         self._post = np.zeros(self.n_models)
         self.entry = np.full((self.n_models, self.n_models), 1.0 / self.n_models)
         self.null_index = int(np.nonzero(self.classes == NO_GESTURE)[0][0])
+        self.null_after_gesture = float(params.null_after_gesture)
+        if not 0.0 < self.null_after_gesture < 1.0:
+            raise ValueError(f"null_after_gesture: must be within (0, 1), got {self.null_after_gesture!r}")
         self.first = True
         self.runs = _RunTracker(bank, self.classes, thresholds, params, fps)
         self.lag = int(params.lag_frames)
@@ -199,7 +203,14 @@ class NetworkSpotter:
             row = w.copy()
             row[m] = 0.0 if m != self.null_index else row[m]  # a gesture does not re-enter itself
             if m != self.null_index:
-                row[self.null_index] = w[gest].sum()  # after a gesture, null as likely as any next
+                # after a gesture: the null model with probability null_after_gesture, else
+                # straight into the next gesture (weighted by the prior)
+                g = row.copy()
+                g[self.null_index] = 0.0
+                g = g / g.sum() * (1.0 - self.null_after_gesture)
+                g[self.null_index] = self.null_after_gesture
+                entry[m] = g
+                continue
             entry[m] = row / row.sum()
         self.entry = entry
         self._T = self._transition_matrix()

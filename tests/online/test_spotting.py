@@ -119,6 +119,14 @@ def test_network_needs_a_null_model(bank):
         NetworkSpotter(bank, [1, 2, 3], [20, 25, 25], {}, 10.0)
     with pytest.raises(ValueError, match="mean_frames"):
         NetworkSpotter(bank, [0, 1, 2], [0.5, 25, 25], {}, 10.0)
+    with pytest.raises(ValueError, match="null_after_gesture"):
+        NetworkSpotter(bank, [0, 1, 2], [20, 25, 25], {}, 10.0, SpotterParams(null_after_gesture=1.0))
+
+
+def test_after_a_gesture_the_null_model_gets_its_share(bank):
+    sp = NetworkSpotter(bank, [0, 1, 2], [20, 25, 25], {}, 10.0, SpotterParams(null_after_gesture=0.8))
+    np.testing.assert_allclose(sp.entry[1], [0.8, 0.0, 0.2])
+    np.testing.assert_allclose(sp.entry.sum(axis=1), 1.0)
 
 
 def test_network_matrix_and_fixed_lag_smoothing_equal_forward_backward(bank):

@@ -46,7 +46,8 @@ def test_json_merge_keeps_other_keys(bench, tmp_path):
 
 
 def test_without_speed_only_it_says_what_is_missing(bench, capsys, tmp_path):
-    code = bench.main(["--json", str(tmp_path / "r.json"), "--markdown", str(tmp_path / "b.md")])
+    code = bench.main(["--json", str(tmp_path / "r.json"), "--markdown", str(tmp_path / "b.md"),
+                       "--jackknife", str(tmp_path / "no-jackknife.json")])
     assert code == 2
     assert "train_offline.py" in capsys.readouterr().err
     assert not (tmp_path / "r.json").exists()
