@@ -1,0 +1,29 @@
+"""The workstation tools run end to end on the quick dataset (what CI can afford)."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _tool(*args, timeout=600):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run([sys.executable, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def test_make_dataset_quick_and_render_stills(tmp_path):
+    out = tmp_path / "wc-quick"
+    r = _tool("tools/make_dataset.py", "--out", str(out), "--quick", "--jobs", "1")
+    assert r.returncode == 0, r.stderr[-2000:]
+    m = yaml.safe_load((out / "dataset.yaml").read_text())
+    assert m["dataset_id"] == "workcell-7-quick" and m["n_workers"] == 2
+    assert m["gesture_counts"] == {"G1": 4, "G2": 8, "G3": 8, "G4": 8, "G5": 4}
+    assert all((out / rec["file"]).stat().st_size > 0 for rec in m["recordings"])
+    stills = tmp_path / "stills"
+    r = _tool("tools/render_recording.py", str(out / "w1.garec"), "--stills", str(stills), "--labels", "1", "4")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert sorted(p.name for p in stills.iterdir()) == ["w1_G1.png", "w1_G4.png"]
