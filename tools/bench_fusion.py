@@ -23,6 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import train_offline  # noqa: E402
+from bench_report import write_section  # noqa: E402
 import wc7  # noqa: E402
 
 from agent.fusion import fusion_from_manifest  # noqa: E402
@@ -119,9 +120,7 @@ def main(argv=None) -> int:
 
 
 def write_markdown(result: dict, jk: dict, path: Path) -> None:
-    from bench_online import _replace_section
-
-    lines = ["<!-- tables -->", "## Recognition, leave-one-worker-out (Tables I and II)", "",
+    lines = ["## Recognition, leave-one-worker-out (Tables I and II)", "",
              f"Dataset {jk['dataset'][0]} ({jk['dataset'][1][:12]}...), {len(jk['workers'])} workers; train on six, test on the "
              f"seventh, all folds summed, as in the paper. Every number of a fold (model choice for `best`, fusion "
              f"thresholds) was learned on its six training workers only. Produced by `python tools/train_offline.py "
@@ -140,8 +139,8 @@ def write_markdown(result: dict, jk: dict, path: Path) -> None:
               f"false 'moving' {100 * result['motion_false_rate_at_rest']:.2f} % of the frames the gun lies still, "
               f"'unknown' {100 * result['motion_unknown_rate']:.2f} %. With the IMU dead for whole sessions the fused "
               f"labels equal depth-only: {result.get('dead_imu_equals_depth_only_best')}, every decision flagged "
-              f"depth-only: {result.get('dead_imu_all_flagged_best')}.", "<!-- /tables -->"]
-    _replace_section(path, "tables", "\n".join(lines))
+              f"depth-only: {result.get('dead_imu_all_flagged_best')}."]
+    write_section(path, "tables", "\n".join(lines))
 
 
 if __name__ == "__main__":

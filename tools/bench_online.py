@@ -29,6 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import train_offline  # noqa: E402
+from bench_report import write_section  # noqa: E402
 import wc7  # noqa: E402
 
 from agent.board.link import BoardLink  # noqa: E402
@@ -39,7 +40,7 @@ from agent.online.demo import SimClock  # noqa: E402
 from agent.online.evaluate import OnlineScore, score_run  # noqa: E402
 from agent.online.runtime import CellAgent  # noqa: E402
 from agent.recognition.model_files import LoadedModel, ModelProvenance  # noqa: E402
-from agent.records import DepthFrame, ImuBatch, SourceItem  # noqa: E402
+from agent.records import DepthFrame, SourceItem  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 SPOTTERS = ("network", "window")
@@ -54,15 +55,12 @@ def replay_session(cfg, model, session, spotter: str) -> OnlineScore:
     postures = postures_from_arrays(session.postures)
     imu = session.imu
     t = session.t
-    cuts = np.searchsorted(imu.host_t, t, side="right")
-    prev = 0
     empty = np.zeros((0, 0), np.uint16)
+    t_prev = -np.inf
     for k, (tk, p) in enumerate(zip(t, postures)):
         clock.t = float(tk)
-        a, b = prev, cuts[k]
-        prev = b
-        batch = ImuBatch(imu.board_t[a:b], imu.host_t[a:b], imu.counter[a:b], imu.accel_mps2[a:b], imu.gyro_rps[a:b])
-        agent.process(SourceItem(DepthFrame(k, float(tk), empty), batch), posture=p)
+        agent.process(SourceItem(DepthFrame(k, float(tk), empty), imu.received_between(t_prev, float(tk))), posture=p)
+        t_prev = float(tk)
     agent.finish(float(t[-1]))
     hand_at = {"right": session.truth["hand_at_right_claw"].astype(bool), "left": session.truth["hand_at_left_claw"].astype(bool)}
     return score_run(agent.gestures, agent.claw_opens, session.segments, t, hand_at)
@@ -158,7 +156,7 @@ def startup_and_rss(model_dir: Path, recording: Path) -> dict:
 
 
 def write_markdown(result: dict, path: Path) -> None:
-    lines = ["<!-- online -->", "## Online agent (continuous, leave-one-worker-out)", "",
+    lines = ["## Online agent (continuous, leave-one-worker-out)", "",
              f"Command: `{result['command']}`; dataset {result['dataset'][0]} ({result['dataset'][1][:12]}...), "
              f"{result['n_folds']} folds; every session whole and unsegmented, the model never saw the worker.", "",
              "| spotter | event precision | event recall | event F1 | opens correct | wrong opens | takes opened | latency median / p95 |",
@@ -173,18 +171,8 @@ def write_markdown(result: dict, path: Path) -> None:
                   f"{result['fps_640']:.0f} frames/s at 640x480 ({result['ms_per_frame_median_640']:.2f} ms). "
                   f"Peak RSS {result['rss_mib']:.0f} MiB replaying a recording ({result['rss_demo_mib']:.0f} MiB for the whole demo with the virtual cell); process start to first frame {result['startup_s']:.2f} s with a warm "
                   f"numba cache ({result['startup_cold_s']:.1f} s cold). The paper: 12 frames/s in C++.",
-              "<!-- /online -->"]
-    _replace_section(path, "online", "\n".join(lines))
-
-
-def _replace_section(path: Path, name: str, text: str) -> None:
-    body = path.read_text() if path.exists() else "# Benchmarks\n"
-    a, b = f"<!-- {name} -->", f"<!-- /{name} -->"
-    if a in body and b in body:
-        body = body[: body.index(a)] + text + body[body.index(b) + len(b):]
-    else:
-        body = body.rstrip() + "\n\n" + text + "\n"
-    path.write_text(body)
+              ]
+    write_section(path, "online", "\n".join(lines))
 
 
 def main(argv=None) -> int:

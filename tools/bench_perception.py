@@ -25,10 +25,12 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "tools"))
 
 from agent import GESTURES  # noqa: E402
 from agent.config import CellConfig, load_config  # noqa: E402
 from agent.records import DepthFrame  # noqa: E402
+from bench_report import write_section  # noqa: E402
 
 #: The cell's seed for the benchmark workers and sessions (the workcell-7 definition).
 WORKERS_SEED = 7
@@ -427,19 +429,6 @@ def markdown(res: dict) -> str:
     return "\n".join(lines)
 
 
-def write_section(md_path: Path, body: str) -> None:
-    start, end = "<!-- perception -->", "<!-- /perception -->"
-    block = f"{start}\n{body}\n{end}"
-    text = md_path.read_text(encoding="utf-8") if md_path.exists() else "# Benchmarks\n\nEach section is written by its script; do not edit by hand.\n"
-    if start in text and end in text:
-        a, b = text.index(start), text.index(end) + len(end)
-        text = text[:a] + block + text[b:]
-    else:
-        text = text.rstrip("\n") + "\n\n" + block + "\n"
-    md_path.parent.mkdir(parents=True, exist_ok=True)
-    md_path.write_text(text, encoding="utf-8")
-
-
 # ---------------------------------------------------------------------------- main
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -553,7 +542,7 @@ def main(argv=None) -> int:
         json_path.parent.mkdir(parents=True, exist_ok=True)
         json_path.write_text(json.dumps(res, indent=2, default=float) + "\n", encoding="utf-8")
     if md_path is not None:
-        write_section(md_path, markdown(res))
+        write_section(md_path, "perception", markdown(res))
     if not quick and not args.no_figure:
         make_figure(cfg, REPO / "docs/figures/perception_geodesics.png")
     print(f"done in {time.perf_counter() - t_start:.0f} s")

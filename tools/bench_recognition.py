@@ -21,7 +21,6 @@ import datetime as dt
 import json
 import os
 import platform
-import re
 import subprocess
 import sys
 import timeit
@@ -31,6 +30,9 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_report import replace_section  # noqa: E402
 
 JSON_PATH = REPO / "docs" / "benchmarks" / "recognition.json"
 MD_PATH = REPO / "docs" / "benchmarks.md"
@@ -288,22 +290,6 @@ def merge_json(path: Path, figures: dict) -> dict:
     tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     os.replace(tmp, path)
     return data
-
-
-def replace_section(text: str, marker: str, body: str) -> str:
-    """``text`` with the part between ``<!-- marker -->`` and ``<!-- /marker -->`` set to ``body``.
-
-    The section is appended when the markers are absent; everything else is left as it was.
-    """
-    start, end = f"<!-- {marker} -->", f"<!-- /{marker} -->"
-    block = f"{start}\n{body.strip()}\n{end}"
-    pattern = re.compile(re.escape(start) + r".*?" + re.escape(end), re.DOTALL)
-    if pattern.search(text):
-        return pattern.sub(lambda _: block, text, count=1)
-    if not text.strip():
-        text = ("# Benchmarks\n\nEach section is written by the script it names; "
-                "do not edit by hand.\n")
-    return text.rstrip("\n") + "\n\n" + block + "\n"
 
 
 def render_section(figures: dict) -> str:

@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from agent.config import load_config  # noqa: E402
 from agent.sim import VirtualCell, make_workers  # noqa: E402
-from bench_online import _replace_section  # noqa: E402
+from bench_report import write_section  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -55,15 +55,14 @@ def main(argv=None) -> int:
     (ROOT / "docs" / "benchmarks" / "sim.json").write_text(json.dumps(out, indent=1))
     gen = out.get("workcell7_generation_s")
     text = "\n".join([
-        "<!-- sim -->", "## Virtual cell", "",
+        "## Virtual cell", "",
         f"`python tools/bench_sim.py`: one core, median over {args.frames} frames of a session (scene ray casting, "
         f"sensor noise, ground truth): {out['render_fps_320']:.0f} frames/s at 320x240 ({out['render_ms_median_320']:.1f} ms), "
         f"{out['render_fps_640']:.0f} frames/s at 640x480 ({out['render_ms_median_640']:.1f} ms); a one-cycle session is set "
         f"up (script, IMU) in {out['session_setup_s_320']:.1f} s."
         + (f" The whole workcell-7 benchmark ({out['workcell7_frames']} frames, recorded and compressed) took "
-           f"{gen / 60:.1f} min with 2 processes." if gen else ""),
-        "<!-- /sim -->"])
-    _replace_section(ROOT / "docs" / "benchmarks.md", "sim", text)
+           f"{gen / 60:.1f} min with 2 processes." if gen else "")])
+    write_section(ROOT / "docs" / "benchmarks.md", "sim", text)
     print(json.dumps(out, indent=1))
     return 0
 
