@@ -299,12 +299,7 @@ class RecordingReader:
         if "truth_label" in arrays:
             truth = FrameTruth(**{key: _scalar(arrays["truth_" + key][j]) for key in TRUTH_KEYS})
         t_prev = self._frame_t[k - 1] if k > 0 else -np.inf
-        return SourceItem(frame, self._imu_between(t_prev, t), truth)
-
-    def _imu_between(self, t0: float, t1: float) -> ImuBatch:
-        s = self.imu
-        a, b = np.searchsorted(s.host_t, [t0, t1], side="right")
-        return ImuBatch(s.board_t[a:b], s.host_t[a:b], s.counter[a:b], s.accel_mps2[a:b], s.gyro_rps[a:b])
+        return SourceItem(frame, self.imu.received_between(t_prev, t), truth)
 
     def __iter__(self) -> Iterator[SourceItem]:
         for k in range(self.n_frames):

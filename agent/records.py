@@ -42,6 +42,11 @@ class ImuBatch:
     def __len__(self) -> int:
         return int(self.board_t.shape[0])
 
+    def received_between(self, t0: float, t1: float) -> "ImuBatch":
+        """The samples whose host receive time is in (t0, t1] (``host_t`` must be sorted)."""
+        a, b = np.searchsorted(self.host_t, [t0, t1], side="right")
+        return ImuBatch(self.board_t[a:b], self.host_t[a:b], self.counter[a:b], self.accel_mps2[a:b], self.gyro_rps[a:b])
+
     @classmethod
     def concat(cls, batches: list["ImuBatch"]) -> "ImuBatch":
         if not batches:

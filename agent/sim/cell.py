@@ -43,6 +43,8 @@ class VirtualCell:
         self.fps = cam_cfg.fps
         self.n_frames = int(self.script.duration * self.fps)
         self.imu = synthesize_imu(self.cfg, self.script, worker, np.random.default_rng([self.seed, 2]))
+        s = self.imu
+        self._imu_received = ImuBatch(s.board_t, s.host_t, s.counter, s.accel_mps2, s.gyro_rps)
         drop_rng = np.random.default_rng([self.seed, 3])
         self._dropped = drop_rng.random(self.n_frames) < self.cfg.virtual_cell.depth_noise.dropped_frame_prob
         self._bg_depth, self._bg_id = self._render_static()
@@ -183,9 +185,7 @@ class VirtualCell:
 
     def imu_between(self, t0: float, t1: float) -> ImuBatch:
         """IMU samples whose host receive time is in (t0, t1]."""
-        s = self.imu
-        a, b = np.searchsorted(s.host_t, [t0, t1], side="right")
-        return ImuBatch(s.board_t[a:b], s.host_t[a:b], s.counter[a:b], s.accel_mps2[a:b], s.gyro_rps[a:b])
+        return self._imu_received.received_between(t0, t1)
 
     def __iter__(self) -> Iterator[SourceItem]:
         pending = []
