@@ -3,7 +3,8 @@
 - :mod:`agent.fusion.clock`: :class:`ClockMapper` (lower-envelope fit of receive times);
 - :mod:`agent.fusion.stream`: :class:`ImuStream` (order, duplicates, gaps, board restarts);
 - :mod:`agent.fusion.motion`: :class:`GunMotionDetector`, :func:`segment_gun_moved`;
-- :mod:`agent.fusion.late`: :class:`PaperLateFusion`, :class:`NaiveBayesLateFusion`;
+- :mod:`agent.fusion.late`: :class:`PaperLateFusion`, :class:`NaiveBayesLateFusion`,
+  :class:`GradedBayesLateFusion`;
 - :mod:`agent.fusion.crossval`: :func:`leave_one_group_out` (fit without the test worker);
 - :mod:`agent.fusion.config`: :class:`MotionDetectorConfig` (every tunable, documented).
 
@@ -13,13 +14,15 @@ See ``docs/fusion.md``.
 from agent.fusion.clock import ClockMapper, fit_lower_envelope
 from agent.fusion.config import MotionDetectorConfig
 from agent.fusion.crossval import LeaveOneOutResult, leave_one_group_out
-from agent.fusion.late import FusionResult, NaiveBayesLateFusion, PaperLateFusion, fusion_from_manifest
+from agent.fusion.late import (FusionResult, GradedBayesLateFusion, NaiveBayesLateFusion, PaperLateFusion,
+                               fusion_from_manifest)
 from agent.fusion.motion import GunMotion, GunMotionDetector, SegmentVerdict, detect, segment_gun_moved
 from agent.fusion.stream import ImuStream, StreamStats
 
 __all__ = [
     "ClockMapper",
     "FusionResult",
+    "GradedBayesLateFusion",
     "LeaveOneOutResult",
     "NaiveBayesLateFusion",
     "PaperLateFusion",

@@ -13,9 +13,10 @@ from typing import Callable
 
 import numpy as np
 
-from agent.fusion.late import NaiveBayesLateFusion, PaperLateFusion, _labels, _loglik, _verdicts
+from agent.fusion.late import (GradedBayesLateFusion, NaiveBayesLateFusion, PaperLateFusion, _labels, _loglik,
+                               _shares, _verdicts)
 
-Fusion = PaperLateFusion | NaiveBayesLateFusion
+Fusion = PaperLateFusion | NaiveBayesLateFusion | GradedBayesLateFusion
 
 
 @dataclass(frozen=True)
@@ -28,7 +29,8 @@ class LeaveOneOutResult:
 
 
 def leave_one_group_out(make_fusion: Callable[[], Fusion], log_lik_per_frame, labels, gun_moved, groups,
-                        log_lik=None, train_log_lik_per_frame: dict | None = None) -> LeaveOneOutResult:
+                        log_lik=None, train_log_lik_per_frame: dict | None = None,
+                        moving_share=None) -> LeaveOneOutResult:
     """Fit ``make_fusion()`` once per group on the other groups, apply it to the group.
 
     Parameters
@@ -41,11 +43,14 @@ def leave_one_group_out(make_fusion: Callable[[], Fusion], log_lik_per_frame, la
     train_log_lik_per_frame : optional {group k: (n, 5)}: the scores to *fit* fold k on (rows of
         the other groups are used), e.g. from a nested jackknife where training worker j was
         scored by HMMs trained without j and k. By default the fit uses ``log_lik_per_frame``.
+    moving_share : optional (n,) share of each segment the gun moved (NaN: not known), for
+        :class:`~agent.fusion.late.GradedBayesLateFusion`; the other rules ignore it.
     """
     pf = _loglik("log_lik_per_frame", log_lik_per_frame)
     n = pf.shape[0]
     y = _labels("labels", labels, n)
     gun = _verdicts("gun_moved", gun_moved, n)
+    share = _shares("moving_share", moving_share, n)
     raw = None if log_lik is None else _loglik("log_lik", log_lik, n)
     g = np.asarray(groups)
     if g.shape != (n,):
@@ -58,7 +63,9 @@ def leave_one_group_out(make_fusion: Callable[[], Fusion], log_lik_per_frame, la
         train = ~test
         fit_pf = pf if train_log_lik_per_frame is None else _loglik(f"train_log_lik_per_frame[{k!r}]",
                                                                      train_log_lik_per_frame[k], n)
-        rule = make_fusion().fit(fit_pf[train], y[train], gun[train], None if raw is None else raw[train])
-        out[test], depth_only[test] = rule.predict(pf[test], gun[test], None if raw is None else raw[test])
+        rule = make_fusion().fit(fit_pf[train], y[train], gun[train], None if raw is None else raw[train],
+                                 moving_share=share[train])
+        out[test], depth_only[test] = rule.predict(pf[test], gun[test], None if raw is None else raw[test],
+                                                   moving_share=share[test])
         manifests[k] = rule.to_manifest()
     return LeaveOneOutResult(out, depth_only, manifests)

@@ -1,6 +1,6 @@
 """Late fusion of the HMMs' per-gesture log-likelihoods with the gun-motion verdict.
 
-Two rules with one API (``fit``, ``apply``, ``predict``, ``to_manifest``, ``from_manifest``):
+Three rules with one API (``fit``, ``apply``, ``predict``, ``to_manifest``, ``from_manifest``):
 
 - :class:`PaperLateFusion`, section IV-D of the paper: the depth decision stands unless it
   conflicts with the gun. Case 1, G4 wins but the gun did not move: keep G4 only if its
@@ -12,11 +12,19 @@ Two rules with one API (``fit``, ``apply``, ``predict``, ``to_manifest``, ``from
   motion likelihoods are counted on the training folds, the depth weight (a temperature on
   the HMMs' over-confident sequence likelihoods) maximises the training conditional
   likelihood.
+- :class:`GradedBayesLateFusion`: the same with a graded gun observation. How much of the
+  segment the gun moved (``moving_share``) separates screwing (the gun runs most of the
+  gesture) from the gun carried aside during another gesture; a threshold learned on the
+  training folds splits "moved" into brief and sustained motion, a three-valued observation
+  whose probabilities per gesture are counted. Without a share (a bare verdict), the two
+  moving values are summed: the binary rule's observation, so the rule degrades, not breaks.
 
-Both fall back to the depth decision when the verdict is ``UNKNOWN`` and say so
+All fall back to the depth decision when the verdict is ``UNKNOWN`` and say so
 (``FusionResult.depth_only``). Inputs per segment: ``log_lik_per_frame`` (5,) for G1..G5
 (index 3 is G4), optionally the raw sequence ``log_lik`` (5,) from which the depth winner is
-taken (the same winner when the per-frame values are the raw ones over the segment length).
+taken (the same winner when the per-frame values are the raw ones over the segment length),
+and optionally ``moving_share`` in [0, 1] (NaN: not known), or a whole
+:class:`~agent.fusion.motion.SegmentVerdict` as the verdict, which carries it.
 """
 
 from __future__ import annotations
@@ -27,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.fusion.motion import GunMotion
+from agent.fusion.motion import GunMotion, SegmentVerdict
 from agent.records import N_GESTURES, NO_GESTURE
 
 G4 = 4  #: the screwing gesture's label
@@ -44,6 +52,7 @@ class FusionResult:
     depth_only: bool  # True: the IMU verdict was unknown, the result is the depth decision
     rule: str  # which branch decided: see PaperLateFusion / NaiveBayesLateFusion
     g4_log_lik_per_frame: float  # the value the paper's thresholds compare
+    gun_moving_share: float = math.nan  # share of the segment the gun moved, NaN if not given
 
 
 # --- input checks (one-line messages naming the parameter) ---
@@ -76,6 +85,21 @@ def _verdicts(name: str, x, n: int) -> np.ndarray:
     return a.astype(np.int8)
 
 
+def _shares(name: str, x, n: int) -> np.ndarray:
+    """(n,) float moving shares in [0, 1], NaN where not known; all NaN when ``x`` is None."""
+    if x is None:
+        return np.full(n, np.nan)
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim == 0:
+        a = a[None]
+    if a.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {np.shape(x)}")
+    known = ~np.isnan(a)
+    if np.any((a[known] < 0) | (a[known] > 1)):
+        raise ValueError(f"{name} must be in [0, 1] (NaN: not known), got {a[known & ((a < 0) | (a > 1))][:5]!r}")
+    return a
+
+
 def _labels(name: str, x, n: int) -> np.ndarray:
     a = np.asarray(x)
     if a.shape != (n,):
@@ -86,7 +110,10 @@ def _labels(name: str, x, n: int) -> np.ndarray:
 
 
 def as_verdict(v) -> GunMotion:
-    """One verdict from a GunMotion, -1/0/1, a bool (moved?) or 'unknown'/'still'/'moving'."""
+    """One verdict from a GunMotion, -1/0/1, a bool (moved?), 'unknown'/'still'/'moving' or a
+    SegmentVerdict."""
+    if isinstance(v, SegmentVerdict):
+        return as_verdict(v.verdict)
     if isinstance(v, str):
         try:
             return GunMotion[v.upper()]
@@ -97,6 +124,15 @@ def as_verdict(v) -> GunMotion:
     if isinstance(v, (int, np.integer)) and int(v) in (-1, 0, 1):
         return GunMotion(int(v))
     raise ValueError(f"gun_moved must be a GunMotion (-1 unknown, 0 still, 1 moving), got {v!r}")
+
+
+def _share_of(v, moving_share) -> float:
+    """The moving share for one segment: the explicit value, else the SegmentVerdict's, else NaN."""
+    if moving_share is not None:
+        return float(moving_share)
+    if isinstance(v, SegmentVerdict):
+        return float(v.moving_share)
+    return math.nan
 
 
 def depth_labels(log_lik: np.ndarray) -> np.ndarray:
@@ -120,35 +156,44 @@ def _check_threshold(name: str, v) -> float:
 
 
 class _Fusion(abc.ABC):
-    """What both rules share: input checks, one-segment ``apply`` and many-segment ``predict``."""
+    """What the rules share: input checks, one-segment ``apply`` and many-segment ``predict``.
+
+    Every method takes an optional ``moving_share`` (n,) (share of each segment the gun moved,
+    NaN: not known); only :class:`GradedBayesLateFusion` uses it, the others accept and ignore
+    it so that one call serves all rules.
+    """
 
     method = ""
 
-    def _prepare(self, log_lik_per_frame, gun_moved, log_lik):
+    def _prepare(self, log_lik_per_frame, gun_moved, log_lik, moving_share=None):
         pf = _loglik("log_lik_per_frame", log_lik_per_frame)
         n = pf.shape[0]
         raw = pf if log_lik is None else _loglik("log_lik", log_lik, n)
-        return pf, _verdicts("gun_moved", gun_moved, n), raw
+        return pf, _verdicts("gun_moved", gun_moved, n), raw, _shares("moving_share", moving_share, n)
 
-    def apply(self, log_lik_per_frame, gun_moved, log_lik=None) -> FusionResult:
-        """Fuse one segment: (5,) per-frame log-likelihoods, the gun verdict, optional raw (5,)."""
+    def apply(self, log_lik_per_frame, gun_moved, log_lik=None, moving_share=None) -> FusionResult:
+        """Fuse one segment: (5,) per-frame log-likelihoods, the gun verdict (a GunMotion or a
+        SegmentVerdict, which also gives the moving share), optional raw (5,) and share."""
         if np.ndim(log_lik_per_frame) != 1:
             raise ValueError(f"apply takes one segment, log_lik_per_frame of shape ({N_GESTURES},), "
                              f"got {np.shape(log_lik_per_frame)}; use predict for many")
         gun = as_verdict(gun_moved)
-        pf, g, raw = self._prepare(log_lik_per_frame, [int(gun)], log_lik)
-        lab, rule = self._decide(pf, g, raw)
+        share = _share_of(gun_moved, moving_share)
+        pf, g, raw, sh = self._prepare(log_lik_per_frame, [int(gun)], log_lik, [share])
+        lab, rule = self._decide(pf, g, raw, sh)
         depth = int(depth_labels(raw)[0])
-        return FusionResult(int(lab[0]), depth, gun, gun == GunMotion.UNKNOWN, str(rule[0]), float(pf[0, G4_INDEX]))
+        return FusionResult(int(lab[0]), depth, gun, gun == GunMotion.UNKNOWN, str(rule[0]), float(pf[0, G4_INDEX]),
+                            float(sh[0]))
 
-    def predict(self, log_lik_per_frame, gun_moved, log_lik=None) -> tuple[np.ndarray, np.ndarray]:
+    def predict(self, log_lik_per_frame, gun_moved, log_lik=None, moving_share=None) -> tuple[np.ndarray, np.ndarray]:
         """Fuse many segments: returns labels (n,) int64 and depth_only (n,) bool."""
-        pf, gun, raw = self._prepare(log_lik_per_frame, gun_moved, log_lik)
-        lab, _ = self._decide(pf, gun, raw)
+        pf, gun, raw, sh = self._prepare(log_lik_per_frame, gun_moved, log_lik, moving_share)
+        lab, _ = self._decide(pf, gun, raw, sh)
         return lab, gun == GunMotion.UNKNOWN
 
     @abc.abstractmethod
-    def _decide(self, pf: np.ndarray, gun: np.ndarray, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _decide(self, pf: np.ndarray, gun: np.ndarray, raw: np.ndarray,
+                share: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Labels (n,) int64 and rule names (n,) object for checked inputs."""
 
 
@@ -188,7 +233,7 @@ class PaperLateFusion(_Fusion):
             return np.full(raw.shape[0], NO_GESTURE, np.int64)
         return _runner_up(raw)
 
-    def _decide(self, pf, gun, raw):
+    def _decide(self, pf, gun, raw, share):
         w = depth_labels(raw)
         v = pf[:, G4_INDEX]
         lab = w.copy()
@@ -205,7 +250,7 @@ class PaperLateFusion(_Fusion):
         rule[gun == GunMotion.UNKNOWN] = "imu_unknown"
         return lab, rule
 
-    def fit(self, log_lik_per_frame, labels, gun_moved, log_lik=None) -> "PaperLateFusion":
+    def fit(self, log_lik_per_frame, labels, gun_moved, log_lik=None, moving_share=None) -> "PaperLateFusion":
         """Pick the thresholds that maximise accuracy on these (training-fold) segments.
 
         Parameters
@@ -214,12 +259,13 @@ class PaperLateFusion(_Fusion):
         labels : (n,) true labels, 0 (no gesture) or 1..5.
         gun_moved : (n,) verdicts (GunMotion values, or bools for decided ones).
         log_lik : (n, 5) raw log-likelihoods for the depth winner (default: the per-frame ones).
+        moving_share : accepted for a common call, not used (the paper's verdict is binary).
 
         Each candidate lies halfway between two neighbouring training values, or is -inf /
         +inf (always / never passes); ties go towards leaving the depth decision alone (see
         :func:`_pick`), so a case with no training segment keeps ``-inf`` / ``+inf``.
         """
-        pf, gun, raw = self._prepare(log_lik_per_frame, gun_moved, log_lik)
+        pf, gun, raw, _ = self._prepare(log_lik_per_frame, gun_moved, log_lik, moving_share)
         y = _labels("labels", labels, pf.shape[0])
         w = depth_labels(raw)
         v = pf[:, G4_INDEX]
@@ -336,7 +382,7 @@ class NaiveBayesLateFusion(_Fusion):
         lp[gun == GunMotion.UNKNOWN] = 0.0
         return lp
 
-    def _decide(self, pf, gun, raw):
+    def _decide(self, pf, gun, raw, share):
         score = self.depth_weight * _finite(pf) + self._motion_log_lik(gun)
         lab = np.argmax(score, axis=1) + 1
         unknown = gun == GunMotion.UNKNOWN
@@ -344,13 +390,13 @@ class NaiveBayesLateFusion(_Fusion):
         rule = np.where(unknown, "imu_unknown", "bayes").astype(object)
         return lab.astype(np.int64), rule
 
-    def fit(self, log_lik_per_frame, labels, gun_moved, log_lik=None) -> "NaiveBayesLateFusion":
+    def fit(self, log_lik_per_frame, labels, gun_moved, log_lik=None, moving_share=None) -> "NaiveBayesLateFusion":
         """Count P(moved | gesture) and fit the depth weight on these (training-fold) segments.
 
         Segments labelled 0 (no gesture) are not used; segments with an unknown verdict count
-        only for the depth weight.
+        only for the depth weight. ``moving_share`` is accepted and not used.
         """
-        pf, gun, _ = self._prepare(log_lik_per_frame, gun_moved, log_lik)
+        pf, gun, _, _ = self._prepare(log_lik_per_frame, gun_moved, log_lik, moving_share)
         y = _labels("labels", labels, pf.shape[0])
         m = y != NO_GESTURE
         pf, gun, y = pf[m], gun[m], y[m]
@@ -374,6 +420,158 @@ class NaiveBayesLateFusion(_Fusion):
     def from_manifest(cls, d: dict) -> "NaiveBayesLateFusion":
         _expect(d, cls.method, ("depth_weight", "p_moving_given_gesture", "smoothing"))
         return cls(d["depth_weight"], d["p_moving_given_gesture"], d["smoothing"])
+
+
+#: the graded observation's values (columns of ``GradedBayesLateFusion.p_observation``)
+OBSERVATIONS = ("still", "brief_motion", "sustained_motion")
+_OBS_UNKNOWN, _OBS_STILL, _OBS_BRIEF, _OBS_SUSTAINED, _OBS_MOVED = -1, 0, 1, 2, 3
+
+
+class GradedBayesLateFusion(_Fusion):
+    """Gun motion as a graded observation: ``argmax_g depth_weight * ll_pf(g) + log P(o | g)``.
+
+    The observation ``o`` of a segment is *still* (verdict STILL), *brief motion* (MOVING and
+    the share of the segment the gun moved below ``share_threshold``) or *sustained motion*
+    (share >= ``share_threshold``). Screwing runs the gun through most of the gesture; carrying
+    it aside during a join moves it for a moment: the binary verdict calls both "moved", the
+    share does not. A MOVING verdict with no share (NaN) is scored with P(brief | g) +
+    P(sustained | g), i.e. the binary rule's P(moved | g): nothing is guessed that was not seen.
+
+    Parameters
+    ----------
+    depth_weight : weight (inverse temperature) of the per-frame log-likelihoods, >= 0.
+    share_threshold : moving share in [0, 1] from which a motion is sustained; -inf: every
+        motion is (the binary rule), +inf: none is.
+    p_observation : (5, 3) P(still, brief motion, sustained motion | G1..G5); each row sums to
+        1, entries strictly within (0, 1).
+    smoothing : Laplace pseudo-count per observation value used by :meth:`fit`.
+    max_depth_weight : the bound of the weight search.
+
+    ``FusionResult.rule`` is the observation that was scored (``still``, ``brief_motion``,
+    ``sustained_motion``, ``moved`` when the share was not known) or ``imu_unknown``, where the
+    answer is exactly the HMMs' decision (no class prior). It never answers "no gesture".
+    """
+
+    method = "graded_bayes"
+
+    def __init__(self, depth_weight: float = 1.0, share_threshold: float = -math.inf, p_observation=None,
+                 smoothing: float = 1.0, max_depth_weight: float = 1e4):
+        self.depth_weight = _check_threshold("depth_weight", depth_weight)
+        if not (math.isfinite(self.depth_weight) and self.depth_weight >= 0):
+            raise ValueError(f"depth_weight must be finite and >= 0, got {depth_weight!r}")
+        self.share_threshold = _check_threshold("share_threshold", share_threshold)
+        if math.isfinite(self.share_threshold) and not 0.0 <= self.share_threshold <= 1.0:
+            raise ValueError(f"share_threshold must be in [0, 1] or +-inf, got {share_threshold!r}")
+        p = (np.full((N_GESTURES, len(OBSERVATIONS)), 1.0 / len(OBSERVATIONS)) if p_observation is None
+             else np.array(p_observation, dtype=np.float64))
+        if p.shape != (N_GESTURES, len(OBSERVATIONS)) or not np.all((p > 0) & (p < 1)):
+            raise ValueError(f"p_observation must be ({N_GESTURES}, {len(OBSERVATIONS)}) probabilities strictly "
+                             f"within (0, 1), got {p_observation!r}")
+        if not np.allclose(p.sum(axis=1), 1.0, rtol=0.0, atol=1e-9):
+            raise ValueError(f"p_observation rows must sum to 1 (still + brief + sustained), got {p.sum(axis=1)!r}")
+        self.p_observation = p
+        if not (isinstance(smoothing, (int, float)) and smoothing > 0):
+            raise ValueError(f"smoothing must be > 0, got {smoothing!r}")
+        self.smoothing = float(smoothing)
+        self.max_depth_weight = float(max_depth_weight)
+
+    def observations(self, gun: np.ndarray, share: np.ndarray) -> np.ndarray:
+        """(n,) int: -1 unknown, 0 still, 1 brief, 2 sustained, 3 moved with no share known."""
+        obs = np.full(gun.shape, _OBS_UNKNOWN, np.int64)
+        obs[gun == GunMotion.STILL] = _OBS_STILL
+        moved = gun == GunMotion.MOVING
+        known = ~np.isnan(share)
+        obs[moved & ~known] = _OBS_MOVED
+        # NaN compares False: only known shares reach these two
+        obs[moved & known & (share < self.share_threshold)] = _OBS_BRIEF
+        obs[moved & known & (share >= self.share_threshold)] = _OBS_SUSTAINED
+        return obs
+
+    def _motion_log_lik(self, obs: np.ndarray) -> np.ndarray:
+        """(n, 5) log P(observation | gesture); zero rows where the verdict is unknown."""
+        log_p = np.log(self.p_observation)  # (5, 3)
+        log_moved = np.log(self.p_observation[:, _OBS_BRIEF] + self.p_observation[:, _OBS_SUSTAINED])
+        table = np.concatenate([log_p, log_moved[:, None], np.zeros((N_GESTURES, 1))], axis=1)  # col -1: unknown
+        return table[:, obs].T
+
+    def _decide(self, pf, gun, raw, share):
+        obs = self.observations(gun, share)
+        score = self.depth_weight * _finite(pf) + self._motion_log_lik(obs)
+        lab = np.argmax(score, axis=1) + 1
+        unknown = obs == _OBS_UNKNOWN
+        lab[unknown] = depth_labels(raw)[unknown]
+        names = np.array(list(OBSERVATIONS) + ["moved", "imu_unknown"], dtype=object)
+        return lab.astype(np.int64), names[obs]
+
+    def fit(self, log_lik_per_frame, labels, gun_moved, log_lik=None, moving_share=None) -> "GradedBayesLateFusion":
+        """Learn the share threshold, the observation probabilities and the depth weight on these
+        (training-fold) segments.
+
+        The threshold is the cut of the moved segments' shares that best tells G4 from the
+        other gestures (:func:`_split_threshold`); then P(o | gesture) is counted (Laplace
+        smoothing) and the depth weight maximises the training conditional likelihood, as in
+        :class:`NaiveBayesLateFusion`. Segments labelled 0 are not used; segments with an
+        unknown verdict, or moved with no share known, count only for the depth weight.
+        """
+        pf, gun, _, sh = self._prepare(log_lik_per_frame, gun_moved, log_lik, moving_share)
+        y = _labels("labels", labels, pf.shape[0])
+        m = y != NO_GESTURE
+        pf, gun, sh, y = pf[m], gun[m], sh[m], y[m]
+        graded = (gun == GunMotion.MOVING) & ~np.isnan(sh)
+        self.share_threshold = _split_threshold(sh[graded], y[graded] == G4)
+        obs = self.observations(gun, sh)
+        a = self.smoothing
+        k = len(OBSERVATIONS)
+        for g in range(1, N_GESTURES + 1):
+            counts = np.array([np.count_nonzero((y == g) & (obs == o)) for o in range(k)], np.float64)
+            self.p_observation[g - 1] = (counts + a) / (counts.sum() + k * a)
+        self.depth_weight = _fit_weight(_finite(pf), self._motion_log_lik(obs), y - 1, self.max_depth_weight)
+        return self
+
+    def to_manifest(self) -> dict:
+        return {
+            "method": self.method,
+            "depth_weight": float(self.depth_weight),
+            "moving_share_threshold": float(self.share_threshold),
+            **{f"p_{name}_given_gesture": [float(x) for x in self.p_observation[:, j]]
+               for j, name in enumerate(OBSERVATIONS)},
+            "smoothing": float(self.smoothing),
+        }
+
+    @classmethod
+    def from_manifest(cls, d: dict) -> "GradedBayesLateFusion":
+        p_keys = tuple(f"p_{name}_given_gesture" for name in OBSERVATIONS)
+        _expect(d, cls.method, ("depth_weight", "moving_share_threshold") + p_keys + ("smoothing",))
+        cols = []
+        for key in p_keys:
+            v = d[key]
+            if not (isinstance(v, list) and len(v) == N_GESTURES
+                    and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
+                raise ValueError(f"fusion.{key}: must be a list of {N_GESTURES} probabilities, got {v!r}")
+            cols.append(v)
+        return cls(d["depth_weight"], _check_threshold("fusion.moving_share_threshold", d["moving_share_threshold"]),
+                   np.array(cols, dtype=np.float64).T, d["smoothing"])
+
+
+def _split_threshold(share: np.ndarray, is_g4: np.ndarray) -> float:
+    """The moving-share cut (``share >= cut`` = sustained) that best separates G4 among moved
+    training segments.
+
+    Candidates are -inf, the midpoints of neighbouring shares and +inf; among those with the
+    most segments on their side (G4 at or above, others below), the one farthest from every
+    training share, -inf (no split: the binary rule) first on a tie. With no moved segment
+    there is nothing to split: -inf.
+    """
+    if share.size == 0:
+        return -math.inf
+    cand = _candidates(share)
+    score = _score(cand, share, is_g4, ~is_g4)
+    best = np.flatnonzero(score == score.max())
+    fin = np.isfinite(cand[best])
+    margin = np.full(best.size, np.inf)
+    margin[fin] = np.min(np.abs(cand[best][fin, None] - share[None, :]), axis=1)
+    # argmax takes the first of equal margins; -inf (index 0 when best) wins any tie
+    return float(cand[best[int(np.argmax(margin))]])
 
 
 def _finite(ll: np.ndarray) -> np.ndarray:
@@ -433,11 +631,15 @@ def _expect(d, method: str, keys: tuple[str, ...]) -> None:
         raise ValueError(f"fusion.{extra[0]}: unknown key")
 
 
-def fusion_from_manifest(d: dict) -> PaperLateFusion | NaiveBayesLateFusion:
+RULES = (PaperLateFusion, NaiveBayesLateFusion, GradedBayesLateFusion)
+
+
+def fusion_from_manifest(d: dict) -> PaperLateFusion | NaiveBayesLateFusion | GradedBayesLateFusion:
     """The fusion rule stored in a model manifest's ``fusion`` mapping."""
     if not isinstance(d, dict):
         raise ValueError(f"fusion: must be a mapping, got {type(d).__name__}")
-    for cls in (PaperLateFusion, NaiveBayesLateFusion):
+    for cls in RULES:
         if d.get("method") == cls.method:
             return cls.from_manifest(d)
-    raise ValueError(f"fusion.method: must be 'paper' or 'naive_bayes', got {d.get('method')!r}")
+    names = ", ".join(repr(c.method) for c in RULES)
+    raise ValueError(f"fusion.method: must be one of {names}, got {d.get('method')!r}")

@@ -64,6 +64,16 @@ class SegmentVerdict:
     def as_tuple(self) -> tuple[GunMotion, float]:
         return self.verdict, self.confidence
 
+    @property
+    def moving_share(self) -> float:
+        """Decided-moving time over the segment's duration, in [0, 1]; NaN for an empty segment.
+
+        Screwing keeps the gun moving for most of the gesture, carrying it aside for a moment:
+        the graded fusion rule (``GradedBayesLateFusion``) tells them apart on this value.
+        """
+        total = self.moving_s + self.still_s + self.unknown_s
+        return min(1.0, self.moving_s / total) if total > 0 else math.nan
+
 
 #: the per-position arrays of an epoch and the value of a position not yet filled
 _FILL = {"present": False, "board_t": 0.0, "accel": 0.0, "gyro": 0.0, "valid": False, "evidence": core.EV_NONE,
