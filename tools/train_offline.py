@@ -10,7 +10,7 @@ scaling -> K-means -> one discrete HMM per class (agent.recognition.SequenceClas
 
 Configurations: ``paper`` is the seed paper's (K = 15, 4 states, raw 10-D features); ``best``
 is chosen among CANDIDATES by leave-one-worker-out cross-validation *inside* the training
-workers only. The late-fusion thresholds (paper's rule and the naive-Bayes alternative) and
+workers only. The late-fusion parameters (paper's rule, the naive-Bayes and graded alternatives) and
 the online spotter's null-rejection thresholds are learned the same way: on cross-validated
 scores of the training workers, never on the worker under test.
 """
@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import wc7  # noqa: E402
 
 from agent.feature_stream import check_feature_set  # noqa: E402
-from agent.fusion import NaiveBayesLateFusion, PaperLateFusion  # noqa: E402
+from agent.fusion import GradedBayesLateFusion, NaiveBayesLateFusion, PaperLateFusion  # noqa: E402
 from agent.recognition.classifier import SequenceClassifier  # noqa: E402
 
 PAPER = {"feature_set": "paper", "n_clusters": 15, "n_states": 4, "topology": "ergodic", "standardize": False}
@@ -119,27 +119,37 @@ def select_best(sessions, seed, cache) -> tuple[dict, list]:
     return best[1], [{"spec": s, "inner_accuracy": a} for a, s in results]
 
 
-def gun_verdicts(session, spans, detector_cache):
+# the rule the trained model's agent uses, and the one the benchmark's headline figures report
+# (decided here, not by picking the best test accuracy among the rules)
+FUSION_USE = "graded_bayes"
+
+
+def gun_verdicts(session, spans, detector_cache) -> tuple[list[int], list[float]]:
+    """Per span: the gun verdict (GunMotion value) and the share of the span the gun moved."""
     key = session.worker_id
     if key not in detector_cache:
         detector_cache[key] = wc7.session_gun_detector(session)
     det = detector_cache[key]
-    return [int(det.segment_gun_moved(a, b)[0]) for a, b in spans]
+    found = [det.segment_verdict(a, b) for a, b in spans]
+    return [int(v.verdict) for v in found], [float(v.moving_share) for v in found]
 
 
 def learn_fusion(rows, sessions_by_id, detector_cache):
     labels = np.array([r[1] for r in rows])
     pf = np.stack([r[5] for r in rows])
     raw = np.stack([r[4] for r in rows])
-    verdicts = []
+    verdicts, shares = [], []
     for r in rows:
-        verdicts += gun_verdicts(sessions_by_id[r[0]], [(r[2], r[3])], detector_cache)
+        v, sh = gun_verdicts(sessions_by_id[r[0]], [(r[2], r[3])], detector_cache)
+        verdicts += v
+        shares += sh
     paper = PaperLateFusion().fit(pf, labels, verdicts, raw)
     # the paper's Table II reads as if a rejected G4 fell back to the next-best gesture
     # (G3 gains 21 correct while its row loses 52 segments): that reading, fitted the same way
     runner_up = PaperLateFusion(reject_to="runner_up").fit(pf, labels, verdicts, raw)
     nb = NaiveBayesLateFusion().fit(pf, labels, verdicts, raw)
-    return paper, runner_up, nb
+    graded = GradedBayesLateFusion().fit(pf, labels, verdicts, raw, moving_share=shares)
+    return paper, runner_up, nb, graded
 
 
 def null_thresholds(rows) -> dict:
@@ -173,19 +183,21 @@ def run_fold(args) -> dict:
         y = np.array([x[1] for x in test])
         depth = np.array(GESTURES)[np.argmax(raw, axis=1)]
         rows = cross_val_scores(train_s, spec, seed, cache)
-        paper_fusion, ru_fusion, nb_fusion = learn_fusion(rows, by_id, det_cache)
-        verdicts = gun_verdicts(test_s, [(x[2], x[3]) for x in test], det_cache)
+        paper_fusion, ru_fusion, nb_fusion, graded_fusion = learn_fusion(rows, by_id, det_cache)
+        verdicts, shares = gun_verdicts(test_s, [(x[2], x[3]) for x in test], det_cache)
         fused_paper, depth_only = paper_fusion.predict(pf, verdicts, raw)
         fused_ru, _ = ru_fusion.predict(pf, verdicts, raw)
         fused_nb, _ = nb_fusion.predict(pf, verdicts, raw)
+        fused_graded, _ = graded_fusion.predict(pf, verdicts, raw, moving_share=shares)
         out[name] = {
             "spec": spec, "inner": inner, "y_true": y.tolist(), "y_depth": depth.tolist(),
             "y_fused_paper": fused_paper.tolist(), "y_fused_runner_up": fused_ru.tolist(), "y_fused_nb": fused_nb.tolist(),
-            "gun_verdict": verdicts, "depth_only": depth_only.tolist(),
+            "y_fused_graded": fused_graded.tolist(),
+            "gun_verdict": verdicts, "gun_moving_share": shares, "depth_only": depth_only.tolist(),
             "log_lik_per_frame": pf.tolist(), "log_lik": raw.tolist(),
             "spans": [[x[2], x[3]] for x in test],
             "fusion_paper": paper_fusion.to_manifest(), "fusion_runner_up": ru_fusion.to_manifest(),
-            "fusion_nb": nb_fusion.to_manifest(),
+            "fusion_nb": nb_fusion.to_manifest(), "fusion_graded": graded_fusion.to_manifest(),
         }
     return out
 
@@ -263,7 +275,7 @@ def jackknife(data_dir: Path, seed: int = 0, jobs: int = 2, configs=("paper", "b
               "minutes": (time.time() - t0) / 60.0, "tables": {}}
     for name in configs:
         y = np.concatenate([f[name]["y_true"] for f in folds])
-        for kind in ("depth", "fused_paper", "fused_runner_up", "fused_nb"):
+        for kind in TITLES:
             p = np.concatenate([f[name]["y_" + kind] for f in folds])
             m = confusion(y, p)
             result["tables"][f"{name}/{kind}"] = {"confusion": m.tolist(), "accuracy": accuracy(m)}
@@ -274,7 +286,11 @@ def jackknife(data_dir: Path, seed: int = 0, jobs: int = 2, configs=("paper", "b
 TITLES = {"depth": "Table I (depth only)",
           "fused_paper": "Table II (depth + gun IMU, paper's late fusion, rejected G4 = no gesture)",
           "fused_runner_up": "Table II (depth + gun IMU, paper's late fusion, rejected G4 = runner-up)",
-          "fused_nb": "Table II' (depth + gun IMU, naive-Bayes fusion)"}
+          "fused_nb": "Table II' (depth + gun IMU, naive-Bayes fusion)",
+          "fused_graded": "Table II'' (depth + gun IMU, graded naive Bayes: share of the gesture the gun moved)"}
+#: fusion kind of the jackknife tables <- rule name in the model manifest
+KIND_OF_RULE = {"paper": "fused_paper", "paper_runner_up": "fused_runner_up", "naive_bayes": "fused_nb",
+                "graded_bayes": "fused_graded"}
 
 
 def write_report(result: dict, out_dir: Path) -> str:
@@ -306,7 +322,7 @@ def train_model(sessions, spec: dict, seed: int, cache=None):
     all_segs = [x for s in sessions for x in segs[s.worker_id]]
     clf = fit(all_segs, spec, seed)
     rows = cross_val_scores(sessions, spec, seed, cache)
-    paper_fusion, ru_fusion, nb_fusion = learn_fusion(rows, by_id, {})
+    paper_fusion, ru_fusion, nb_fusion, graded_fusion = learn_fusion(rows, by_id, {})
     mean_frames = {}
     for c in clf.classes_:
         lens = [x[0].shape[0] for x in all_segs if x[1] == int(c)]
@@ -315,7 +331,8 @@ def train_model(sessions, spec: dict, seed: int, cache=None):
         "features": {"name": spec["feature_set"], "fps": float(sessions[0].fps)},
         "spotting": {"mean_frames": mean_frames, "null_thresholds": null_thresholds(rows)},
         "fusion": {"paper": paper_fusion.to_manifest(), "paper_runner_up": ru_fusion.to_manifest(),
-                   "naive_bayes": nb_fusion.to_manifest(), "use": "naive_bayes"},
+                   "naive_bayes": nb_fusion.to_manifest(), "graded_bayes": graded_fusion.to_manifest(),
+                   "use": FUSION_USE},
     }
     return clf, extras
 
