@@ -30,6 +30,9 @@ from agent.fusion import fusion_from_manifest  # noqa: E402
 from agent.fusion.motion import GunMotion  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
+RULE_NAMES = {"depth": "depth only (Table I)", "fused_paper": "paper's rule, rejected G4 = no gesture",
+              "fused_runner_up": "paper's rule, rejected G4 = runner-up", "fused_nb": "naive Bayes (moved / still)",
+              "fused_graded": "graded naive Bayes (still / brief / sustained motion)"}
 
 
 def motion_scores(sessions) -> dict:
@@ -61,9 +64,11 @@ def dead_imu(folds, config: str) -> dict:
     for f in folds:
         r = f[config]
         pf, raw = np.array(r["log_lik_per_frame"]), np.array(r["log_lik"])
-        for key in ("fusion_paper", "fusion_runner_up", "fusion_nb"):
+        for key in ("fusion_paper", "fusion_runner_up", "fusion_nb", "fusion_graded"):
             fusion = fusion_from_manifest(r[key])
-            labels, depth_only = fusion.predict(pf, [int(GunMotion.UNKNOWN)] * len(pf), raw)
+            # a dead IMU gives no verdict and no moving share
+            labels, depth_only = fusion.predict(pf, [int(GunMotion.UNKNOWN)] * len(pf), raw,
+                                                moving_share=[float("nan")] * len(pf))
             same += int(np.sum(labels == np.array(r["y_depth"])))
             flagged += int(np.sum(depth_only))
             total += len(pf)
@@ -73,6 +78,19 @@ def dead_imu(folds, config: str) -> dict:
 def g4_scores(m: np.ndarray) -> tuple[float, float]:
     tp = m[3, 3]
     return float(tp / max(m[3].sum(), 1)), float(tp / max(m[:, 3].sum(), 1))
+
+
+def remaining_errors(folds, config: str, kind: str) -> dict:
+    """The segments ``kind`` still gets wrong, counted by (true, fused, gun verdict), most first."""
+    names = {int(GunMotion.UNKNOWN): "unknown", int(GunMotion.STILL): "still", int(GunMotion.MOVING): "moving"}
+    counts: dict[str, int] = {}
+    for f in folds:
+        r = f[config]
+        for t, p, g in zip(r["y_true"], r["y_" + kind], r["gun_verdict"]):
+            if t != p:
+                key = f"G{t}->{f'G{p}' if p else 'none'} gun {names[int(g)]}"
+                counts[key] = counts.get(key, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def main(argv=None) -> int:
@@ -88,7 +106,7 @@ def main(argv=None) -> int:
     tables = jk["tables"]
     result = {"dataset": jk["dataset"], "jackknife_minutes": jk["minutes"]}
     for cfgname in ("paper", "best"):
-        for kind in ("depth", "fused_paper", "fused_runner_up", "fused_nb"):
+        for kind in train_offline.TITLES:
             key = f"{cfgname}/{kind}"
             if key not in tables:
                 continue
@@ -101,12 +119,15 @@ def main(argv=None) -> int:
     # reading (rejected = no gesture, counted as an error) is reported beside it.
     result["lowo_accuracy_fused_paper"] = result.get("lowo_accuracy_fused_runner_up_paper")
     result["lowo_accuracy_fused_paper_literal"] = result.get("lowo_accuracy_fused_paper_paper")
-    kinds = ("fused_paper", "fused_runner_up", "fused_nb")
-    best_kind = max(kinds, key=lambda k: result.get(f"lowo_accuracy_{k}_best", 0.0))
+    # `best`: the rule the trained model uses (train_offline.FUSION_USE), fixed before the
+    # jackknife; taking the rule with the best test accuracy would choose it on the test workers
+    best_kind = train_offline.KIND_OF_RULE[train_offline.FUSION_USE]
     result["lowo_accuracy_fused_best"] = result.get(f"lowo_accuracy_{best_kind}_best")
     result["best_fusion_rule"] = best_kind
     result["g4_recall"] = result.get(f"g4_recall_{best_kind}_best")
     result["g4_precision"] = result.get(f"g4_precision_{best_kind}_best")
+    if all("best" in f and "y_" + best_kind in f["best"] for f in jk["folds"]):
+        result["remaining_errors_best"] = remaining_errors(jk["folds"], "best", best_kind)
     sessions = wc7.load_sessions(args.data, jobs=args.jobs)
     result.update(motion_scores(sessions))
     for cfgname in ("paper", "best"):
@@ -127,8 +148,26 @@ def write_markdown(result: dict, jk: dict, path: Path) -> None:
              f"--jackknife` ({jk['minutes']:.1f} min) and `python tools/bench_fusion.py`. A `none` column counts "
              f"segments the fusion rejected; they count as errors (the paper's Table II leaves them out).", ""]
     titles = train_offline.TITLES
+    lines += ["| rule | `paper` accuracy | G4 recall | G4 precision | `best` accuracy | G4 recall | G4 precision |",
+              "|---|---|---|---|---|---|---|"]
+    for kind in titles:
+        cells = []
+        for cfgname in ("paper", "best"):
+            acc = result.get(f"lowo_accuracy_{kind}_{cfgname}")
+            cells += ["-"] * 3 if acc is None else [
+                f"{100 * acc:.2f} %", f"{100 * result[f'g4_recall_{kind}_{cfgname}']:.1f} %",
+                f"{100 * result[f'g4_precision_{kind}_{cfgname}']:.1f} %"]
+        lines.append(f"| {RULE_NAMES.get(kind, kind)} | " + " | ".join(cells) + " |")
+    best_kind = result.get("best_fusion_rule")
+    lines += ["", f"Headline (`lowo_accuracy_fused_best`, `g4_recall`, `g4_precision`): {RULE_NAMES.get(best_kind, best_kind)}, "
+              f"the rule the trained model uses (`train_offline.FUSION_USE`), fixed before the jackknife, not picked "
+              f"by its test accuracy."]
+    if result.get("remaining_errors_best"):
+        lines += ["Its remaining errors on `best` (true -> fused, gun verdict): "
+                  + ", ".join(f"{k} x{v}" for k, v in result["remaining_errors_best"].items()) + "."]
+    lines.append("")
     for cfgname in ("paper", "best"):
-        for kind in ("depth", "fused_paper", "fused_runner_up", "fused_nb"):
+        for kind in titles:
             key = f"{cfgname}/{kind}"
             if key in jk["tables"]:
                 m = np.array(jk["tables"][key]["confusion"])
