@@ -33,6 +33,7 @@ import wc7  # noqa: E402
 
 from agent.feature_stream import check_feature_set  # noqa: E402
 from agent.fusion import GradedBayesLateFusion, NaiveBayesLateFusion, PaperLateFusion  # noqa: E402
+from agent.online.segmental import fit_segment_model  # noqa: E402
 from agent.recognition.classifier import SequenceClassifier  # noqa: E402
 
 PAPER = {"feature_set": "paper", "n_clusters": 15, "n_states": 4, "topology": "ergodic", "standardize": False}
@@ -47,6 +48,8 @@ CANDIDATES = [
 N_RESTARTS = 2
 NULL_QUANTILE = 0.01  # null rejection: keep a span if it scores above this quantile of its class
 NULL_MARGIN = 0.5  # ... minus this many nats per frame
+#: the segmental spotter commits a segment this many frames after it ended (1 s at 15 fps)
+SEGMENT_COMMIT_LAG_FRAMES = 15
 GESTURES = (1, 2, 3, 4, 5)
 
 
@@ -313,6 +316,12 @@ def write_report(result: dict, out_dir: Path) -> str:
     return text
 
 
+def segmental_spotting(sessions, classes) -> dict:
+    """The segmental spotter's durations and transitions, learned from the sessions' truth spans."""
+    model = fit_segment_model([(s.segments, float(s.t[-1])) for s in sessions], classes, float(sessions[0].fps))
+    return {**model.to_manifest(), "commit_lag_frames": SEGMENT_COMMIT_LAG_FRAMES}
+
+
 def train_model(sessions, spec: dict, seed: int, cache=None):
     """Fit ``spec`` on every session: the classifier and the manifest extras the agent needs."""
     by_id = {s.worker_id: s for s in sessions}
@@ -329,7 +338,8 @@ def train_model(sessions, spec: dict, seed: int, cache=None):
         mean_frames[str(int(c))] = float(np.mean(lens))
     extras = {
         "features": {"name": spec["feature_set"], "fps": float(sessions[0].fps)},
-        "spotting": {"mean_frames": mean_frames, "null_thresholds": null_thresholds(rows)},
+        "spotting": {"mean_frames": mean_frames, "null_thresholds": null_thresholds(rows),
+                     "segmental": segmental_spotting(sessions, clf.classes_)},
         "fusion": {"paper": paper_fusion.to_manifest(), "paper_runner_up": ru_fusion.to_manifest(),
                    "naive_bayes": nb_fusion.to_manifest(), "graded_bayes": graded_fusion.to_manifest(),
                    "use": FUSION_USE},
