@@ -22,6 +22,7 @@ from agent.feature_stream import FeatureStream
 from agent.fusion import GunMotionDetector, fusion_from_manifest
 from agent.fusion.motion import GunMotion
 from agent.interlock import BoardState, HandsObservation, Interlock, TakeHypothesis
+from agent.online.segmental import SegmentalSpotter, SegmentModel
 from agent.online.spotting import GestureEvent, NetworkSpotter, SpotterParams, WindowSpotter
 from agent.perception import Perceiver
 from agent.records import NO_GESTURE, Posture, SourceItem
@@ -105,8 +106,16 @@ class CellAgent:
             self.spotter = NetworkSpotter(clf.bank_, classes, mean_frames, thresholds, self.fps, params)
         elif spotter == "window":
             self.spotter = WindowSpotter(clf.bank_, classes, thresholds, self.fps, params)
+        elif spotter == "segmental":
+            if "segmental" not in sp:
+                raise ValueError(f"{model.path}: manifest extras.spotting has no 'segmental' section (retrain it with tools/train_offline.py)")
+            seg = sp["segmental"]
+            self.spotter = SegmentalSpotter(clf.bank_, classes, SegmentModel.from_manifest(seg), thresholds, self.fps,
+                                            commit_lag_frames=int(seg.get("commit_lag_frames", 15)),
+                                            end_in_last_state=bool(seg.get("end_in_last_state", False)),
+                                            topology=clf.topology)
         else:
-            raise ValueError(f"spotter must be 'network' or 'window', got {spotter!r}")
+            raise ValueError(f"spotter must be 'segmental', 'network' or 'window', got {spotter!r}")
         self.spotter_kind = spotter
         use = fusion or ex["fusion"].get("use", "paper")
         if use not in ex["fusion"] or not isinstance(ex["fusion"][use], dict):

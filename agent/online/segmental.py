@@ -1,0 +1,308 @@
+"""Segmental spotting: the stream decoded as a chain of whole segments (hidden semi-Markov model).
+
+Why: at the cell, gestures follow each other with gaps of 0.2-0.5 s and last a very regular
+time (a take about 1.9 s, a screwing about 3.8 s). A frame-level network of HMMs has geometric
+durations: it cuts a gesture in two, or merges two, whenever a few frames look alike. Here
+every hypothesis is a whole segment with its class's duration distribution, scored by that
+class's HMM from the segment's first frame, so a boundary is placed where both neighbouring
+segments explain their frames best (agent.online.segmental_kernels).
+
+Online decoding: the best segmentation is back-tracked every frame; a segment is committed
+(and a gesture event emitted) once it ended ``commit_lag_frames`` ago, and the decoder then
+restarts from that boundary. The filtered belief of the current frame (no lag) feeds the
+interlock's early G1/G2 decision. The assembly state machine's log-prior weights each segment
+class as it ends; unexpected gestures keep a floor weight, so they are still decoded.
+
+Training-side helper :func:`fit_segment_model` turns the training sessions' segment spans into
+the manifest's ``extras.spotting.segmental`` entry.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.online.segmental_kernels import advance_segments, decode_frame
+from agent.online.spotting import GestureEvent, SpotterStep, _belief6
+from agent.records import NO_GESTURE
+
+#: pieces of a long idle gap, in seconds (a long idle is a chain of null segments)
+NULL_PIECE_MAX_S = 3.0
+#: transition weight floor into and out of the null class (an order never seen stays possible:
+#: the null class forgets which gesture came before, the assembly prior knows)
+TRANSITION_FLOOR = 0.02
+#: ... and straight from one gesture into the next with no null frame between (never at the cell:
+#: a worker's hand always pauses or turns between two gestures)
+DIRECT_TRANSITION_FLOOR = 1e-4
+#: a duration pmf is a discretised log-normal with the training std times this (1.5 was tried
+#: for unseen workers' own pace: it lets gestures swallow the gaps around them, F1 -0.05)
+DURATION_STD_WIDEN = 1.0
+#: ... with at least this std in log-duration (a class seen with nearly one duration)
+DURATION_MIN_LOG_STD = 0.08
+
+
+@dataclass(frozen=True)
+class SegmentModel:
+    """Durations (frames) and between-segment transitions of each class, in ``classes`` order."""
+
+    classes: tuple  # labels, 0 = null
+    log_mean: tuple  # mean of log(duration in frames)
+    log_std: tuple
+    min_frames: tuple  # support of the duration pmf
+    max_frames: tuple
+    transitions: tuple  # (M, M) rows: from class, columns: to class; rows sum to 1
+
+    def to_manifest(self) -> dict:
+        return {"classes": [int(c) for c in self.classes], "log_mean": [float(x) for x in self.log_mean],
+                "log_std": [float(x) for x in self.log_std], "min_frames": [int(x) for x in self.min_frames],
+                "max_frames": [int(x) for x in self.max_frames],
+                "transitions": [[float(x) for x in row] for row in self.transitions]}
+
+    @classmethod
+    def from_manifest(cls, d: dict) -> "SegmentModel":
+        keys = ("classes", "log_mean", "log_std", "min_frames", "max_frames", "transitions")
+        missing = [k for k in keys if k not in d]
+        if missing:
+            raise ValueError(f"spotting.segmental: missing {', '.join(missing)}")
+        m = len(d["classes"])
+        for k in keys[1:5]:
+            if len(d[k]) != m:
+                raise ValueError(f"spotting.segmental.{k}: must have {m} values (one per class), got {len(d[k])}")
+        tr = np.asarray(d["transitions"], float)
+        if tr.shape != (m, m) or not np.all(np.isfinite(tr)) or np.any(tr < 0) or not np.allclose(tr.sum(axis=1), 1.0, atol=1e-6):
+            raise ValueError(f"spotting.segmental.transitions: must be a ({m}, {m}) matrix of probabilities with rows summing to 1")
+        lo, hi = np.asarray(d["min_frames"]), np.asarray(d["max_frames"])
+        if np.any(lo < 1) or np.any(hi < lo):
+            raise ValueError("spotting.segmental: need 1 <= min_frames <= max_frames for every class")
+        if np.any(np.asarray(d["log_std"], float) <= 0):
+            raise ValueError("spotting.segmental.log_std: must be > 0 for every class")
+        return cls(tuple(int(c) for c in d["classes"]), tuple(float(x) for x in d["log_mean"]),
+                   tuple(float(x) for x in d["log_std"]), tuple(int(x) for x in lo), tuple(int(x) for x in hi),
+                   tuple(tuple(float(x) for x in row) for row in tr))
+
+    def duration_tables(self, max_frames: int) -> tuple[np.ndarray, np.ndarray]:
+        """log pmf and log survival (M, max_frames + 1) over d = 0..max_frames."""
+        m = len(self.classes)
+        d = np.arange(max_frames + 1, dtype=float)
+        pmf = np.zeros((m, max_frames + 1))
+        for i in range(m):
+            mu, sd = self.log_mean[i], self.log_std[i]
+            ok = (d >= self.min_frames[i]) & (d <= self.max_frames[i])
+            z = (np.log(np.maximum(d, 1.0)) - mu) / sd
+            w = np.where(ok, np.exp(-0.5 * z * z) / np.maximum(d, 1.0), 0.0)
+            pmf[i] = w / w.sum()
+        surv = np.cumsum(pmf[:, ::-1], axis=1)[:, ::-1]  # P(D >= d)
+        with np.errstate(divide="ignore"):
+            return np.log(pmf), np.log(np.clip(surv, 0.0, 1.0))
+
+
+def _class_pieces(segments: np.ndarray, t_end: float, fps: float):
+    """(label, n_frames) of one session's segments with the null gaps between them."""
+    out = []
+    prev_end = 0.0
+    piece = NULL_PIECE_MAX_S * fps
+    for label, a, b in segments:
+        gap = (a - prev_end) * fps
+        if gap >= 1.0:
+            n = int(math.ceil(gap / piece))
+            out += [(NO_GESTURE, gap / n)] * n
+        out.append((int(label), (b - a) * fps))
+        prev_end = b
+    gap = (t_end - prev_end) * fps
+    if gap >= 1.0:
+        n = int(math.ceil(gap / piece))
+        out += [(NO_GESTURE, gap / n)] * n
+    return out
+
+
+def fit_segment_model(sessions_segments, classes, fps: float) -> SegmentModel:
+    """Learn durations and transitions from training sessions.
+
+    sessions_segments : list of (segments (n, 3) label/t_start/t_end, session end time)
+    classes : the classifier's labels (0 = null first or anywhere)
+    """
+    classes = [int(c) for c in classes]
+    index = {c: i for i, c in enumerate(classes)}
+    m = len(classes)
+    lengths = {c: [] for c in classes}
+    counts = np.zeros((m, m))
+    for segs, t_end in sessions_segments:
+        pieces = _class_pieces(np.asarray(segs, float), float(t_end), fps)
+        for lab, n in pieces:
+            if lab in lengths:
+                lengths[lab].append(n)
+        for (a, _), (b, _) in zip(pieces, pieces[1:]):
+            if a in index and b in index:
+                counts[index[a], index[b]] += 1
+    log_mean, log_std, lo, hi = [], [], [], []
+    for c in classes:
+        x = np.log(np.maximum(np.asarray(lengths[c], float), 1.0))
+        if x.size == 0:
+            raise ValueError(f"no training segment of class {c}: cannot learn its duration")
+        sd = max(float(x.std()) * DURATION_STD_WIDEN, DURATION_MIN_LOG_STD)
+        log_mean.append(float(x.mean()))
+        log_std.append(sd)
+        lo.append(max(1, int(math.floor(math.exp(x.min() - 2 * sd)))))
+        hi.append(int(math.ceil(math.exp(x.max() + 2 * sd))))
+    tr = counts / np.maximum(counts.sum(axis=1, keepdims=True), 1.0)
+    null = index[NO_GESTURE]
+    floor = np.full((m, m), DIRECT_TRANSITION_FLOOR)
+    floor[null, :] = floor[:, null] = TRANSITION_FLOOR
+    tr = np.maximum(tr, floor)
+    tr /= tr.sum(axis=1, keepdims=True)
+    return SegmentModel(tuple(classes), tuple(log_mean), tuple(log_std), tuple(lo), tuple(hi),
+                        tuple(tuple(float(x) for x in row) for row in tr))
+
+
+class SegmentalSpotter:
+    """Online semi-Markov decoding of the gesture and null HMMs (see module doc).
+
+    Parameters
+    ----------
+    bank : agent.recognition.hmm.HMMBank, one model per class in ``classes``
+    classes : (n_models,) labels, must include 0 (the null model)
+    segment_model : durations and transitions (:class:`SegmentModel`, same classes order)
+    thresholds : dict label -> per-frame log-likelihood floor of a committed gesture (null rejection)
+    fps : frame rate the durations are in
+    commit_lag_frames : a segment is final once it ended this many frames ago
+    end_in_last_state : segments of left-right models must end in their last state. Off by
+        default: the HMMs are trained on isolated gestures, so their last state absorbs (self-
+        loop 1) and forcing it makes the rest pose after a gesture part of it (event F1 0.50 vs
+        0.78 on one fold with perfect hands)
+    """
+
+    def __init__(self, bank, classes, segment_model: SegmentModel, thresholds, fps: float,
+                 commit_lag_frames: int = 15, end_in_last_state: bool = False, topology: str = "left-right"):
+        self.classes = np.asarray(classes).astype(int)
+        if NO_GESTURE not in self.classes:
+            raise ValueError("classes must include 0: segmental spotting needs a null model")
+        if tuple(int(c) for c in segment_model.classes) != tuple(self.classes.tolist()):
+            raise ValueError(f"segment model classes {segment_model.classes} differ from the bank's {tuple(self.classes)}")
+        if int(commit_lag_frames) < 1:
+            raise ValueError(f"commit_lag_frames: must be >= 1, got {commit_lag_frames!r}")
+        self.bank = bank
+        self.fps = float(fps)
+        self.thresholds = thresholds
+        self.lag = int(commit_lag_frames)
+        m = len(self.classes)
+        self.max_frames = d = int(max(segment_model.max_frames))
+        self.log_pmf, self.log_surv = segment_model.duration_tables(d)
+        with np.errstate(divide="ignore"):
+            self.log_trans = np.log(np.asarray(segment_model.transitions, float))
+        self.log_start = np.full(m, -math.log(m))
+        self.end_state = np.full(m, -1, np.int64)
+        if end_in_last_state and topology == "left-right":
+            for i, h in enumerate(bank.hmms):
+                self.end_state[i] = h.n_states - 1
+        self.gesture_idx = [i for i, c in enumerate(self.classes) if int(c) != NO_GESTURE]
+        # the uncommitted window is at most one segment plus the lag: rings hold twice that
+        self.ring = r = 2 * (d + self.lag) + 4
+        self.fwd = np.zeros((m, d, bank.n_states))
+        self.fwd_log = np.full((m, d), -np.inf)
+        self.seg_end = np.full((r, m, d + 1), -np.inf)
+        self.seg_any = np.full((r, m, d + 1), -np.inf)
+        self.v = np.full((r, m), -np.inf)
+        self.v_len = np.zeros((r, m), np.int64)
+        self.f = np.full((r, m), -np.inf)
+        self.v_in = np.full((r, m), -np.inf)
+        self.v_in_arg = np.full((r, m), -1, np.int64)
+        self.f_in = np.full((r, m), -np.inf)
+        self.prior = np.zeros((r, m))
+        self.belief = np.full(m, 1.0 / m)
+        self.symbols = np.zeros(r, np.int64)
+        self.times = np.zeros(r)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        self.e = -1  # last frame index
+        self.lo = 0  # first frame not yet committed
+        self.root_in = self.log_start.copy()
+        self.current = NO_GESTURE
+        self.fwd_log[:] = -np.inf
+
+    @property
+    def runs(self):  # the runtime reads ``spotter.runs.current`` of every spotter
+        return self
+
+    # ------------------------------------------------------------------ decoding
+    def _decode(self, k: int) -> None:
+        decode_frame(k, self.lo, self.seg_end, self.seg_any, self.log_pmf, self.log_surv, self.log_trans,
+                     self.prior[k % self.ring], self.root_in, self.v, self.v_len, self.f, self.v_in,
+                     self.v_in_arg, self.f_in, self.belief)
+
+    def _best_path(self, e: int) -> list:
+        """Segments (class index, first frame, last frame) of the best segmentation of lo..e."""
+        m = int(np.argmax(self.v[e % self.ring]))
+        out = []
+        end = e
+        while end >= self.lo:
+            d = int(self.v_len[end % self.ring, m])
+            if d <= 0:
+                break
+            start = end - d + 1
+            out.append((m, start, end))
+            if start <= self.lo:
+                break
+            m = int(self.v_in_arg[(start - 1) % self.ring, m])
+            if m < 0:
+                break
+            end = start - 1
+        out.reverse()
+        return out
+
+    def _event(self, m: int, start: int, end: int) -> list:
+        label = int(self.classes[m])
+        if label == NO_GESTURE:
+            return []
+        seg = self.symbols[np.arange(start, end + 1) % self.ring]
+        ll = self.bank.score(seg) / seg.size
+        score = float(ll[m])
+        others = [ll[i] for i in self.gesture_idx if i != m]
+        margin = score - (max(others) if others else -np.inf)
+        if score < self.thresholds.get(label, -np.inf):
+            return []  # null rejection on the raw per-frame log-likelihood
+        half = 0.5 / self.fps
+        return [GestureEvent(label, float(self.times[start % self.ring]) - half,
+                             float(self.times[end % self.ring]) + half, score, margin, ll, int(seg.size))]
+
+    def step(self, symbol: int, t: float, log_prior6=None) -> SpotterStep:
+        self.e += 1
+        e = self.e
+        row = e % self.ring
+        self.symbols[row] = int(symbol)
+        self.times[row] = float(t)
+        self.prior[row] = 0.0 if log_prior6 is None else np.asarray(log_prior6, float)[self.classes]
+        advance_segments(self.bank.startprobs, self.bank.transmats, self.bank.emissionprobs, self.end_state,
+                         int(symbol), e, self.fwd, self.fwd_log, self.seg_end, self.seg_any)
+        self._decode(e)
+        events = []
+        path = self._best_path(e)
+        committed = False
+        for m, start, end in path:
+            if end > e - self.lag:
+                break
+            events += self._event(m, start, end)
+            # restart from the boundary: what follows a committed segment of class m
+            self.lo, self.root_in = end + 1, self.log_trans[m].copy()
+            committed = True
+        if committed:
+            for k in range(self.lo, e + 1):
+                self._decode(k)
+            path = self._best_path(e)
+        elif not path and e - self.lo >= self.max_frames:
+            # nothing explains the frames since lo (cannot happen with floored emissions): restart
+            self.lo, self.root_in = e + 1, self.log_start.copy()
+        self.current = int(self.classes[path[-1][0]]) if path else NO_GESTURE
+        return SpotterStep(_belief6(self.classes, self.belief), self.current, events)
+
+    def flush(self) -> list:
+        events = []
+        if self.e >= self.lo:
+            for m, start, end in self._best_path(self.e):
+                events += self._event(m, start, end)
+            self.lo = self.e + 1
+        self.current = NO_GESTURE
+        return events
