@@ -234,7 +234,7 @@ class CellAgent:
             if not (covered or final or now - ev.t_end >= self.motion.lag_s + FUSION_EXTRA_WAIT_S):
                 keep.append(ev)
                 continue
-            verdict = self.motion.segment_gun_moved(ev.t_start, ev.t_end)[0]
+            verdict = self.motion.segment_verdict(ev.t_start, ev.t_end)  # the verdict and the moving share
             ll = ev.log_likelihoods[self.gesture_cols]
             res = self.fusion.apply(ll, verdict, ll * ev.n_frames)
             if res.depth_only:

@@ -211,6 +211,8 @@ class SegmentalSpotter:
         self.f_in = np.full((r, m), -np.inf)
         self.prior = np.zeros((r, m))
         self.belief = np.full(m, 1.0 / m)
+        self.open_v = np.full(m, -np.inf)
+        self.open_len = np.zeros(m, np.int64)
         self.symbols = np.zeros(r, np.int64)
         self.times = np.zeros(r)
         self.reset()
@@ -231,15 +233,23 @@ class SegmentalSpotter:
     def _decode(self, k: int) -> None:
         decode_frame(k, self.lo, self.seg_end, self.seg_any, self.log_pmf, self.log_surv, self.log_trans,
                      self.prior[k % self.ring], self.root_in, self.v, self.v_len, self.f, self.v_in,
-                     self.v_in_arg, self.f_in, self.belief)
+                     self.v_in_arg, self.f_in, self.belief, self.open_v, self.open_len)
 
-    def _best_path(self, e: int) -> list:
-        """Segments (class index, first frame, last frame) of the best segmentation of lo..e."""
-        m = int(np.argmax(self.v[e % self.ring]))
+    def _best_path(self, e: int, final: bool = False) -> list:
+        """Segments (class index, first frame, last frame) of the best segmentation of lo..e.
+
+        The last segment may go on after e (``final``: the stream ends at e, so it ends too).
+        """
         out = []
         end = e
+        if final:
+            m = int(np.argmax(self.v[e % self.ring]))
+            d_last = int(self.v_len[e % self.ring, m])
+        else:
+            m = int(np.argmax(self.open_v))
+            d_last = int(self.open_len[m])
         while end >= self.lo:
-            d = int(self.v_len[end % self.ring, m])
+            d = d_last if end == e else int(self.v_len[end % self.ring, m])
             if d <= 0:
                 break
             start = end - d + 1
@@ -301,7 +311,7 @@ class SegmentalSpotter:
     def flush(self) -> list:
         events = []
         if self.e >= self.lo:
-            for m, start, end in self._best_path(self.e):
+            for m, start, end in self._best_path(self.e, final=True):
                 events += self._event(m, start, end)
             self.lo = self.e + 1
         self.current = NO_GESTURE

@@ -104,7 +104,7 @@ def advance_segments(startprobs, transmats, emissionprobs, end_state, symbol, e,
 
 @njit(cache=True)
 def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prior, root_in,
-                 v, v_len, f, v_in, v_in_arg, f_in, belief):
+                 v, v_len, f, v_in, v_in_arg, f_in, belief, open_v, open_len):
     """Best and summed segmentations of frames lo..e ending at e, per last class.
 
     seg_end, seg_any: from :func:`advance_segments`. log_pmf, log_surv (M, D + 1): log P(length
@@ -114,6 +114,10 @@ def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prio
     before lo is committed). v, f, v_in, f_in (R, M) float, v_len, v_in_arg (R, M) int: rows
     at e % R are written (see module doc); rows of frames lo..e-1 are read.
     belief (M,): out, P(frame e is inside a segment of class m | frames so far).
+    open_v, open_len (M,): out, the best segmentation whose last segment, of class m, is still
+        going on at e (survival, not pmf: it need not end here), and that segment's length. The
+        online decoder back-tracks from there: a path forced to end now would pull the
+        current segment's start earlier to make it long enough.
     """
     n_models = seg_end.shape[1]
     ring_d = seg_end.shape[2] - 1
@@ -124,6 +128,8 @@ def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prio
     for m in range(n_models):
         best = NEG_INF
         best_len = 0
+        best_open = NEG_INF
+        best_open_len = 0
         acc_f = NEG_INF
         acc_b = NEG_INF
         for d in range(1, max_d + 1):
@@ -146,8 +152,13 @@ def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prio
             sa = seg_any[row, m, d]
             if sa != NEG_INF and log_surv[m, d] != NEG_INF:
                 acc_b = _logaddexp(acc_b, enter_f + sa + log_surv[m, d])
+                if enter_v != NEG_INF and enter_v + sa + log_surv[m, d] > best_open:
+                    best_open = enter_v + sa + log_surv[m, d]
+                    best_open_len = d
         v[row, m] = best + log_prior[m]
         v_len[row, m] = best_len
+        open_v[m] = best_open + log_prior[m]
+        open_len[m] = best_open_len
         f[row, m] = acc_f + log_prior[m]
         belief[m] = acc_b + log_prior[m]
         if belief[m] > bmax:

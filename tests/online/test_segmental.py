@@ -1,0 +1,258 @@
+"""Segmental (semi-Markov) spotting: the kernels against brute force, online decoding, manifests."""
+
+import math
+
+import numpy as np
+import pytest
+
+from agent.online.segmental import SegmentalSpotter, SegmentModel, fit_segment_model
+from agent.recognition.hmm import DiscreteHMM, HMMBank
+
+
+def _random_bank(rng, n_models, n_states, n_symbols, zeros=False):
+    hmms = []
+    for _ in range(n_models):
+        sp = rng.dirichlet(np.ones(n_states))
+        tm = rng.dirichlet(np.ones(n_states), size=n_states)
+        em = rng.dirichlet(np.ones(n_symbols), size=n_states)
+        if zeros:  # adversarial: impossible transitions and symbols
+            tm = tm * (rng.random(tm.shape) > 0.4) + 1e-300 * 0
+            tm[np.arange(n_states), np.arange(n_states)] += 0.05
+            tm /= tm.sum(axis=1, keepdims=True)
+            em = em * (rng.random(em.shape) > 0.3)
+            em[:, 0] += 0.05
+            em /= em.sum(axis=1, keepdims=True)
+        hmms.append(DiscreteHMM(sp, tm, em))
+    return HMMBank(hmms)
+
+
+def _segment_model(rng, n_models, d_max, zero_transitions=False):
+    tr = rng.dirichlet(np.ones(n_models), size=n_models)
+    if zero_transitions:
+        tr[0, 1] = 0.0
+        tr /= tr.sum(axis=1, keepdims=True)
+    mean = rng.uniform(0.3, 1.2, n_models)
+    return SegmentModel(tuple(range(n_models)), tuple(mean), tuple(rng.uniform(0.3, 0.8, n_models)),
+                        tuple([1] * n_models), tuple([d_max] * n_models), tuple(map(tuple, tr)))
+
+
+def _brute(bank, sm, x, prior, d_max):
+    """Best and summed scores of all segmentations of x, and the belief of the last frame."""
+    m_n = bank.n_models
+    lpmf, lsurv = sm.duration_tables(d_max)
+    tr = np.asarray(sm.transitions)
+    n = len(x)
+
+    def seg_ll(m, a, b):
+        return bank.hmms[m].log_likelihood(x[a : b + 1])
+
+    def log(v):
+        return math.log(v) if v > 0 else -math.inf
+
+    best, total, best_open = -math.inf, -math.inf, -math.inf
+    belief = np.full(m_n, -math.inf)
+
+    def rec(pos, prev, score):
+        nonlocal best, total, best_open
+        for d in range(1, d_max + 1):
+            if pos + d > n:
+                break
+            for m in range(m_n):
+                enter = -math.log(m_n) if prev is None else log(tr[prev, m])
+                if enter == -math.inf:
+                    continue
+                ll = seg_ll(m, pos, pos + d - 1)
+                if pos + d == n:  # the last segment: ended (pmf) or going on (survival)
+                    s_end = score + enter + ll + lpmf[m, d] + prior[m]
+                    best = max(best, s_end)
+                    total = np.logaddexp(total, s_end)
+                    belief[m] = np.logaddexp(belief[m], score + enter + ll + lsurv[m, d] + prior[m])
+                    best_open = max(best_open, score + enter + ll + lsurv[m, d] + prior[m])
+                else:
+                    rec(pos + d, m, score + enter + ll + lpmf[m, d] + prior[m])
+
+    rec(0, None, 0.0)
+    b = np.exp(belief - belief.max())
+    return best, total, best_open, b / b.sum()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_kernels_equal_brute_force_over_every_segmentation(seed):
+    rng = np.random.default_rng(seed)
+    m_n, s_n, k_n, d_max, n = 3, 3, 4, 4, 7
+    adversarial = seed % 2 == 1
+    bank = _random_bank(rng, m_n, s_n, k_n, zeros=adversarial)
+    sm = _segment_model(rng, m_n, d_max, zero_transitions=adversarial)
+    x = rng.integers(0, k_n, n)
+    prior = np.log(rng.dirichlet(np.ones(m_n)))
+    sp = SegmentalSpotter(bank, list(range(m_n)), sm, {}, 15.0, commit_lag_frames=1000, topology="ergodic")
+    for k in range(n):
+        step_prior = np.zeros(6)
+        step_prior[:m_n] = prior
+        sp.step(int(x[k]), k / 15.0, step_prior)
+    best, total, best_open, belief = _brute(bank, sm, x, prior, d_max)
+    row = (n - 1) % sp.ring
+    assert sp.v[row].max() == pytest.approx(best, abs=1e-9)
+    assert np.logaddexp.reduce(sp.f[row]) == pytest.approx(total, abs=1e-9)
+    np.testing.assert_allclose(sp.belief, belief, atol=1e-9)
+    assert sp.open_v.max() == pytest.approx(best_open, abs=1e-9)
+
+
+def _clean_bank(n_states=2):
+    """Class c emits symbol c with probability 0.9: what a perfect front end would give."""
+    hmms = []
+    for c in range(3):
+        em = np.full((n_states, 3), 0.05)
+        em[:, c] = 0.9
+        tm = np.array([[0.8, 0.2], [0.0, 1.0]]) if n_states == 2 else np.eye(n_states)
+        sp = np.zeros(n_states)
+        sp[0] = 1.0
+        hmms.append(DiscreteHMM(sp, tm, em))
+    return HMMBank(hmms)
+
+
+def _clean_model():
+    # null ~ 6 frames, gestures 1 and 2 ~ 20 frames; a gesture never follows a gesture directly
+    tr = np.array([[0.1, 0.45, 0.45], [0.98, 0.01, 0.01], [0.98, 0.01, 0.01]])
+    return SegmentModel((0, 1, 2), (math.log(6), math.log(20), math.log(20)), (0.4, 0.15, 0.15),
+                        (1, 10, 10), (20, 40, 40), tuple(map(tuple, tr)))
+
+
+def _stream(spans, rng, flip=0.05):
+    x = []
+    for label, n in spans:
+        seg = np.full(n, label)
+        noise = rng.random(n) < flip
+        seg[noise] = rng.integers(0, 3, int(noise.sum()))
+        x += seg.tolist()
+    return np.array(x)
+
+
+def test_online_decoding_finds_each_gesture_and_its_boundaries():
+    rng = np.random.default_rng(3)
+    spans = [(0, 6), (1, 20), (0, 5), (2, 22), (0, 7), (1, 19), (0, 8)]
+    x = _stream(spans, rng)
+    fps = 15.0
+    sp = SegmentalSpotter(_clean_bank(), [0, 1, 2], _clean_model(), {}, fps, commit_lag_frames=10)
+    events = []
+    for k, s in enumerate(x):
+        events += sp.step(int(s), k / fps).events
+    events += sp.flush()
+    bounds, k = [], 0
+    for label, n in spans:
+        if label:
+            bounds.append((label, k, k + n - 1))
+        k += n
+    assert [e.label for e in events] == [b[0] for b in bounds]
+    for e, (label, a, b) in zip(events, bounds):
+        assert abs(e.t_start - (a / fps - 0.5 / fps)) <= 1.5 / fps
+        assert abs(e.t_end - (b / fps + 0.5 / fps)) <= 1.5 / fps
+        assert e.n_frames == pytest.approx(b - a + 1, abs=2)
+
+
+def test_a_segment_is_committed_only_after_the_lag():
+    rng = np.random.default_rng(4)
+    x = _stream([(0, 6), (1, 20), (0, 30)], rng, flip=0.0)
+    lag = 12
+    sp = SegmentalSpotter(_clean_bank(), [0, 1, 2], _clean_model(), {}, 15.0, commit_lag_frames=lag)
+    when = None
+    for k, s in enumerate(x):
+        if sp.step(int(s), k / 15.0).events:
+            when = k
+            break
+    assert when is not None
+    assert when >= 6 + 20 - 1 + lag  # the gesture's last frame + the lag
+
+
+def test_belief_tracks_the_gesture_in_progress_with_no_lag():
+    rng = np.random.default_rng(5)
+    x = _stream([(0, 8), (1, 12)], rng, flip=0.0)  # cut while gesture 1 is going on
+    sp = SegmentalSpotter(_clean_bank(), [0, 1, 2], _clean_model(), {}, 15.0, commit_lag_frames=15)
+    beliefs = [sp.step(int(s), k / 15.0).posterior for k, s in enumerate(x)]
+    assert beliefs[5][0] > 0.9  # null while the hands rest
+    assert beliefs[-1][1] > 0.9  # gesture 1 believed before it ended
+    assert all(abs(b.sum() - 1.0) < 1e-9 for b in beliefs)
+
+
+def test_null_rejection_drops_a_segment_scoring_below_its_class_floor():
+    rng = np.random.default_rng(6)
+    x = _stream([(0, 6), (1, 20), (0, 20)], rng)
+    events = {}
+    for floor in (-5.0, -0.01):  # per-frame log-likelihood floors either side of the score
+        sp = SegmentalSpotter(_clean_bank(), [0, 1, 2], _clean_model(), {1: floor}, 15.0, commit_lag_frames=10)
+        ev = []
+        for k, s in enumerate(x):
+            ev += sp.step(int(s), k / 15.0).events
+        events[floor] = ev + sp.flush()
+    assert [e.label for e in events[-5.0]] == [1]
+    assert events[-5.0][0].score > -5.0
+    assert events[-0.01] == []
+
+
+def test_the_assembly_prior_weights_but_never_forbids():
+    """A strong prior against gesture 2 does not hide a clearly performed gesture 2."""
+    rng = np.random.default_rng(7)
+    x = _stream([(0, 6), (2, 20), (0, 20)], rng, flip=0.0)
+    prior = np.log(np.array([1.0, 1.0, 0.1, 0.1, 0.1, 0.1]) / 2.4)
+    sp = SegmentalSpotter(_clean_bank(), [0, 1, 2], _clean_model(), {}, 15.0, commit_lag_frames=10)
+    ev = []
+    for k, s in enumerate(x):
+        ev += sp.step(int(s), k / 15.0, prior).events
+    assert [e.label for e in ev + sp.flush()] == [2]
+
+
+def test_a_long_run_keeps_decoding_and_reset_starts_over():
+    rng = np.random.default_rng(8)
+    spans = [(0, 6), (1, 20), (0, 6), (2, 20)] * 30
+    x = _stream(spans, rng)
+    sp = SegmentalSpotter(_clean_bank(), [0, 1, 2], _clean_model(), {}, 15.0, commit_lag_frames=10)
+    n = 0
+    for k, s in enumerate(x):
+        n += len(sp.step(int(s), k / 15.0).events)
+    n += len(sp.flush())
+    assert n == 60
+    sp.reset()
+    assert sp.e == -1 and sp.lo == 0 and sp.flush() == []
+
+
+def test_fit_segment_model_learns_durations_and_transitions():
+    fps = 15.0
+    segs = []
+    t = 1.0
+    for _ in range(10):
+        for label, d in ((1, 2.0), (2, 2.0), (3, 3.0)):
+            segs.append((label, t, t + d))
+            t += d + 0.4
+    model = fit_segment_model([(np.array(segs), t + 1.0)], [0, 1, 2, 3], fps)
+    assert math.exp(model.log_mean[1]) == pytest.approx(30.0, rel=0.01)
+    assert math.exp(model.log_mean[3]) == pytest.approx(45.0, rel=0.01)
+    tr = np.array(model.transitions)
+    np.testing.assert_allclose(tr.sum(axis=1), 1.0)
+    assert tr[1, 0] > 0.9  # a gesture ends into the null class
+    assert tr[1, 2] < 1e-3  # ... never straight into the next gesture
+    assert tr[0, 3] > 0.02  # every gesture stays possible after null (out-of-order ones too)
+    back = SegmentModel.from_manifest(model.to_manifest())
+    assert back == model
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda d: d.pop("log_std"), "missing log_std"),
+    (lambda d: d.update(transitions=[[1.0, 0.0], [0.5, 0.5]]), "transitions"),
+    (lambda d: d.update(min_frames=[5, 5, 5], max_frames=[4, 40, 40]), "min_frames <= max_frames"),
+    (lambda d: d.update(log_std=[0.1, -0.2, 0.1]), "log_std"),
+    (lambda d: d.update(log_mean=[1.0]), "log_mean"),
+])
+def test_a_bad_segmental_manifest_is_refused_naming_what_is_wrong(change, message):
+    d = _clean_model().to_manifest()
+    change(d)
+    with pytest.raises(ValueError, match=message):
+        SegmentModel.from_manifest(d)
+
+
+def test_classes_must_match_and_include_null():
+    with pytest.raises(ValueError, match="differ"):
+        SegmentalSpotter(_clean_bank(), [0, 2, 1], _clean_model(), {}, 15.0)
+    with pytest.raises(ValueError, match="null"):
+        SegmentalSpotter(_clean_bank(), [3, 1, 2], _clean_model(), {}, 15.0)
+    with pytest.raises(ValueError, match="commit_lag_frames"):
+        SegmentalSpotter(_clean_bank(), [0, 1, 2], _clean_model(), {}, 15.0, commit_lag_frames=0)
