@@ -33,7 +33,7 @@ import wc7  # noqa: E402
 
 from agent.feature_stream import check_feature_set  # noqa: E402
 from agent.fusion import GradedBayesLateFusion, NaiveBayesLateFusion, PaperLateFusion  # noqa: E402
-from agent.online.segmental import fit_segment_model  # noqa: E402
+from agent.online.segmental import SegmentalSpotter, boundary_bias, decode_symbols, fit_segment_model  # noqa: E402
 from agent.recognition.classifier import SequenceClassifier  # noqa: E402
 
 PAPER = {"feature_set": "paper", "n_clusters": 15, "n_states": 4, "topology": "ergodic", "standardize": False}
@@ -316,10 +316,26 @@ def write_report(result: dict, out_dir: Path) -> str:
     return text
 
 
-def segmental_spotting(sessions, classes) -> dict:
-    """The segmental spotter's durations and transitions, learned from the sessions' truth spans."""
-    model = fit_segment_model([(s.segments, float(s.t[-1])) for s in sessions], classes, float(sessions[0].fps))
-    return {**model.to_manifest(), "commit_lag_frames": SEGMENT_COMMIT_LAG_FRAMES}
+def segmental_spotting(sessions, clf, X) -> dict:
+    """The segmental spotter's durations and transitions, learned from the sessions' truth spans,
+    and its boundary bias, measured by decoding the same sessions (``X``: features by worker)."""
+    fps = float(sessions[0].fps)
+    model = fit_segment_model([(s.segments, float(s.t[-1])) for s in sessions], clf.classes_, fps)
+    spotter = SegmentalSpotter(clf.bank_, clf.classes_, model, {}, fps, commit_lag_frames=SEGMENT_COMMIT_LAG_FRAMES,
+                               topology=clf.topology)
+    per_session = []
+    for s in sessions:
+        x = X[s.worker_id]
+        ok = np.all(np.isfinite(x), axis=1)
+        ev = decode_symbols(spotter, clf.quantize([x[ok]])[0], s.t[ok])
+        per_session.append(boundary_bias(ev, s.segments))
+    n = sum(b[2] for b in per_session)
+    # per-session medians averaged, weighted by matched events
+    start = float(sum(b[0] * b[2] for b in per_session) / max(n, 1))
+    end = float(sum(b[1] * b[2] for b in per_session) / max(n, 1))
+    return {**model.to_manifest(), "commit_lag_frames": SEGMENT_COMMIT_LAG_FRAMES,
+            "start_shift_s": round(float(np.clip(-start, -0.5, 0.5)), 4),
+            "end_shift_s": round(float(np.clip(-end, -0.5, 0.5)), 4)}
 
 
 def train_model(sessions, spec: dict, seed: int, cache=None):
@@ -339,7 +355,7 @@ def train_model(sessions, spec: dict, seed: int, cache=None):
     extras = {
         "features": {"name": spec["feature_set"], "fps": float(sessions[0].fps)},
         "spotting": {"mean_frames": mean_frames, "null_thresholds": null_thresholds(rows),
-                     "segmental": segmental_spotting(sessions, clf.classes_)},
+                     "segmental": segmental_spotting(sessions, clf, X)},
         "fusion": {"paper": paper_fusion.to_manifest(), "paper_runner_up": ru_fusion.to_manifest(),
                    "naive_bayes": nb_fusion.to_manifest(), "graded_bayes": graded_fusion.to_manifest(),
                    "use": FUSION_USE},

@@ -112,6 +112,8 @@ class CellAgent:
             seg = sp["segmental"]
             self.spotter = SegmentalSpotter(clf.bank_, classes, SegmentModel.from_manifest(seg), thresholds, self.fps,
                                             commit_lag_frames=int(seg.get("commit_lag_frames", 15)),
+                                            start_shift_s=float(seg.get("start_shift_s", 0.0)),
+                                            end_shift_s=float(seg.get("end_shift_s", 0.0)),
                                             end_in_last_state=bool(seg.get("end_in_last_state", False)),
                                             topology=clf.topology)
         else:

@@ -167,6 +167,9 @@ class SegmentalSpotter:
     thresholds : dict label -> per-frame log-likelihood floor of a committed gesture (null rejection)
     fps : frame rate the durations are in
     commit_lag_frames : a segment is final once it ended this many frames ago
+    start_shift_s, end_shift_s : added to every event's start and end: the decoder's median bias
+        on the training sessions (a gesture's first and last frames, slow as a movement starts
+        and settles, look like the rest pose around it), see :func:`boundary_bias`
     end_in_last_state : segments of left-right models must end in their last state. Off by
         default: the HMMs are trained on isolated gestures, so their last state absorbs (self-
         loop 1) and forcing it makes the rest pose after a gesture part of it (event F1 0.50 vs
@@ -174,7 +177,8 @@ class SegmentalSpotter:
     """
 
     def __init__(self, bank, classes, segment_model: SegmentModel, thresholds, fps: float,
-                 commit_lag_frames: int = 15, end_in_last_state: bool = False, topology: str = "left-right"):
+                 commit_lag_frames: int = 15, start_shift_s: float = 0.0, end_shift_s: float = 0.0,
+                 end_in_last_state: bool = False, topology: str = "left-right"):
         self.classes = np.asarray(classes).astype(int)
         if NO_GESTURE not in self.classes:
             raise ValueError("classes must include 0: segmental spotting needs a null model")
@@ -186,6 +190,10 @@ class SegmentalSpotter:
         self.fps = float(fps)
         self.thresholds = thresholds
         self.lag = int(commit_lag_frames)
+        self.start_shift_s, self.end_shift_s = float(start_shift_s), float(end_shift_s)
+        if not (math.isfinite(self.start_shift_s) and math.isfinite(self.end_shift_s)
+                and abs(self.start_shift_s) < 1.0 and abs(self.end_shift_s) < 1.0):
+            raise ValueError(f"start_shift_s, end_shift_s: must be finite and within 1 s, got {start_shift_s!r}, {end_shift_s!r}")
         m = len(self.classes)
         self.max_frames = d = int(max(segment_model.max_frames))
         self.log_pmf, self.log_surv = segment_model.duration_tables(d)
@@ -275,8 +283,9 @@ class SegmentalSpotter:
         if score < self.thresholds.get(label, -np.inf):
             return []  # null rejection on the raw per-frame log-likelihood
         half = 0.5 / self.fps
-        return [GestureEvent(label, float(self.times[start % self.ring]) - half,
-                             float(self.times[end % self.ring]) + half, score, margin, ll, int(seg.size))]
+        t0 = float(self.times[start % self.ring]) - half + self.start_shift_s
+        t1 = max(float(self.times[end % self.ring]) + half + self.end_shift_s, t0 + half)
+        return [GestureEvent(label, t0, t1, score, margin, ll, int(seg.size))]
 
     def step(self, symbol: int, t: float, log_prior6=None) -> SpotterStep:
         self.e += 1
@@ -316,3 +325,31 @@ class SegmentalSpotter:
             self.lo = self.e + 1
         self.current = NO_GESTURE
         return events
+
+
+def boundary_bias(events, segments) -> tuple[float, float, int]:
+    """Median (start, end) offset in seconds of decoded events from the true segments they match
+    (same label, overlapping by more than half of the shorter), and how many matched."""
+    segments = np.asarray(segments, float)
+    d_start, d_end = [], []
+    for ev in events:
+        if segments.size == 0:
+            break
+        ov = np.minimum(segments[:, 2], ev.t_end) - np.maximum(segments[:, 1], ev.t_start)
+        i = int(np.argmax(ov))
+        shorter = min(ev.t_end - ev.t_start, segments[i, 2] - segments[i, 1])
+        if int(segments[i, 0]) == ev.label and ov[i] > 0.5 * shorter:
+            d_start.append(ev.t_start - segments[i, 1])
+            d_end.append(ev.t_end - segments[i, 2])
+    if not d_start:
+        return 0.0, 0.0, 0
+    return float(np.median(d_start)), float(np.median(d_end)), len(d_start)
+
+
+def decode_symbols(spotter: "SegmentalSpotter", symbols, times) -> list:
+    """Every event of a whole stream of symbols (training-side: calibration, benchmarks)."""
+    spotter.reset()
+    events = []
+    for s, t in zip(symbols, times):
+        events += spotter.step(int(s), float(t)).events
+    return events + spotter.flush()

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from agent.online.segmental import SegmentalSpotter, SegmentModel, fit_segment_model
+from agent.online.segmental import SegmentalSpotter, SegmentModel, boundary_bias, decode_symbols, fit_segment_model
 from agent.recognition.hmm import DiscreteHMM, HMMBank
 
 
@@ -256,3 +256,34 @@ def test_classes_must_match_and_include_null():
         SegmentalSpotter(_clean_bank(), [3, 1, 2], _clean_model(), {}, 15.0)
     with pytest.raises(ValueError, match="commit_lag_frames"):
         SegmentalSpotter(_clean_bank(), [0, 1, 2], _clean_model(), {}, 15.0, commit_lag_frames=0)
+
+
+def _event(label, a, b):
+    from agent.online.spotting import GestureEvent
+
+    return GestureEvent(label, a, b, -1.0, 1.0, np.zeros(3), 10)
+
+
+def test_boundary_bias_is_the_median_offset_of_matching_events_only():
+    segments = np.array([[1, 1.0, 3.0], [2, 4.0, 6.0], [1, 7.0, 9.0]])
+    events = [_event(1, 1.2, 2.9), _event(2, 4.2, 5.9), _event(1, 7.2, 8.9),
+              _event(2, 7.0, 9.0),  # wrong label: not a boundary measurement
+              _event(1, 9.5, 12.0)]  # overlaps nothing
+    start, end, n = boundary_bias(events, segments)
+    assert n == 3
+    assert start == pytest.approx(0.2) and end == pytest.approx(-0.1)
+    assert boundary_bias([], segments) == (0.0, 0.0, 0)
+
+
+def test_learned_boundary_shifts_move_every_event():
+    rng = np.random.default_rng(9)
+    x = _stream([(0, 6), (1, 20), (0, 20)], rng, flip=0.0)
+    times = np.arange(len(x)) / 15.0
+    plain = decode_symbols(SegmentalSpotter(_clean_bank(), [0, 1, 2], _clean_model(), {}, 15.0), x, times)
+    shifted = decode_symbols(SegmentalSpotter(_clean_bank(), [0, 1, 2], _clean_model(), {}, 15.0,
+                                              start_shift_s=-0.1, end_shift_s=0.05), x, times)
+    assert len(plain) == len(shifted) == 1
+    assert shifted[0].t_start == pytest.approx(plain[0].t_start - 0.1)
+    assert shifted[0].t_end == pytest.approx(plain[0].t_end + 0.05)
+    with pytest.raises(ValueError, match="start_shift_s"):
+        SegmentalSpotter(_clean_bank(), [0, 1, 2], _clean_model(), {}, 15.0, start_shift_s=float("nan"))
