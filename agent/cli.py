@@ -290,7 +290,8 @@ def cmd_calibrate(args) -> int:
 def _agent_options(p, demo: bool = False) -> None:
     p.add_argument("--model", default=None, help="model directory (default: models/default)")
     p.add_argument("--log", default=None, help="append one JSON object per event to this file")
-    p.add_argument("--spotter", choices=("network", "window"), default="network", help="continuous recognition method")
+    p.add_argument("--spotter", choices=("segmental", "network", "window"), default="segmental",
+                   help="continuous recognition method (segmental: semi-Markov decoding with gesture durations)")
     p.add_argument("--quiet", action="store_true", help="no live status line")
     if demo:
         p.add_argument("--cycles", type=int, default=2, help="assembly cycles of the virtual worker")

@@ -43,7 +43,7 @@ from agent.recognition.model_files import LoadedModel, ModelProvenance  # noqa: 
 from agent.records import DepthFrame, SourceItem  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-SPOTTERS = ("network", "window")
+SPOTTERS = ("segmental", "network", "window")
 
 
 def replay_session(cfg, model, session, spotter: str) -> OnlineScore:

@@ -82,7 +82,7 @@ def _cells(cfg: CellConfig, cycles: int, forever: bool, seed: int):
 
 
 def run_demo(cfg: CellConfig, model, cycles: int = 2, fast: bool = False, forever: bool = False,
-             log_path=None, spotter: str = "network", seed: int = 1, status: bool = True) -> dict:
+             log_path=None, spotter: str = "segmental", seed: int = 1, status: bool = True) -> dict:
     clock = SimClock()
     board = VirtualBoard(clock=clock)
     link = BoardLink(board.serial(), cfg.board, clock=clock)

@@ -78,12 +78,13 @@ class CellAgent:
     model : agent.recognition.model_files.LoadedModel, trained with a null class (label 0)
     board : the board link (``poll``, ``healthy``, ``armed``, ``claw_state``, ``request_open``,
         ``close_all``, ``imu_status``) or None (no claws: recognition only)
-    spotter : "network" (HMM network with filler model) or "window" (sliding window)
+    spotter : "segmental" (semi-Markov decoding with gesture durations, the default), "network"
+        (frame-level HMM network with filler model) or "window" (sliding window)
     fusion : a rule of the manifest's ``extras.fusion`` ("paper", "paper_runner_up",
-        "naive_bayes"); None = the one the manifest names
+        "naive_bayes", "graded_bayes"); None = the one the manifest names
     """
 
-    def __init__(self, cfg: CellConfig, model, board=None, spotter: str = "network", fusion: str | None = None,
+    def __init__(self, cfg: CellConfig, model, board=None, spotter: str = "segmental", fusion: str | None = None,
                  log: EventLog | None = None, imu_from_source: bool = True):
         clf = model.classifier
         if NO_GESTURE not in clf.classes_.tolist():
