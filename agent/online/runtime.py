@@ -25,11 +25,15 @@ from agent.interlock import BoardState, HandsObservation, Interlock, TakeHypothe
 from agent.online.segmental import SegmentalSpotter, SegmentModel
 from agent.online.spotting import GestureEvent, NetworkSpotter, SpotterParams, WindowSpotter
 from agent.perception import Perceiver
-from agent.records import NO_GESTURE, Posture, SourceItem
+from agent.records import NO_GESTURE, ImuBatch, Posture, SourceItem
 from agent.recognition.classifier import OnlineScorer
 
 #: how long past the detector's own lag a finished gesture may wait for the IMU verdict (s)
 FUSION_EXTRA_WAIT_S = 0.4
+#: IMU samples are handed to the gun motion detector in batches of about this span (s): its cost
+#: is mostly per call, its verdicts do not depend on how samples are batched, and nothing reads
+#: them sooner (a gesture is fused at least a second after it ends)
+IMU_PUSH_INTERVAL_S = 0.25
 CLAWS = ("right", "left")
 
 
@@ -138,10 +142,24 @@ class CellAgent:
         self.last_index = -1
         self.last_t = -math.inf
         self._pending: list[GestureEvent] = []
+        self._imu_queue: list = []
+        self._imu_pushed_t = -math.inf
         self.gestures: list[dict] = []  # accepted gestures (after fusion)
         self.claw_opens: list[dict] = []
 
     # ------------------------------------------------------------------ helpers
+    def _queue_imu(self, batch, t: float) -> None:
+        self._imu_queue.append(batch)
+        if t - self._imu_pushed_t >= IMU_PUSH_INTERVAL_S:
+            self._flush_imu(t)
+
+    def _flush_imu(self, t: float) -> None:
+        if self._imu_queue:
+            batch = self._imu_queue[0] if len(self._imu_queue) == 1 else ImuBatch.concat(self._imu_queue)
+            self._imu_queue = []
+            self.motion.push(batch)
+        self._imu_pushed_t = t
+
     def _emit(self, report: FrameReport, kind: str, **details) -> None:
         ev = {"kind": kind, "t": round(float(report.t), 4), **details}
         report.events.append(ev)
@@ -174,7 +192,7 @@ class CellAgent:
             report.dropped = "out of order or duplicated"
             return report
         if self.imu_from_source and len(item.imu):
-            self.motion.push(item.imu)
+            self._queue_imu(item.imu, t)
         if self.board is not None:
             try:
                 batch = self.board.poll()
@@ -183,7 +201,7 @@ class CellAgent:
                 batch = None
                 self._emit(report, "board_error", error=str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
             if batch is not None and len(batch):
-                self.motion.push(batch)
+                self._queue_imu(batch, t)
         try:
             if posture is None:
                 posture = self.perceiver.process(frame)
@@ -234,6 +252,9 @@ class CellAgent:
         keep = []
         for ev in self._pending:
             covered = self.motion.decided_until_s >= ev.t_end
+            if not covered and self._imu_queue:
+                self._flush_imu(now)  # the samples waiting in the queue may decide it
+                covered = self.motion.decided_until_s >= ev.t_end
             if not (covered or final or now - ev.t_end >= self.motion.lag_s + FUSION_EXTRA_WAIT_S):
                 keep.append(ev)
                 continue
@@ -259,6 +280,7 @@ class CellAgent:
     def finish(self, t: float) -> FrameReport:
         """End of stream: finish the gesture in progress and fuse everything pending."""
         report = FrameReport(t, self.last_index, None, 0, np.zeros(6))
+        self._flush_imu(t)
         self.motion.close()
         self._pending.extend(self.spotter.flush())
         self._fuse_ready(report, t, final=True)
