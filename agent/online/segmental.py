@@ -205,8 +205,9 @@ class SegmentalSpotter:
             for i, h in enumerate(bank.hmms):
                 self.end_state[i] = h.n_states - 1
         self.gesture_idx = [i for i, c in enumerate(self.classes) if int(c) != NO_GESTURE]
-        # the uncommitted window is at most one segment plus the lag: rings hold twice that
-        self.ring = r = 2 * (d + self.lag) + 4
+        # every segment of the best path that ended lag frames ago is committed, so the
+        # uncommitted window lo..e is at most one segment plus the lag
+        self.ring = r = d + self.lag + 8
         self.fwd = np.zeros((m, d, bank.n_states))
         self.fwd_log = np.full((m, d), -np.inf)
         self.seg_end = np.full((r, m, d + 1), -np.inf)
@@ -311,8 +312,9 @@ class SegmentalSpotter:
             for k in range(self.lo, e + 1):
                 self._decode(k)
             path = self._best_path(e)
-        elif not path and e - self.lo >= self.max_frames:
-            # nothing explains the frames since lo (cannot happen with floored emissions): restart
+        elif (not path and e - self.lo >= self.max_frames) or e - self.lo >= self.ring - 2:
+            # nothing explains the frames since lo, or the rings would wrap (neither happens
+            # with floored emissions): restart from the next frame
             self.lo, self.root_in = e + 1, self.log_start.copy()
         self.current = int(self.classes[path[-1][0]]) if path else NO_GESTURE
         return SpotterStep(_belief6(self.classes, self.belief), self.current, events)
