@@ -56,6 +56,20 @@ HAND_MIN_AREA_M2 = 0.001
 #: Area (m^2) at which a hand blob gets confidence 1.
 HAND_FULL_AREA_M2 = 0.004
 
+#: Hands are searched only among the upper-body pixels that a disc of this radius (m), lying in
+#: the body (pixels without a reading count as body), covers: a morphological opening. What a
+#: hand holds or touches joins its blob without a depth jump and is thinner than a hand or a
+#: forearm (virtual cell: held parts 4 cm across, the assembly 5.6 cm, the gun 5.2 cm; a hand
+#: 8.6 cm, a forearm 7.2 cm), so the opening drops it and the farthest pixels stay on the hand.
+#: Sharp optimum on the virtual cell at 320x240 (6-7 mm per pixel at arm depth): 0.030 keeps the
+#: assembly's centre line, 0.038 loses hands seen foreshortened (docs/perception.md). 0 disables.
+HAND_CORE_RADIUS_M = 0.034
+
+#: Hands are searched only up to this far (m) behind the head top along the torso's forward
+#: axis: the back of a leaning torso slopes down away from the head, and its low end is
+#: geodesically as far as a hand. In the virtual cell a hand is never more than 0.10 m behind.
+HAND_MAX_BEHIND_HEAD_M = 0.15
+
 #: Hand point = mean 3-D point of the geodesically farthest share of the hand blob:
 #: 1.0 = the blob's centroid, -> 0 = its single farthest pixel (see docs/perception.md).
 HAND_TIP_FRACTION = 1.0

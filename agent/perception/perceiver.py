@@ -19,6 +19,7 @@ from agent.geometry import Camera
 from agent.perception import defaults as D
 from agent.perception.blobs import label_pixels, top_threshold
 from agent.perception.geodesic import GeodesicField, geodesic_field
+from agent.perception.thickness import open_by_radius
 from agent.perception.segment import (
     UpperBody,
     UpperBodySegmenter,
@@ -43,6 +44,7 @@ class PerceptionDebug:
     far_px: np.ndarray | None = None  # (n,) flat indices of the hand candidates
     hand_px: dict = field(default_factory=dict)  # "left"/"right" -> (u, v) of the hand point
     hand_blob: dict = field(default_factory=dict)  # "left"/"right" -> (n,) flat indices used
+    hand_region: np.ndarray | None = None  # (H, W) uint8, where hands were searched (None = everywhere)
     reason: str = ""
 
 
@@ -68,6 +70,12 @@ class Perceiver:
     step_weight_mm_per_px : int, optional, overrides ``cfg.perception.step_weight_mm_per_px``.
     max_jump_mm, jump_penalty_mm : int, optional, penalised jumps (defaults in :mod:`defaults`;
         ``max_jump_mm <= jump_limit_mm`` cuts every jump, as in the paper).
+    hand_core_radius_m : float >= 0, optional (default :data:`defaults.HAND_CORE_RADIUS_M`),
+        hands are searched only among the upper-body pixels an opening by a disc of this
+        radius keeps; 0 disables the opening.
+    hand_max_behind_head_m : float, optional (default :data:`defaults.HAND_MAX_BEHIND_HEAD_M`),
+        hands are searched only up to this far behind the head top along the torso's forward
+        axis; ``math.inf`` disables the limit.
     keep_debug : bool, keep the intermediate results of the last frame in ``self.debug``.
     """
 
@@ -80,6 +88,8 @@ class Perceiver:
         step_weight_mm_per_px: int | None = None,
         max_jump_mm: int | None = None,
         jump_penalty_mm: int | None = None,
+        hand_core_radius_m: float | None = None,
+        hand_max_behind_head_m: float | None = None,
         keep_debug: bool = False,
     ):
         self.cfg = cfg
@@ -98,6 +108,14 @@ class Perceiver:
         self.hand_tip_fraction = float(D.HAND_TIP_FRACTION if hand_tip_fraction is None else hand_tip_fraction)
         if not 0.0 < self.hand_tip_fraction <= 1.0:
             raise ValueError(f"hand_tip_fraction: must be within (0, 1], got {self.hand_tip_fraction}")
+        self.hand_core_radius_m = float(D.HAND_CORE_RADIUS_M if hand_core_radius_m is None else hand_core_radius_m)
+        if not (math.isfinite(self.hand_core_radius_m) and self.hand_core_radius_m >= 0.0):
+            raise ValueError(f"hand_core_radius_m: must be finite and >= 0, got {self.hand_core_radius_m}")
+        self.hand_max_behind_head_m = float(
+            D.HAND_MAX_BEHIND_HEAD_M if hand_max_behind_head_m is None else hand_max_behind_head_m
+        )
+        if math.isnan(self.hand_max_behind_head_m):
+            raise ValueError("hand_max_behind_head_m: must not be NaN")
         self.bench_top_mm = cfg.bench.top_height_m * 1000.0
         # the worker's reach ends a little beyond the claws' take points: farther is the robot
         # (its arm carries the claws into the workspace and would extend the hand's geodesic)
@@ -250,10 +268,12 @@ class Perceiver:
             dbg.geodesic = fld
             dbg.side = side.reshape(h, w)
 
-        # ---- hands: blobs among the geodesically farthest pixels
-        hands, merged, far = self._hands(fld, side, depth, body)
+        # ---- hands: blobs among the geodesically farthest pixels that may be a hand
+        allowed = self._hand_search_region(depth, body, head_m, axis)
+        hands, merged, far = self._hands(fld, side, depth, body, allowed)
         if dbg is not None:
             dbg.far_px = far
+            dbg.hand_region = None if allowed is None else allowed.reshape(h, w)
         hands = self._track(hands)
         left, right = hands.get(LEFT), hands.get(RIGHT)
         if dbg is not None:
@@ -315,10 +335,53 @@ class Perceiver:
         ) / 1000.0
         return angle, shoulders, (ax, ay), (mx, my)
 
-    def _hands(self, fld: GeodesicField, side, depth, body: UpperBody):
-        """Hand blobs among the geodesically farthest pixels -> ({side: _Hand}, merged, candidates)."""
+    def _hand_search_region(self, depth, body: UpperBody, head_m, axis):
+        """(H * W,) uint8, 1 where a hand may be (None = everywhere); see docs/perception.md.
+
+        Two limits: (1) the opening by a disc of ``hand_core_radius_m``: what a hand holds or
+        touches (parts, the assembly, the gun) is thinner than a hand and joins it without a
+        depth jump; unopened, its far end is the farthest pixel of the arm. (2) Not farther than
+        ``hand_max_behind_head_m`` behind the head top: the back of a leaning torso slopes down
+        away from the head and its low end would otherwise pass for a hand.
+        """
+        h, w = self.shape
+        allowed = None
+        if self.hand_core_radius_m > 0.0:
+            idx = body.index
+            vs, us = idx // w, idx % w
+            v0, v1, u0, u1 = int(vs.min()), int(vs.max()) + 1, int(us.min()), int(us.max()) + 1
+            d = depth[v0:v1, u0:u1]
+            m = body.mask[v0:v1, u0:u1]
+            # a pixel without a reading (dropout, shadow) is no edge of the body: the disc may
+            # cover it, else every dropout inside a hand would shrink its core
+            inside = (m != 0) | (d == 0)
+            mm_per_px = d.astype(np.float64) * (1.0 / self.camera.fx)
+            opened = open_by_radius(inside, m, mm_per_px, self.hand_core_radius_m * 1000.0)
+            full = np.zeros((h, w), np.uint8)
+            full[v0:v1, u0:u1] = opened
+            allowed = full.ravel()
+        if math.isfinite(self.hand_max_behind_head_m):
+            # forward = the left->right shoulder axis turned +90 degrees (the worker faces +y)
+            fx_, fy_ = -axis[1], axis[0]
+            idx = body.index
+            fwd = (body.x_mm.ravel()[idx] - head_m[0] * 1000.0) * fx_ + (body.y_mm.ravel()[idx] - head_m[1] * 1000.0) * fy_
+            behind = idx[fwd < -self.hand_max_behind_head_m * 1000.0]
+            if allowed is None:
+                allowed = np.zeros(h * w, np.uint8)
+                allowed[idx] = 1
+            allowed[behind] = 0
+        return allowed
+
+    def _hands(self, fld: GeodesicField, side, depth, body: UpperBody, allowed=None):
+        """Hand blobs among the geodesically farthest pixels -> ({side: _Hand}, merged, candidates).
+
+        ``allowed`` (H * W,) uint8 or None: only these pixels may be hand pixels; the farthest
+        share is taken of the allowed reached pixels.
+        """
         h, w = self.shape
         order = fld.order
+        if allowed is not None:
+            order = order[allowed[order] != 0]
         n = order.shape[0]
         frac = self.cfg.perception.hand_far_fraction
         if self.hand_strategy == "per_side":
