@@ -1,0 +1,98 @@
+"""The hand-core opening: the numba bounded-distance kernel against scipy.ndimage, and what it keeps."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from agent.perception.thickness import open_by_radius, open_by_radius_reference
+
+
+@st.composite
+def scenes(draw):
+    h = draw(st.integers(1, 30))
+    w = draw(st.integers(1, 30))
+    inside = draw(arrays(np.bool_, (h, w), elements=st.booleans()))
+    if draw(st.booleans()):
+        # solid rectangles: wide regions where cores exist, touching the border or not
+        for _ in range(draw(st.integers(1, 3))):
+            r0, c0 = draw(st.integers(0, h - 1)), draw(st.integers(0, w - 1))
+            r1, c1 = draw(st.integers(r0, h)), draw(st.integers(c0, w))
+            inside[r0:r1 + 1, c0:c1 + 1] = True
+    keep = draw(arrays(np.bool_, (h, w), elements=st.booleans()))
+    mask = inside & (keep | draw(st.booleans()))
+    if draw(st.booleans()):
+        scale = np.full((h, w), draw(st.floats(0.4, 3.0)))
+    else:
+        scale = draw(arrays(np.float64, (h, w), elements=st.floats(0.4, 3.0)))
+    radius = draw(st.floats(0.3, 14.0))
+    return inside, mask, scale, radius
+
+
+@settings(max_examples=400, deadline=None)
+@given(scenes())
+def test_opening_equals_scipy(scene):
+    inside, mask, scale, radius = scene
+    np.testing.assert_array_equal(open_by_radius(inside, mask, scale, radius), open_by_radius_reference(inside, mask, scale, radius))
+
+
+def _bar_and_blob(scale=1.0):
+    """A 20 px square blob (a hand) with a 4 px-wide bar (a held part) leaving it."""
+    inside = np.zeros((40, 80), bool)
+    inside[10:30, 10:30] = True
+    inside[18:22, 30:75] = True
+    return inside, inside.copy(), np.full(inside.shape, scale)
+
+
+def test_opening_drops_a_thin_bar_and_keeps_the_blob():
+    inside, mask, scale = _bar_and_blob()
+    out = open_by_radius(inside, mask, scale, 4.0).astype(bool)
+    assert out[10:30, 10:30].sum() > 0.9 * 400  # the blob, minus its rounded corners
+    assert not out[:, 34:].any()  # the bar, beyond the blob's reach
+    assert not (out & ~mask).any()
+
+
+def test_opening_follows_the_metric_scale():
+    # the same pixels seen twice as far (2 mm per pixel instead of 1): the blob is 40 mm wide
+    # at 1 mm/px, 40 px * 2 = 80 mm at 2 mm/px; a 15 mm disc fits the blob only at 2 mm/px
+    inside, mask, _ = _bar_and_blob()
+    assert not open_by_radius(inside, mask, np.full(inside.shape, 0.5), 15.0).any()
+    assert open_by_radius(inside, mask, np.full(inside.shape, 2.0), 15.0)[10:30, 10:30].any()
+
+
+def test_pixels_without_reading_inside_do_not_break_the_core():
+    inside, mask, scale = _bar_and_blob()
+    holes = np.zeros_like(mask)
+    holes[14, 14] = holes[20, 22] = holes[25, 17] = True
+    out = open_by_radius(inside, mask & ~holes, scale, 4.0)  # holes: still inside, not reported
+    assert out[10:30, 10:30].sum() > 0.85 * 400 and not out[holes].any()
+
+
+def test_the_image_border_is_outside():
+    inside = np.ones((9, 9), bool)
+    # core = the central 3x3 (>= 4 px from the ring beyond the border); the disc misses the corners
+    out = open_by_radius(inside, inside, np.ones((9, 9)), 4.0)
+    corners = np.zeros((9, 9), bool)
+    corners[[0, 0, 8, 8], [0, 8, 0, 8]] = True
+    assert out[~corners].all() and not out[corners].any()
+    assert not open_by_radius(inside, inside, np.ones((9, 9)), 5.5).any()  # the centre is 5 px in
+
+
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        ((np.ones((4, 4), np.float32), np.ones((4, 4), bool), np.ones((4, 4)), 2.0), "inside: dtype"),
+        ((np.ones(4, bool), np.ones(4, bool), np.ones(4), 2.0), "inside: must be 2-D"),
+        ((np.ones((4, 4), bool), np.ones((4, 5), bool), np.ones((4, 4)), 2.0), "mask: shape"),
+        ((np.ones((4, 4), bool), np.ones((4, 4), bool), np.ones((4, 4), np.float32), 2.0), "mm_per_px: dtype"),
+        ((np.ones((4, 4), bool), np.ones((4, 4), bool), np.zeros((4, 4)), 2.0), "mm_per_px: must be > 0"),
+        ((np.ones((4, 4), bool), np.ones((4, 4), bool), np.full((4, 4), np.nan), 2.0), "mm_per_px: must be > 0"),
+        ((np.ones((4, 4), bool), np.ones((4, 4), bool), np.ones((4, 4)), 0.0), "radius_mm"),
+        ((np.ones((4, 4), bool), np.ones((4, 4), bool), np.ones((4, 4)), float("nan")), "radius_mm"),
+        (([[1]], np.ones((1, 1), bool), np.ones((1, 1)), 2.0), "inside: must be a numpy array"),
+    ],
+)
+def test_bad_input_raises_a_clear_value_error(args, match):
+    with pytest.raises(ValueError, match=match):
+        open_by_radius(*args)
