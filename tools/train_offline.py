@@ -18,6 +18,7 @@ scores of the training workers, never on the worker under test.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import subprocess
 import sys
@@ -33,7 +34,8 @@ import wc7  # noqa: E402
 
 from agent.feature_stream import check_feature_set  # noqa: E402
 from agent.fusion import GradedBayesLateFusion, NaiveBayesLateFusion, PaperLateFusion  # noqa: E402
-from agent.online.segmental import SegmentalSpotter, boundary_bias, decode_symbols, fit_segment_model  # noqa: E402
+from agent.online.segmental import (SegmentalSpotter, boundary_bias, decode_symbols, fit_segment_model,  # noqa: E402
+                                    last_state_stay)
 from agent.recognition.classifier import SequenceClassifier  # noqa: E402
 
 PAPER = {"feature_set": "paper", "n_clusters": 15, "n_states": 4, "topology": "ergodic", "standardize": False}
@@ -321,6 +323,11 @@ def segmental_spotting(sessions, clf, X) -> dict:
     and its boundary bias, measured by decoding the same sessions (``X``: features by worker)."""
     fps = float(sessions[0].fps)
     model = fit_segment_model([(s.segments, float(s.t[-1])) for s in sessions], clf.classes_, fps)
+    by_class = {}
+    for s in sessions:
+        for x, label, _, _ in wc7.gesture_segments(s, X[s.worker_id], with_null=False):
+            by_class.setdefault(int(label), []).append(clf.quantize([x])[0])
+    model = dataclasses.replace(model, last_state_stay=last_state_stay(clf.bank_, clf.classes_, by_class, clf.topology))
     spotter = SegmentalSpotter(clf.bank_, clf.classes_, model, {}, fps, commit_lag_frames=SEGMENT_COMMIT_LAG_FRAMES,
                                topology=clf.topology)
     per_session = []

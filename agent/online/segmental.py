@@ -28,6 +28,8 @@ from agent.online.segmental_kernels import advance_segments, decode_frame
 from agent.online.spotting import GestureEvent, SpotterStep, _belief6
 from agent.records import NO_GESTURE
 
+#: the last state of a gesture HMM emits at least this many frames on average (see last_state_stay)
+LAST_STATE_MIN_DWELL = 1.5
 #: pieces of a long idle gap, in seconds (a long idle is a chain of null segments)
 NULL_PIECE_MAX_S = 3.0
 #: transition weight floor into and out of the null class (an order never seen stays possible:
@@ -53,12 +55,18 @@ class SegmentModel:
     min_frames: tuple  # support of the duration pmf
     max_frames: tuple
     transitions: tuple  # (M, M) rows: from class, columns: to class; rows sum to 1
+    #: per class, the self-loop of its left-right HMM's last state in the stream (0: keep the
+    #: HMM's own), see :func:`last_state_stay`
+    last_state_stay: tuple = ()
 
     def to_manifest(self) -> dict:
-        return {"classes": [int(c) for c in self.classes], "log_mean": [float(x) for x in self.log_mean],
-                "log_std": [float(x) for x in self.log_std], "min_frames": [int(x) for x in self.min_frames],
-                "max_frames": [int(x) for x in self.max_frames],
-                "transitions": [[float(x) for x in row] for row in self.transitions]}
+        d = {"classes": [int(c) for c in self.classes], "log_mean": [float(x) for x in self.log_mean],
+             "log_std": [float(x) for x in self.log_std], "min_frames": [int(x) for x in self.min_frames],
+             "max_frames": [int(x) for x in self.max_frames],
+             "transitions": [[float(x) for x in row] for row in self.transitions]}
+        if self.last_state_stay:
+            d["last_state_stay"] = [float(x) for x in self.last_state_stay]
+        return d
 
     @classmethod
     def from_manifest(cls, d: dict) -> "SegmentModel":
@@ -78,9 +86,15 @@ class SegmentModel:
             raise ValueError("spotting.segmental: need 1 <= min_frames <= max_frames for every class")
         if np.any(np.asarray(d["log_std"], float) <= 0):
             raise ValueError("spotting.segmental.log_std: must be > 0 for every class")
+        stay = ()
+        if "last_state_stay" in d:
+            st = np.asarray(d["last_state_stay"], float)
+            if st.shape != (m,) or not np.all(np.isfinite(st)) or np.any(st < 0) or np.any(st >= 1):
+                raise ValueError(f"spotting.segmental.last_state_stay: must be {m} values within [0, 1)")
+            stay = tuple(float(x) for x in st)
         return cls(tuple(int(c) for c in d["classes"]), tuple(float(x) for x in d["log_mean"]),
                    tuple(float(x) for x in d["log_std"]), tuple(int(x) for x in lo), tuple(int(x) for x in hi),
-                   tuple(tuple(float(x) for x in row) for row in tr))
+                   tuple(tuple(float(x) for x in row) for row in tr), stay)
 
     def duration_tables(self, max_frames: int) -> tuple[np.ndarray, np.ndarray]:
         """log pmf and log survival (M, max_frames + 1) over d = 0..max_frames."""
@@ -96,6 +110,34 @@ class SegmentModel:
         surv = np.cumsum(pmf[:, ::-1], axis=1)[:, ::-1]  # P(D >= d)
         with np.errstate(divide="ignore"):
             return np.log(pmf), np.log(np.clip(surv, 0.0, 1.0))
+
+
+def last_state_stay(bank, classes, sequences_by_class, topology: str) -> tuple:
+    """Self-loop of each gesture HMM's last state for the stream, from training gestures.
+
+    A left-right HMM fitted on isolated gestures has nothing after its last state, so that state
+    keeps itself with probability 1: in the stream the rest pose after a gesture is then free to
+    extend it. Here the last state keeps itself with 1 - 1/d, d = the expected number of frames
+    it emits per training gesture (posterior counts), so staying longer than the gesture did costs.
+    The null class and ergodic models keep their own (0).
+    """
+    from agent.recognition.hmm import pack_sequences
+    from agent.recognition.hmm_kernels import accumulate_statistics
+
+    out = []
+    for i, c in enumerate(classes):
+        seqs = sequences_by_class.get(int(c), [])
+        if int(c) == NO_GESTURE or topology != "left-right" or not seqs:
+            out.append(0.0)
+            continue
+        h = bank.hmms[i]
+        symbols, offsets = pack_sequences(seqs, h.n_symbols)
+        k = h.n_states
+        start, trans, obs = np.zeros(k), np.zeros((k, k)), np.zeros((k, h.n_symbols))
+        accumulate_statistics(h.startprob, h.transmat, h.emissionprob, symbols, offsets, start, trans, obs)
+        dwell = max(float(obs[k - 1].sum()) / len(seqs), LAST_STATE_MIN_DWELL)
+        out.append(1.0 - 1.0 / dwell)
+    return tuple(out)
 
 
 def _class_pieces(segments: np.ndarray, t_end: float, fps: float):
@@ -200,6 +242,12 @@ class SegmentalSpotter:
         with np.errstate(divide="ignore"):
             self.log_trans = np.log(np.asarray(segment_model.transitions, float))
         self.log_start = np.full(m, -math.log(m))
+        # the kernels' transition matrices: the bank's, with the stream's last-state self-loops
+        self.transmats = np.array(bank.transmats)
+        for i, p in enumerate(segment_model.last_state_stay):
+            if p > 0.0:
+                k = bank.hmms[i].n_states - 1
+                self.transmats[i, k, k] = p  # the rest of the row: leaving the gesture
         self.end_state = np.full(m, -1, np.int64)
         if end_in_last_state and topology == "left-right":
             for i, h in enumerate(bank.hmms):
@@ -295,7 +343,7 @@ class SegmentalSpotter:
         self.symbols[row] = int(symbol)
         self.times[row] = float(t)
         self.prior[row] = 0.0 if log_prior6 is None else np.asarray(log_prior6, float)[self.classes]
-        advance_segments(self.bank.startprobs, self.bank.transmats, self.bank.emissionprobs, self.end_state,
+        advance_segments(self.bank.startprobs, self.transmats, self.bank.emissionprobs, self.end_state,
                          int(symbol), e, self.fwd, self.fwd_log, self.seg_end, self.seg_any)
         self._decode(e)
         events = []

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from agent.online.segmental import SegmentalSpotter, SegmentModel, boundary_bias, decode_symbols, fit_segment_model
+from agent.online.segmental import (SegmentalSpotter, SegmentModel, boundary_bias, decode_symbols, fit_segment_model,
+                                    last_state_stay)
 from agent.recognition.hmm import DiscreteHMM, HMMBank
 
 
@@ -287,3 +288,28 @@ def test_learned_boundary_shifts_move_every_event():
     assert shifted[0].t_end == pytest.approx(plain[0].t_end + 0.05)
     with pytest.raises(ValueError, match="start_shift_s"):
         SegmentalSpotter(_clean_bank(), [0, 1, 2], _clean_model(), {}, 15.0, start_shift_s=float("nan"))
+
+
+def test_last_state_stay_is_learned_from_the_frames_the_last_state_emits():
+    """Two-state left-right gesture: 6 frames of symbol 1 then 4 of symbol 2, the last state
+    absorbing as fitted on isolated gestures; in the stream it keeps itself with 1 - 1/4."""
+    em = np.array([[0.05, 0.9, 0.05], [0.05, 0.05, 0.9]])
+    gesture = DiscreteHMM(np.array([1.0, 0.0]), np.array([[5 / 6, 1 / 6], [0.0, 1.0]]), em)
+    null = DiscreteHMM(np.array([1.0, 0.0]), np.array([[0.5, 0.5], [0.5, 0.5]]), np.full((2, 3), 1 / 3))
+    bank = HMMBank([null, gesture])
+    seqs = [np.array([1] * 6 + [2] * 4)] * 5
+    stay = last_state_stay(bank, [0, 1], {1: seqs}, "left-right")
+    assert stay[0] == 0.0  # the null class keeps its own
+    assert stay[1] == pytest.approx(0.75, abs=0.03)
+    assert last_state_stay(bank, [0, 1], {1: seqs}, "ergodic") == (0.0, 0.0)
+    # the spotter's kernels use it; the bank (event scores) is untouched
+    sm = SegmentModel((0, 1), (math.log(5), math.log(10)), (0.4, 0.2), (1, 3), (20, 30),
+                      ((0.1, 0.9), (0.99, 0.01)), stay)
+    sp = SegmentalSpotter(bank, [0, 1], sm, {}, 15.0)
+    assert sp.transmats[1, 1, 1] == pytest.approx(stay[1])
+    assert bank.transmats[1, 1, 1] == 1.0
+    assert SegmentModel.from_manifest(sm.to_manifest()) == sm
+    bad = sm.to_manifest()
+    bad["last_state_stay"] = [0.0, 1.0]
+    with pytest.raises(ValueError, match="last_state_stay"):
+        SegmentModel.from_manifest(bad)
