@@ -82,6 +82,15 @@ HAND_STRATEGY = "per_side"
 #: each arm is both hands touching (reported for both, each from its own arm's pixels).
 MERGED_SIDE_SHARE = 0.25
 
+#: Gate on each hand's track: a hand found farther than this (m, horizontally) from where the
+#: arm's previous hand, moved at its velocity, should be is searched again within this radius of
+#: the prediction. Hands move up to ~1.5 m/s in the virtual cell (0.1 m per frame at 15 fps).
+HAND_GATE_M = 0.12
+#: ... for at most this many frames in a row; then the frame's own choice is taken.
+HAND_GATE_MAX_FRAMES = 5
+#: Velocity of a track = this share of the previous velocity + the rest of the last step's.
+HAND_VELOCITY_SMOOTHING = 0.5
+
 #: Relabel left/right only when swapping matches the previous frame better by this much (m).
 SWAP_MARGIN_M = 0.05
 #: Tracks older than this (s) are forgotten.

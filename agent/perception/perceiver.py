@@ -76,6 +76,9 @@ class Perceiver:
     hand_max_behind_head_m : float, optional (default :data:`defaults.HAND_MAX_BEHIND_HEAD_M`),
         hands are searched only up to this far behind the head top along the torso's forward
         axis; ``math.inf`` disables the limit.
+    hand_gate_m : float >= 0, optional (default :data:`defaults.HAND_GATE_M`), a hand farther
+        than this from its constant-velocity prediction is searched again near the prediction
+        (see :meth:`_gate`); 0 disables the gate.
     keep_debug : bool, keep the intermediate results of the last frame in ``self.debug``.
     """
 
@@ -90,6 +93,7 @@ class Perceiver:
         jump_penalty_mm: int | None = None,
         hand_core_radius_m: float | None = None,
         hand_max_behind_head_m: float | None = None,
+        hand_gate_m: float | None = None,
         keep_debug: bool = False,
     ):
         self.cfg = cfg
@@ -116,6 +120,9 @@ class Perceiver:
         )
         if math.isnan(self.hand_max_behind_head_m):
             raise ValueError("hand_max_behind_head_m: must not be NaN")
+        self.hand_gate_m = float(D.HAND_GATE_M if hand_gate_m is None else hand_gate_m)
+        if not (math.isfinite(self.hand_gate_m) and self.hand_gate_m >= 0.0):
+            raise ValueError(f"hand_gate_m: must be finite and >= 0, got {self.hand_gate_m}")
         self.bench_top_mm = cfg.bench.top_height_m * 1000.0
         # the worker's reach ends a little beyond the claws' take points: farther is the robot
         # (its arm carries the claws into the workspace and would extend the hand's geodesic)
@@ -142,6 +149,10 @@ class Perceiver:
         """Forget the left/right tracks (a new worker, a new session)."""
         self._prev_t = -math.inf
         self._prev = {LEFT: None, RIGHT: None}
+        # per arm: (point (3,), velocity (3,), t) of the last reported hand, and how many frames
+        # in a row the gate has kept it against the frame's own choice
+        self._motion = {LEFT: None, RIGHT: None}
+        self._n_gated = {LEFT: 0, RIGHT: 0}
 
     # ------------------------------------------------------------------ main
     def process(self, frame: DepthFrame) -> Posture:
@@ -166,6 +177,8 @@ class Perceiver:
         if dbg is not None:
             dbg.reason = reason
         self._prev = {LEFT: None, RIGHT: None}
+        self._motion = {LEFT: None, RIGHT: None}
+        self._n_gated = {LEFT: 0, RIGHT: 0}
         return Posture(
             t=t,
             present=False,
@@ -274,7 +287,12 @@ class Perceiver:
         if dbg is not None:
             dbg.far_px = far
             dbg.hand_region = None if allowed is None else allowed.reshape(h, w)
+        if self.hand_gate_m > 0.0:
+            hands, regated = self._gate(hands, t, fld, side, depth, body, allowed)
+            if regated and LEFT in hands and RIGHT in hands:
+                merged = _touching(hands[LEFT].blob, hands[RIGHT].blob, w)
         hands = self._track(hands)
+        self._remember_motion(hands, t)
         left, right = hands.get(LEFT), hands.get(RIGHT)
         if dbg is not None:
             for name, hd in (("left", left), ("right", right)):
@@ -458,6 +476,79 @@ class Perceiver:
             else:
                 hands[LEFT], hands[RIGHT] = make(b, LEFT), make(a, RIGHT)
         return hands, merged, far
+
+    def _gate(self, hands: dict, t: float, fld: GeodesicField, side, depth, body: UpperBody, allowed):
+        """Reject a hand that jumps away from where its arm's hand was heading.
+
+        Per arm, the hand is predicted at constant velocity from the last reported one; when the
+        frame's choice lies more than ``hand_gate_m`` (horizontally) from the prediction, the hand
+        is searched again among the same candidates (this arm's reached pixels in the search
+        region, the same farthest share) within ``hand_gate_m`` of the prediction. The override
+        lasts at most ``HAND_GATE_MAX_FRAMES`` frames in a row; then the frame's choice is
+        taken (a real fast move, or a track that went wrong). Only pixels seen in this frame
+        make a hand: nothing is carried over or invented. Returns (hands, replaced any).
+        """
+        h, w = self.shape
+        out = dict(hands)
+        replaced = False
+        order = fld.order if allowed is None else fld.order[allowed[fld.order] != 0]
+        n = order.shape[0]
+        for s in (LEFT, RIGHT):
+            mo = self._motion[s]
+            if mo is None:
+                continue
+            point, vel, t0 = mo
+            pred = point + vel * (t - t0)
+            cur = hands.get(s)
+            if cur is not None and math.hypot(*(cur.point_m[:2] - pred[:2])) <= self.hand_gate_m:
+                self._n_gated[s] = 0
+                continue
+            if self._n_gated[s] >= D.HAND_GATE_MAX_FRAMES:
+                self._n_gated[s] = 0
+                continue
+            mine = order[side[order] == s]
+            xm = body.x_mm.ravel()[mine] - pred[0] * 1000.0
+            ym = body.y_mm.ravel()[mine] - pred[1] * 1000.0
+            near = mine[xm * xm + ym * ym <= (self.hand_gate_m * 1000.0) ** 2]
+            k = max(1, int(math.ceil(0.5 * self.cfg.perception.hand_far_fraction * n)))
+            near = near[-k:]  # settling order: the farthest last
+            if near.size == 0:
+                continue
+            lab, n_blobs = label_pixels(near, (h, w))
+            d_near = depth.ravel()[near].astype(np.float64)
+            area = np.bincount(lab, weights=d_near * d_near * self._area_per_mm2, minlength=n_blobs + 1)
+            area[0] = 0.0
+            best = int(np.argmax(area))
+            if area[best] < D.HAND_MIN_AREA_M2:
+                continue
+            px = near[lab == best]
+            pts = np.stack([body.x_mm.ravel()[px], body.y_mm.ravel()[px], body.h_mm.ravel()[px]], 1)
+            out[s] = _Hand(
+                pts.mean(0) / 1000.0,
+                (float((px % w).mean()), float((px // w).mean())),
+                float(area[best]),
+                s,
+                1.0,  # every pixel is on this arm
+                px,
+            )
+            self._n_gated[s] += 1
+            replaced = True
+        return out, replaced
+
+    def _remember_motion(self, hands: dict, t: float) -> None:
+        """Update each arm's last hand and its (smoothed) velocity; a hand not found ends its track."""
+        for s in (LEFT, RIGHT):
+            hd = hands.get(s)
+            mo = self._motion[s]
+            if hd is None:
+                self._motion[s] = None
+                self._n_gated[s] = 0
+                continue
+            if mo is None or t <= mo[2]:
+                self._motion[s] = (hd.point_m, np.zeros(3), t)
+                continue
+            vel = (hd.point_m - mo[0]) / (t - mo[2])
+            self._motion[s] = (hd.point_m, D.HAND_VELOCITY_SMOOTHING * mo[1] + (1.0 - D.HAND_VELOCITY_SMOOTHING) * vel, t)
 
     def _track(self, hands: dict) -> dict:
         """Keep left/right stable: swap when the previous frame's tracks say so by a clear margin."""
