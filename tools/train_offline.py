@@ -35,7 +35,8 @@ import wc7  # noqa: E402
 from agent.feature_stream import check_feature_set  # noqa: E402
 from agent.fusion import GradedBayesLateFusion, NaiveBayesLateFusion, PaperLateFusion  # noqa: E402
 from agent.online.segmental import (SegmentalSpotter, boundary_bias, decode_symbols, fit_segment_model,  # noqa: E402
-                                    last_state_stay)
+                                    last_state_stay, null_hmm_to_manifest)
+from agent.recognition.hmm import fit_hmm  # noqa: E402
 from agent.recognition.classifier import SequenceClassifier  # noqa: E402
 
 PAPER = {"feature_set": "paper", "n_clusters": 15, "n_states": 4, "topology": "ergodic", "standardize": False}
@@ -52,6 +53,8 @@ NULL_QUANTILE = 0.01  # null rejection: keep a span if it scores above this quan
 NULL_MARGIN = 0.5  # ... minus this many nats per frame
 #: the segmental spotter commits a segment this many frames after it ended (1 s at 15 fps)
 SEGMENT_COMMIT_LAG_FRAMES = 15
+#: states of its ergodic filler model (4: event F1 -0.05, 10: -0.04 on two folds)
+SPOTTING_NULL_STATES = 6
 GESTURES = (1, 2, 3, 4, 5)
 
 
@@ -318,7 +321,7 @@ def write_report(result: dict, out_dir: Path) -> str:
     return text
 
 
-def segmental_spotting(sessions, clf, X) -> dict:
+def segmental_spotting(sessions, clf, X, seed: int = 0) -> dict:
     """The segmental spotter's durations and transitions, learned from the sessions' truth spans,
     and its boundary bias, measured by decoding the same sessions (``X``: features by worker)."""
     fps = float(sessions[0].fps)
@@ -328,8 +331,13 @@ def segmental_spotting(sessions, clf, X) -> dict:
         for x, label, _, _ in wc7.gesture_segments(s, X[s.worker_id], with_null=False):
             by_class.setdefault(int(label), []).append(clf.quantize([x])[0])
     model = dataclasses.replace(model, last_state_stay=last_state_stay(clf.bank_, clf.classes_, by_class, clf.topology))
+    # the stream's filler: ergodic, on the same null pieces as the classifier's null model
+    null_seqs = [clf.quantize([x])[0] for s in sessions
+                 for x, label, _, _ in wc7.gesture_segments(s, X[s.worker_id], with_null=True) if label == 0]
+    null_hmm = fit_hmm(null_seqs, SPOTTING_NULL_STATES, clf.bank_.n_symbols, topology="ergodic",
+                       n_restarts=N_RESTARTS, seed=seed).hmm
     spotter = SegmentalSpotter(clf.bank_, clf.classes_, model, {}, fps, commit_lag_frames=SEGMENT_COMMIT_LAG_FRAMES,
-                               topology=clf.topology)
+                               topology=clf.topology, null_hmm=null_hmm)
     per_session = []
     for s in sessions:
         x = X[s.worker_id]
@@ -340,7 +348,7 @@ def segmental_spotting(sessions, clf, X) -> dict:
     # per-session medians averaged, weighted by matched events
     start = float(sum(b[0] * b[2] for b in per_session) / max(n, 1))
     end = float(sum(b[1] * b[2] for b in per_session) / max(n, 1))
-    return {**model.to_manifest(), "commit_lag_frames": SEGMENT_COMMIT_LAG_FRAMES,
+    return {**model.to_manifest(), "null_hmm": null_hmm_to_manifest(null_hmm), "commit_lag_frames": SEGMENT_COMMIT_LAG_FRAMES,
             "start_shift_s": round(float(np.clip(-start, -0.5, 0.5)), 4),
             "end_shift_s": round(float(np.clip(-end, -0.5, 0.5)), 4)}
 
@@ -362,7 +370,7 @@ def train_model(sessions, spec: dict, seed: int, cache=None):
     extras = {
         "features": {"name": spec["feature_set"], "fps": float(sessions[0].fps)},
         "spotting": {"mean_frames": mean_frames, "null_thresholds": null_thresholds(rows),
-                     "segmental": segmental_spotting(sessions, clf, X)},
+                     "segmental": segmental_spotting(sessions, clf, X, seed)},
         "fusion": {"paper": paper_fusion.to_manifest(), "paper_runner_up": ru_fusion.to_manifest(),
                    "naive_bayes": nb_fusion.to_manifest(), "graded_bayes": graded_fusion.to_manifest(),
                    "use": FUSION_USE},

@@ -22,7 +22,7 @@ from agent.feature_stream import FeatureStream
 from agent.fusion import GunMotionDetector, fusion_from_manifest
 from agent.fusion.motion import GunMotion
 from agent.interlock import BoardState, HandsObservation, Interlock, TakeHypothesis
-from agent.online.segmental import SegmentalSpotter, SegmentModel
+from agent.online.segmental import SegmentalSpotter, SegmentModel, null_hmm_from_manifest
 from agent.online.spotting import GestureEvent, NetworkSpotter, SpotterParams, WindowSpotter
 from agent.perception import Perceiver
 from agent.records import NO_GESTURE, ImuBatch, Posture, SourceItem
@@ -120,6 +120,8 @@ class CellAgent:
                                             start_shift_s=float(seg.get("start_shift_s", 0.0)),
                                             end_shift_s=float(seg.get("end_shift_s", 0.0)),
                                             end_in_last_state=bool(seg.get("end_in_last_state", False)),
+                                            null_hmm=(null_hmm_from_manifest(seg["null_hmm"], clf.bank_.n_symbols)
+                                                      if "null_hmm" in seg else None),
                                             topology=clf.topology)
         else:
             raise ValueError(f"spotter must be 'segmental', 'network' or 'window', got {spotter!r}")

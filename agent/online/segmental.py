@@ -112,6 +112,28 @@ class SegmentModel:
             return np.log(pmf), np.log(np.clip(surv, 0.0, 1.0))
 
 
+def null_hmm_to_manifest(hmm) -> dict:
+    return {"startprob": [float(x) for x in hmm.startprob],
+            "transmat": [[float(x) for x in row] for row in hmm.transmat],
+            "emissionprob": [[float(x) for x in row] for row in hmm.emissionprob]}
+
+
+def null_hmm_from_manifest(d, n_symbols: int):
+    """The spotter's filler model from ``spotting.segmental.null_hmm`` (validated)."""
+    from agent.recognition.hmm import DiscreteHMM
+
+    if not isinstance(d, dict) or any(k not in d for k in ("startprob", "transmat", "emissionprob")):
+        raise ValueError("spotting.segmental.null_hmm: needs startprob, transmat and emissionprob")
+    try:
+        hmm = DiscreteHMM(np.asarray(d["startprob"], float), np.asarray(d["transmat"], float),
+                          np.asarray(d["emissionprob"], float))
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"spotting.segmental.null_hmm: {exc}") from None
+    if hmm.n_symbols != n_symbols:
+        raise ValueError(f"spotting.segmental.null_hmm: has {hmm.n_symbols} symbols, the model's codebook {n_symbols}")
+    return hmm
+
+
 def last_state_stay(bank, classes, sequences_by_class, topology: str) -> tuple:
     """Self-loop of each gesture HMM's last state for the stream, from training gestures.
 
@@ -212,6 +234,9 @@ class SegmentalSpotter:
     start_shift_s, end_shift_s : added to every event's start and end: the decoder's median bias
         on the training sessions (a gesture's first and last frames, slow as a movement starts
         and settles, look like the rest pose around it), see :func:`boundary_bias`
+    null_hmm : agent.recognition.hmm.DiscreteHMM, the filler model of the stream in place of the
+        bank's null model (an ergodic one: a rest pose has no order; the bank's has the
+        gestures' left-right topology), at most ``bank.n_states`` states
     end_in_last_state : segments of left-right models must end in their last state. Off by
         default: the HMMs are trained on isolated gestures, so their last state absorbs (self-
         loop 1) and forcing it makes the rest pose after a gesture part of it (event F1 0.50 vs
@@ -220,7 +245,7 @@ class SegmentalSpotter:
 
     def __init__(self, bank, classes, segment_model: SegmentModel, thresholds, fps: float,
                  commit_lag_frames: int = 15, start_shift_s: float = 0.0, end_shift_s: float = 0.0,
-                 end_in_last_state: bool = False, topology: str = "left-right"):
+                 end_in_last_state: bool = False, topology: str = "left-right", null_hmm=None):
         self.classes = np.asarray(classes).astype(int)
         if NO_GESTURE not in self.classes:
             raise ValueError("classes must include 0: segmental spotting needs a null model")
@@ -242,12 +267,26 @@ class SegmentalSpotter:
         with np.errstate(divide="ignore"):
             self.log_trans = np.log(np.asarray(segment_model.transitions, float))
         self.log_start = np.full(m, -math.log(m))
-        # the kernels' transition matrices: the bank's, with the stream's last-state self-loops
+        # the kernels' models: the bank's, with the stream's last-state self-loops
+        self.startprobs, self.emissionprobs = bank.startprobs, bank.emissionprobs
         self.transmats = np.array(bank.transmats)
         for i, p in enumerate(segment_model.last_state_stay):
             if p > 0.0:
                 k = bank.hmms[i].n_states - 1
                 self.transmats[i, k, k] = p  # the rest of the row: leaving the gesture
+        if null_hmm is not None:
+            k = null_hmm.n_states
+            if k > bank.n_states or null_hmm.n_symbols != bank.n_symbols:
+                raise ValueError(f"null_hmm: must have at most {bank.n_states} states and {bank.n_symbols} symbols, "
+                                 f"got {k} and {null_hmm.n_symbols}")
+            i = int(np.nonzero(self.classes == NO_GESTURE)[0][0])
+            self.startprobs, self.emissionprobs = np.array(bank.startprobs), np.array(bank.emissionprobs)
+            # padded like HMMBank pads: states past k are never entered
+            self.startprobs[i] = 0.0
+            self.startprobs[i, :k] = null_hmm.startprob
+            self.transmats[i] = np.eye(bank.n_states)
+            self.transmats[i, :k, :k] = null_hmm.transmat
+            self.emissionprobs[i, :k] = null_hmm.emissionprob
         self.end_state = np.full(m, -1, np.int64)
         if end_in_last_state and topology == "left-right":
             for i, h in enumerate(bank.hmms):
@@ -343,7 +382,7 @@ class SegmentalSpotter:
         self.symbols[row] = int(symbol)
         self.times[row] = float(t)
         self.prior[row] = 0.0 if log_prior6 is None else np.asarray(log_prior6, float)[self.classes]
-        advance_segments(self.bank.startprobs, self.transmats, self.bank.emissionprobs, self.end_state,
+        advance_segments(self.startprobs, self.transmats, self.emissionprobs, self.end_state,
                          int(symbol), e, self.fwd, self.fwd_log, self.seg_end, self.seg_any)
         self._decode(e)
         events = []

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from agent.online.segmental import (SegmentalSpotter, SegmentModel, boundary_bias, decode_symbols, fit_segment_model,
-                                    last_state_stay)
+                                    last_state_stay, null_hmm_from_manifest, null_hmm_to_manifest)
 from agent.recognition.hmm import DiscreteHMM, HMMBank
 
 
@@ -313,3 +313,30 @@ def test_last_state_stay_is_learned_from_the_frames_the_last_state_emits():
     bad["last_state_stay"] = [0.0, 1.0]
     with pytest.raises(ValueError, match="last_state_stay"):
         SegmentModel.from_manifest(bad)
+
+
+def test_the_stream_filler_replaces_the_banks_null_model_padded():
+    bank = _clean_bank(n_states=2)
+    filler = DiscreteHMM(np.array([1.0]), np.array([[1.0]]), np.array([[0.8, 0.1, 0.1]]))
+    sp = SegmentalSpotter(bank, [0, 1, 2], _clean_model(), {}, 15.0, null_hmm=filler)
+    np.testing.assert_allclose(sp.startprobs[0], [1.0, 0.0])
+    np.testing.assert_allclose(sp.transmats[0], np.eye(2))
+    np.testing.assert_allclose(sp.emissionprobs[0, 0], [0.8, 0.1, 0.1])
+    np.testing.assert_allclose(sp.emissionprobs[1], bank.emissionprobs[1])  # gestures untouched
+    # a null segment's score is the filler's likelihood
+    x = np.array([0, 0, 1, 0])
+    for k, s in enumerate(x):
+        sp.step(int(s), k / 15.0)
+    assert sp.seg_any[3 % sp.ring, 0, 4] == pytest.approx(filler.log_likelihood(x))
+    with pytest.raises(ValueError, match="null_hmm"):
+        SegmentalSpotter(bank, [0, 1, 2], _clean_model(), {}, 15.0,
+                         null_hmm=DiscreteHMM(np.full(3, 1 / 3), np.full((3, 3), 1 / 3), np.full((3, 3), 1 / 3)))
+
+
+def test_a_tampered_filler_in_the_manifest_is_refused_naming_it():
+    good = null_hmm_to_manifest(DiscreteHMM(np.array([0.5, 0.5]), np.full((2, 2), 0.5), np.full((2, 3), 1 / 3)))
+    assert null_hmm_from_manifest(good, 3).n_states == 2
+    bad_rows = dict(good, transmat=[[0.9, 0.3], [0.5, 0.5]])
+    for d, n_symbols, msg in ((bad_rows, 3, "null_hmm"), (good, 4, "symbols"), ({"startprob": [1.0]}, 3, "needs")):
+        with pytest.raises(ValueError, match=msg):
+            null_hmm_from_manifest(d, n_symbols)
