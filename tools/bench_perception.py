@@ -160,14 +160,25 @@ def variants(cfg: CellConfig) -> dict:
     """name -> (config, Perceiver keyword arguments, description)."""
     chosen, _ = chosen_config(cfg)
     stepped = dataclasses.replace(chosen, perception=dataclasses.replace(chosen.perception, step_weight_mm_per_px=6))
+    inf = math.inf
+    previous = {"hand_core_radius_m": 0.0, "hand_max_behind_head_m": inf, "hand_gate_m": 0.0}
     return {
-        "chosen": (chosen, {}, "per-arm farthest blobs, |d depth| weights, penalised jumps near the torso, blob centroid"),
+        "chosen": (
+            chosen,
+            {},
+            "per-arm farthest blobs in the hand search region (3.4 cm opening, not behind the head), "
+            "|d depth| weights, penalised jumps near the torso, blob centroid, velocity gate",
+        ),
         "paper": (
             cfg,
-            {"hand_strategy": "paper", "step_weight_mm_per_px": 0, "max_jump_mm": 0, "jump_penalty_mm": 0},
+            {"hand_strategy": "paper", "step_weight_mm_per_px": 0, "max_jump_mm": 0, "jump_penalty_mm": 0, **previous},
             "the paper as written, on models/cell.yaml: |d depth| weights, jumps cut, two largest far blobs",
         ),
         "as_configured": (cfg, {}, "chosen method on models/cell.yaml as it is"),
+        "previous": (chosen, previous, "chosen without the three below (the method before the hand search region)"),
+        "no_hand_core": (chosen, {"hand_core_radius_m": 0.0}, "chosen, hands searched in the whole body (no opening)"),
+        "no_behind_head_limit": (chosen, {"hand_max_behind_head_m": inf}, "chosen, hands searched behind the head too"),
+        "no_gate": (chosen, {"hand_gate_m": 0.0}, "chosen, without the constant-velocity gate"),
         "with_step_weight": (stepped, {}, "chosen, plus a 6 mm/px in-plane step on every edge (flat regions not free)"),
         "farthest_point": (chosen, {"hand_tip_fraction": 1e-9}, "chosen, hand point = the blob's farthest pixel"),
         "no_penalised_jumps": (chosen, {"max_jump_mm": 0, "jump_penalty_mm": 0}, "chosen, jumps above the limit cut"),

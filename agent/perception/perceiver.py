@@ -19,7 +19,7 @@ from agent.geometry import Camera
 from agent.perception import defaults as D
 from agent.perception.blobs import label_pixels, top_threshold
 from agent.perception.geodesic import GeodesicField, geodesic_field
-from agent.perception.thickness import open_by_radius
+from agent.perception.thickness import body_hand_core
 from agent.perception.segment import (
     UpperBody,
     UpperBodySegmenter,
@@ -365,19 +365,7 @@ class Perceiver:
         h, w = self.shape
         allowed = None
         if self.hand_core_radius_m > 0.0:
-            idx = body.index
-            vs, us = idx // w, idx % w
-            v0, v1, u0, u1 = int(vs.min()), int(vs.max()) + 1, int(us.min()), int(us.max()) + 1
-            d = depth[v0:v1, u0:u1]
-            m = body.mask[v0:v1, u0:u1]
-            # a pixel without a reading (dropout, shadow) is no edge of the body: the disc may
-            # cover it, else every dropout inside a hand would shrink its core
-            inside = (m != 0) | (d == 0)
-            mm_per_px = d.astype(np.float64) * (1.0 / self.camera.fx)
-            opened = open_by_radius(inside, m, mm_per_px, self.hand_core_radius_m * 1000.0)
-            full = np.zeros((h, w), np.uint8)
-            full[v0:v1, u0:u1] = opened
-            allowed = full.ravel()
+            allowed = body_hand_core(depth, body.mask, 1.0 / self.camera.fx, self.hand_core_radius_m * 1000.0).ravel()
         if math.isfinite(self.hand_max_behind_head_m):
             # forward = the left->right shoulder axis turned +90 degrees (the worker faces +y)
             fx_, fy_ = -axis[1], axis[0]

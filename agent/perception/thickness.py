@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from agent.perception.thickness_kernels import open_body_by_radius as _open_body_kernel
 from agent.perception.thickness_kernels import open_by_radius as _open_kernel
 
 
@@ -51,6 +52,36 @@ def open_by_radius(inside, mask, mm_per_px, radius_mm: float) -> np.ndarray:
     if ins.size:
         _open_kernel(ins, m, s, radius_mm, opened)
     return opened
+
+
+def body_hand_core(depth, mask, inv_focal_px: float, radius_mm: float) -> np.ndarray:
+    """(H, W) uint8: :func:`open_by_radius` of a body mask on its bounding box, from the depth.
+
+    ``inside`` = ``mask`` or no reading (``depth == 0``: a dropout or shadow is no edge of the
+    body, else every dropout inside a hand would shrink its core), the box's edge is outside,
+    ``mm_per_px = depth * inv_focal_px``. Zero outside the box; all zero for an empty mask.
+
+    Parameters
+    ----------
+    depth : (H, W) uint16 mm.
+    mask : (H, W) uint8, the body (depth > 0 wherever it is set).
+    inv_focal_px : float > 0, 1 / focal length (px).
+    radius_mm : float > 0.
+    """
+    d = _check_2d(depth, "depth", (np.uint16,))
+    m = _check_2d(mask, "mask", (np.bool_, np.uint8), d.shape)
+    inv_focal_px, radius_mm = float(inv_focal_px), float(radius_mm)
+    if not (np.isfinite(inv_focal_px) and inv_focal_px > 0):
+        raise ValueError(f"inv_focal_px: must be finite and > 0, got {inv_focal_px!r}")
+    if not np.isfinite(radius_mm) or radius_mm <= 0:
+        raise ValueError(f"radius_mm: must be finite and > 0, got {radius_mm!r}")
+    out = np.zeros(d.shape, np.uint8)
+    rows = np.flatnonzero(m.any(axis=1))
+    if rows.size == 0:
+        return out
+    cols = np.flatnonzero(m.any(axis=0))
+    _open_body_kernel(d, m, int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1, inv_focal_px, radius_mm, out)
+    return out
 
 
 def open_by_radius_reference(inside, mask, mm_per_px, radius_mm: float) -> np.ndarray:

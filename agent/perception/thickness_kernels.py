@@ -10,28 +10,35 @@ from numba import njit
 
 
 @njit(cache=True)
-def _column_distance(src, border_is_src, cap, out):
-    """Per pixel: rows (px) to the nearest ``src`` pixel of its column, capped at ``cap``.
+def _column_distance(img, src_value, border_is_src, cap, out):
+    """Per pixel: rows (px) to the nearest source pixel (``(img != 0) == src_value``) of its
+    column, capped at ``cap``.
 
-    ``border_is_src``: the rows just beyond the image count as ``src`` pixels.
+    ``border_is_src``: the rows just beyond the image count as source pixels. Swept row by
+    row with one running count per column (contiguous inner loops, not strided columns).
     """
-    h, w = src.shape
+    h, w = img.shape
+    run = np.empty(w, np.int32)
+    start = 0 if border_is_src else cap
     for c in range(w):
-        run = 0 if border_is_src else cap
-        for r in range(h):
-            if src[r, c]:
-                run = 0
-            elif run < cap:
-                run += 1
-            out[r, c] = run
-        run = 0 if border_is_src else cap
-        for r in range(h - 1, -1, -1):
-            if src[r, c]:
-                run = 0
-            elif run < cap:
-                run += 1
-            if run < out[r, c]:
-                out[r, c] = run
+        run[c] = start
+    for r in range(h):
+        for c in range(w):
+            if (img[r, c] != 0) == src_value:
+                run[c] = 0
+            elif run[c] < cap:
+                run[c] += 1
+            out[r, c] = run[c]
+    for c in range(w):
+        run[c] = start
+    for r in range(h - 1, -1, -1):
+        for c in range(w):
+            if (img[r, c] != 0) == src_value:
+                run[c] = 0
+            elif run[c] < cap:
+                run[c] += 1
+            if run[c] < out[r, c]:
+                out[r, c] = run[c]
 
 
 @njit(cache=True)
@@ -76,12 +83,8 @@ def open_by_radius(inside, mask, mm_per_px, radius_mm, opened):
         return 0
     k_max = int(np.ceil(radius_mm / s_min))
     cap = k_max + 1
-    outside = np.empty((h, w), np.uint8)
-    for r in range(h):
-        for c in range(w):
-            outside[r, c] = 1 if inside[r, c] == 0 else 0
     col = np.empty((h, w), np.int32)
-    _column_distance(outside, True, cap, col)
+    _column_distance(inside, False, True, cap, col)  # distance to the outside
     r2 = radius_mm * radius_mm
     core = np.zeros((h, w), np.uint8)
     n_core = 0
@@ -115,7 +118,7 @@ def open_by_radius(inside, mask, mm_per_px, radius_mm, opened):
                 n_core += 1
     if n_core == 0:
         return 0
-    _column_distance(core, False, cap, col)
+    _column_distance(core, True, False, cap, col)  # distance to the core
     for r in range(h):
         for c in range(w):
             if mask[r, c] == 0:
@@ -141,4 +144,33 @@ def open_by_radius(inside, mask, mm_per_px, radius_mm, opened):
                 if hit:
                     opened[r, c] = 1
                     break
+    return n_core
+
+
+@njit(cache=True)
+def open_body_by_radius(depth, mask, v0, v1, u0, u1, inv_f, radius_mm, out):
+    """:func:`open_by_radius` on the window ``[v0:v1, u0:u1]`` of a depth frame's body mask.
+
+    ``inside`` = mask or no reading (a pixel without a reading is no edge of the body),
+    ``mm_per_px`` = depth * ``inv_f`` (``inv_f`` = 1 / focal length in px); the window's edge
+    is outside. Writes the window of ``out`` ((H, W) uint8, zero elsewhere left as it is).
+    Returns the number of core pixels.
+    """
+    hh = v1 - v0
+    ww = u1 - u0
+    inside = np.empty((hh, ww), np.uint8)
+    m = np.empty((hh, ww), np.uint8)
+    s = np.empty((hh, ww), np.float64)
+    for r in range(hh):
+        for c in range(ww):
+            d = depth[v0 + r, u0 + c]
+            mk = mask[v0 + r, u0 + c]
+            m[r, c] = 1 if mk != 0 else 0
+            inside[r, c] = 1 if (mk != 0 or d == 0) else 0
+            s[r, c] = d * inv_f
+    opened = np.empty((hh, ww), np.uint8)
+    n_core = open_by_radius(inside, m, s, radius_mm, opened)
+    for r in range(hh):
+        for c in range(ww):
+            out[v0 + r, u0 + c] = opened[r, c]
     return n_core
