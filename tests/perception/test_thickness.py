@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from agent.perception.thickness import open_by_radius, open_by_radius_reference
+from agent.perception.thickness import body_hand_core, open_by_radius, open_by_radius_reference
 
 
 @st.composite
@@ -96,3 +96,35 @@ def test_the_image_border_is_outside():
 def test_bad_input_raises_a_clear_value_error(args, match):
     with pytest.raises(ValueError, match=match):
         open_by_radius(*args)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    arrays(np.uint16, st.tuples(st.integers(1, 24), st.integers(1, 24)), elements=st.integers(0, 3000)),
+    st.floats(0.5, 40.0),
+    st.floats(1 / 600, 1 / 150),
+    st.data(),
+)
+def test_body_hand_core_is_the_opening_of_the_body_box(depth, radius, inv_f, data):
+    mask = data.draw(arrays(np.bool_, depth.shape, elements=st.booleans())) & (depth > 0)
+    got = body_hand_core(depth, mask, inv_f, radius)
+    want = np.zeros(depth.shape, np.uint8)
+    if mask.any():
+        rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
+        box = np.s_[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+        # no reading inside the box: no edge of the body; the box's edge: outside
+        want[box] = open_by_radius_reference(mask[box] | (depth[box] == 0), mask[box], depth[box] * inv_f, radius)
+    np.testing.assert_array_equal(got, want)
+
+
+def test_body_hand_core_bad_input():
+    d = np.full((5, 5), 1500, np.uint16)
+    with pytest.raises(ValueError, match="depth: dtype"):
+        body_hand_core(d.astype(np.float64), d > 0, 1 / 285, 30.0)
+    with pytest.raises(ValueError, match="mask: shape"):
+        body_hand_core(d, np.ones((5, 4), bool), 1 / 285, 30.0)
+    with pytest.raises(ValueError, match="inv_focal_px"):
+        body_hand_core(d, d > 0, 0.0, 30.0)
+    with pytest.raises(ValueError, match="radius_mm"):
+        body_hand_core(d, d > 0, 1 / 285, -1.0)
+    assert not body_hand_core(d, np.zeros((5, 5), bool), 1 / 285, 30.0).any()
