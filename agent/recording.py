@@ -57,9 +57,16 @@ def _decode_depth(data: np.ndarray, shape) -> np.ndarray:
     planes = np.frombuffer(bz2.decompress(data.tobytes()), dtype=np.uint8)
     if planes.size != 2 * n:
         raise RecordingError(f"depth data of {planes.size} bytes does not match shape {shape}")
-    zig = planes[:n].astype(np.int32) | (planes[n:].astype(np.int32) << 8)
-    delta = (zig >> 1) ^ -(zig & 1)
-    return np.cumsum(delta.reshape(shape), axis=-1).astype(np.uint16)
+    # frame by frame: a whole chunk's int32/int64 temporaries would cost the agent ~60 MB of
+    # peak memory each time it crosses into the next chunk
+    low, high = planes[:n].reshape(shape), planes[n:].reshape(shape)
+    out = np.empty(shape, np.uint16)
+    frames = range(shape[0]) if len(shape) == 3 else [Ellipsis]
+    for i in frames:
+        zig = low[i].astype(np.int32) | (high[i].astype(np.int32) << 8)
+        delta = (zig >> 1) ^ -(zig & 1)
+        out[i] = np.cumsum(delta, axis=-1, dtype=np.int32)
+    return out
 
 
 def _npz_bytes(arrays: dict) -> bytes:

@@ -138,3 +138,15 @@ def test_an_hour_fits_well_under_two_gigabytes(rec_path):
         n = len(r)
     per_frame = rec_path.stat().st_size / n
     assert per_frame * 15 * 3600 < 1.6e9
+
+
+@pytest.mark.parametrize("shape", [(3, 7, 11), (5, 9)])
+def test_depth_codec_is_exact_on_adversarial_frames(shape):
+    """Holes next to far readings, the sensor's whole range, single frames and stacks."""
+    from agent.recording import _decode_depth, _encode_depth
+
+    rng = np.random.default_rng(sum(shape))
+    depth = rng.integers(0, 10001, shape).astype(np.uint16)
+    depth[..., ::3] = 0  # holes between far readings: the largest deltas
+    depth.reshape(-1)[-1] = 10000
+    np.testing.assert_array_equal(_decode_depth(_encode_depth(depth), depth.shape), depth)
