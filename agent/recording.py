@@ -183,6 +183,7 @@ class RecordingReader:
             raise RecordingError(f"{self.path}: cannot open ({exc.strerror or exc})") from None
         self.truncated = False
         self._chunks: list[tuple[int, int, int]] = []  # (offset, first frame, n frames)
+        self._chunk_t: list[np.ndarray] = []  # frame times of each chunk
         self._imu_parts: list[dict] = []
         self._segments = None
         self._cache: tuple[int, dict] | None = None
@@ -195,7 +196,7 @@ class RecordingReader:
         self.n_frames = sum(c[2] for c in self._chunks)
         imu = [ImuBatch(p["board_t"], p["host_t"], p["counter"], p["accel_mps2"], p["gyro_rps"]) for p in self._imu_parts]
         self.imu = ImuBatch.concat(imu)
-        self._frame_t = np.concatenate([self._load(i)["t"] for i in range(len(self._chunks))]) if self._chunks else np.zeros(0)
+        self._frame_t = np.concatenate(self._chunk_t) if self._chunk_t else np.zeros(0)
 
     def _read_header(self) -> None:
         head = self._f.read(_HEADER.size)
@@ -244,8 +245,9 @@ class RecordingReader:
             if zlib.crc32(payload) != crc:
                 return self._truncated(offset, "chunk checksum mismatch")
             if kind == KIND_FRAMES:
-                arrays = self._parse(payload, offset)
+                arrays = self._parse(payload, offset, ("index", "depth_shape", "t"))
                 count = int(arrays["index"].shape[0])
+                self._chunk_t.append(arrays["t"])
                 shape = tuple(int(s) for s in arrays["depth_shape"])
                 if shape[1:] != (self.camera.height, self.camera.width):
                     raise RecordingError(f"{self.path.name}: chunk at byte {offset}: depth shape {shape[1:]} does not match the camera")
@@ -263,10 +265,11 @@ class RecordingReader:
         warnings.warn(f"{self.path.name}: {why} at byte {offset}; reading the {sum(c[2] for c in self._chunks)} frames before it",
                       RuntimeWarning, stacklevel=3)
 
-    def _parse(self, payload: bytes, offset: int) -> dict:
+    def _parse(self, payload: bytes, offset: int, keys=None) -> dict:
+        """The chunk's arrays (only ``keys`` if given: the scan needs no depth or truth)."""
         try:
             with np.load(io.BytesIO(payload), allow_pickle=False) as z:
-                return {k: z[k] for k in z.files}
+                return {k: z[k] for k in (z.files if keys is None else keys)}
         except (ValueError, OSError) as exc:
             raise RecordingError(f"{self.path.name}: chunk at byte {offset}: unreadable ({exc})") from None
 
