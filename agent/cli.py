@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
+from agent.online import DEFAULT_SPOTTER, SPOTTERS
+
 
 def _resolution(text: str | None):
     if not text:
@@ -290,7 +292,7 @@ def cmd_calibrate(args) -> int:
 def _agent_options(p, demo: bool = False) -> None:
     p.add_argument("--model", default=None, help="model directory (default: models/default)")
     p.add_argument("--log", default=None, help="append one JSON object per event to this file")
-    p.add_argument("--spotter", choices=("segmental", "network", "window"), default="segmental",
+    p.add_argument("--spotter", choices=SPOTTERS, default=DEFAULT_SPOTTER,
                    help="continuous recognition method (segmental: semi-Markov decoding with gesture durations)")
     p.add_argument("--quiet", action="store_true", help="no live status line")
     if demo:

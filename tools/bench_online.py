@@ -38,12 +38,12 @@ from agent.config import load_config  # noqa: E402
 from agent.feature_stream import postures_from_arrays  # noqa: E402
 from agent.online.demo import SimClock  # noqa: E402
 from agent.online.evaluate import OnlineScore, score_run  # noqa: E402
+from agent.online import DEFAULT_SPOTTER, SPOTTERS  # noqa: E402
 from agent.online.runtime import CellAgent  # noqa: E402
 from agent.recognition.model_files import LoadedModel, ModelProvenance  # noqa: E402
 from agent.records import DepthFrame, SourceItem  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-SPOTTERS = ("segmental", "network", "window")
 
 
 def replay_session(cfg, model, session, spotter: str) -> OnlineScore:
@@ -209,7 +209,8 @@ def main(argv=None) -> int:
     result = {"command": "python tools/bench_online.py " + " ".join(argv if argv is not None else sys.argv[1:]),
               "dataset": list(wc7.dataset_identity(args.data)), "n_folds": len(folds), "minutes": (time.time() - t0) / 60,
               "specs": specs, "spotters": {sp: _merge(folds, sp).summary() for sp in SPOTTERS}}
-    best = max(SPOTTERS, key=lambda sp: result["spotters"][sp]["event_f1"])
+    # the headline is the agent's own method, not the one that did best on these test workers
+    best = DEFAULT_SPOTTER
     result["spotter"] = best
     result.update({k: result["spotters"][best][k] for k in ("event_f1", "event_precision", "event_recall", "wrong_opens",
                                                            "claw_open_rate", "open_latency_p95_ms", "open_latency_median_ms")})

@@ -13,6 +13,7 @@ import numpy as np
 from agent.board.link import BoardLink
 from agent.board.virtual_board import VirtualBoard
 from agent.config import CellConfig
+from agent.online import DEFAULT_SPOTTER
 from agent.online.evaluate import score_run
 from agent.online.loop import run
 from agent.online.runtime import CellAgent, EventLog
@@ -82,7 +83,7 @@ def _cells(cfg: CellConfig, cycles: int, forever: bool, seed: int):
 
 
 def run_demo(cfg: CellConfig, model, cycles: int = 2, fast: bool = False, forever: bool = False,
-             log_path=None, spotter: str = "segmental", seed: int = 1, status: bool = True) -> dict:
+             log_path=None, spotter: str = DEFAULT_SPOTTER, seed: int = 1, status: bool = True) -> dict:
     clock = SimClock()
     board = VirtualBoard(clock=clock)
     link = BoardLink(board.serial(), cfg.board, clock=clock)

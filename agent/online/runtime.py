@@ -22,6 +22,7 @@ from agent.feature_stream import FeatureStream
 from agent.fusion import GunMotionDetector, fusion_from_manifest
 from agent.fusion.motion import GunMotion
 from agent.interlock import BoardState, HandsObservation, Interlock, TakeHypothesis
+from agent.online import DEFAULT_SPOTTER
 from agent.online.segmental import SegmentalSpotter, SegmentModel, null_hmm_from_manifest
 from agent.online.spotting import GestureEvent, NetworkSpotter, SpotterParams, WindowSpotter
 from agent.perception import Perceiver
@@ -88,7 +89,7 @@ class CellAgent:
         "naive_bayes", "graded_bayes"); None = the one the manifest names
     """
 
-    def __init__(self, cfg: CellConfig, model, board=None, spotter: str = "segmental", fusion: str | None = None,
+    def __init__(self, cfg: CellConfig, model, board=None, spotter: str = DEFAULT_SPOTTER, fusion: str | None = None,
                  log: EventLog | None = None, imu_from_source: bool = True):
         clf = model.classifier
         if NO_GESTURE not in clf.classes_.tolist():
