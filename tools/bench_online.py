@@ -81,6 +81,25 @@ def run_fold(args) -> dict:
     return out
 
 
+def margin_check(sessions, cfg) -> dict:
+    """How the interlock's position margin stands against perception: frames of every session
+    where the perceived hand is inside the open radius while the true hand is outside the
+    interlock radius (each one a wrong open if the rest agreed), at the configured margin and
+    at half of it."""
+    r = cfg.interlock.interlock_radius_m
+    out = {"position_margin_m": cfg.interlock.position_margin_m}
+    for name, m in (("frames_inside_truly_outside", cfg.interlock.position_margin_m),
+                    ("frames_inside_truly_outside_half_margin", 0.5 * cfg.interlock.position_margin_m)):
+        n = 0
+        for s in sessions:
+            for claw, i, key in ((cfg.robot.right_claw_m, 2, "right_hand_m"), (cfg.robot.left_claw_m, 1, "left_hand_m")):
+                d_true = np.linalg.norm(s.truth["points_m"][:, i] - np.asarray(claw), axis=1)
+                d_seen = np.linalg.norm(s.postures[key] - np.asarray(claw), axis=1)
+                n += int(np.sum((np.nan_to_num(d_seen, nan=np.inf) <= r - m) & (d_true > r)))
+        out[name] = n
+    return out
+
+
 def _merge(folds, spotter) -> OnlineScore:
     total = OnlineScore()
     for f in folds:
@@ -170,7 +189,10 @@ def write_markdown(result: dict, path: Path) -> None:
                   f"{result['fps_320']:.0f} frames/s at 320x240 ({result['ms_per_frame_median_320']:.2f} ms median), "
                   f"{result['fps_640']:.0f} frames/s at 640x480 ({result['ms_per_frame_median_640']:.2f} ms). "
                   f"Peak RSS {result['rss_mib']:.0f} MiB replaying a recording ({result['rss_demo_mib']:.0f} MiB for the whole demo with the virtual cell); process start to first frame {result['startup_s']:.2f} s with a warm "
-                  f"numba cache ({result['startup_cold_s']:.1f} s cold). The paper: 12 frames/s in C++.",
+                  f"numba cache ({result['startup_cold_s']:.1f} s cold). The paper: 12 frames/s in C++.", "",
+              f"Interlock margin {100 * result['position_margin_m']:.0f} cm: frames of all sessions where the perceived hand is "
+              f"inside the open radius while the true hand is outside the interlock radius: "
+              f"{result['frames_inside_truly_outside']} (at half the margin: {result['frames_inside_truly_outside_half_margin']}).",
               ]
     write_section(path, "online", "\n".join(lines))
 
@@ -193,6 +215,7 @@ def main(argv=None) -> int:
     if args.resources_only:
         result = json.loads(args.out.read_text())
         result.update(startup_and_rss(args.model, sessions[0].path))
+        result.update(margin_check(sessions, load_config()))
         args.out.write_text(json.dumps(result, indent=1, default=float))
         write_markdown(result, ROOT / "docs" / "benchmarks.md")
         print({k: result[k] for k in ("startup_s", "startup_cold_s", "rss_mib", "rss_demo_mib")})
@@ -215,6 +238,7 @@ def main(argv=None) -> int:
     result.update({k: result["spotters"][best][k] for k in ("event_f1", "event_precision", "event_recall", "wrong_opens",
                                                            "claw_open_rate", "open_latency_p95_ms", "open_latency_median_ms")})
     result["wrong_opens"] = int(sum(result["spotters"][sp]["wrong_opens"] for sp in SPOTTERS))
+    result.update(margin_check(sessions, load_config()))
     result.update(speed(args.model, 60 if args.quick else 240))
     result.update(startup_and_rss(args.model, sessions[0].path))
     args.out.parent.mkdir(parents=True, exist_ok=True)

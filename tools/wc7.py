@@ -29,6 +29,10 @@ NULL_MIN_S = 0.4  # gaps between gestures shorter than this are not null example
 NULL_MAX_S = 4.0  # longer gaps are cut into pieces of at most this
 
 
+#: the cell config sections agent/perception reads
+PERCEPTION_SECTIONS = ("camera", "bench", "box", "robot", "workspace", "perception")
+
+
 @dataclass
 class Session:
     """One recording after perception."""
@@ -49,7 +53,10 @@ def perception_fingerprint(cfg: CellConfig) -> str:
     h = hashlib.sha256()
     for p in sorted((ROOT / "agent" / "perception").glob("*.py")):
         h.update(p.read_bytes())
-    h.update(yaml.safe_dump(cfg.to_dict(), sort_keys=True).encode())
+    # only the config sections perception reads: tuning the interlock or the board does not
+    # make every cached session stale
+    d = cfg.to_dict()
+    h.update(yaml.safe_dump({k: d[k] for k in PERCEPTION_SECTIONS}, sort_keys=True).encode())
     return h.hexdigest()[:16]
 
 
