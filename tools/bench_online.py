@@ -123,14 +123,17 @@ def speed(model_dir: Path, n_frames: int = 240) -> dict:
         items = [cell.item(k) for k in range(0, min(n_frames, cell.n_frames))]
         agent = CellAgent(cfg.with_camera(cell.camera_config), model, None)
         agent.process(items[0])
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         per = []
         for it in items[1:]:
             a = time.perf_counter()
             agent.process(it)
             per.append(time.perf_counter() - a)
-        total = time.perf_counter() - t0
-        out[f"fps_{w}"] = (len(items) - 1) / total
+        total, cpu = time.perf_counter() - t0, time.process_time() - c0
+        # frames per CPU second of this (single-threaded) process: what one core does, even
+        # when other jobs share the machine; the wall-clock rate beside it
+        out[f"fps_{w}"] = (len(items) - 1) / cpu
+        out[f"fps_{w}_wall"] = (len(items) - 1) / total
         out[f"ms_per_frame_median_{w}"] = 1000 * float(np.median(per))
     return out
 
@@ -186,8 +189,9 @@ def write_markdown(result: dict, path: Path) -> None:
                      f"{r['correct_opens']} | {r['wrong_opens']} | {100 * r['claw_open_rate']:.1f} % ({r['takes'] - r['missed_opens']}/{r['takes']}) | "
                      f"{r['open_latency_median_ms']:.0f} / {r['open_latency_p95_ms']:.0f} ms |")
     lines += ["", f"End to end on one core (perception included, frames rendered beforehand): "
-                  f"{result['fps_320']:.0f} frames/s at 320x240 ({result['ms_per_frame_median_320']:.2f} ms median), "
-                  f"{result['fps_640']:.0f} frames/s at 640x480 ({result['ms_per_frame_median_640']:.2f} ms). "
+                  f"{result['fps_320']:.0f} frames/s at 320x240 per CPU second ({result['fps_320_wall']:.0f} by the wall clock, "
+                  f"{result['ms_per_frame_median_320']:.2f} ms median), {result['fps_640']:.0f} frames/s at 640x480 "
+                  f"({result['fps_640_wall']:.0f} wall, {result['ms_per_frame_median_640']:.2f} ms). "
                   f"Peak RSS {result['rss_mib']:.0f} MiB replaying a recording ({result['rss_demo_mib']:.0f} MiB for the whole demo with the virtual cell); process start to first frame {result['startup_s']:.2f} s with a warm "
                   f"numba cache ({result['startup_cold_s']:.1f} s cold). The paper: 12 frames/s in C++.", "",
               f"Interlock margin {100 * result['position_margin_m']:.0f} cm: frames of all sessions where the perceived hand is "

@@ -34,7 +34,7 @@ FUSION_EXTRA_WAIT_S = 0.4
 #: IMU samples are handed to the gun motion detector in batches of about this span (s): its cost
 #: is mostly per call, its verdicts do not depend on how samples are batched, and nothing reads
 #: them sooner (a gesture is fused at least a second after it ends)
-IMU_PUSH_INTERVAL_S = 0.25
+IMU_PUSH_INTERVAL_S = 1.0
 CLAWS = ("right", "left")
 
 
