@@ -8,11 +8,12 @@ import math
 import numpy as np
 import pytest
 import yaml
-from scipy.optimize import minimize_scalar
 
 from agent.fusion import (GradedBayesLateFusion, GunMotion, NaiveBayesLateFusion, SegmentVerdict,
                           fusion_from_manifest, leave_one_group_out)
 from agent.fusion.late import G4, _split_threshold
+
+from .reference import reference_depth_weight
 
 U, S, M = GunMotion.UNKNOWN, GunMotion.STILL, GunMotion.MOVING
 
@@ -145,13 +146,7 @@ def test_fit_weight_maximises_the_training_conditional_likelihood():
     rule = GradedBayesLateFusion().fit(pf, y, gun, moving_share=share)
     lp = rule._motion_log_lik(rule.observations(gun, share))
 
-    def nll(wt):
-        z = wt * pf + lp
-        zmax = z.max(1, keepdims=True)
-        return -np.sum(z[np.arange(y.size), y - 1] - (zmax[:, 0] + np.log(np.exp(z - zmax).sum(1))))
-
-    ref = minimize_scalar(nll, bounds=(0.0, 100.0), method="bounded", options={"xatol": 1e-10})
-    assert rule.depth_weight == pytest.approx(ref.x, rel=1e-5)
+    assert rule.depth_weight == pytest.approx(reference_depth_weight(pf, y, lp), rel=1e-5)
 
 
 def test_split_threshold_edge_cases():

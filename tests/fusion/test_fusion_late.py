@@ -7,11 +7,12 @@ import math
 import numpy as np
 import pytest
 import yaml
-from scipy.optimize import minimize_scalar
 
 from agent.fusion import (GunMotion, NaiveBayesLateFusion, PaperLateFusion, fusion_from_manifest,
                           leave_one_group_out)
 from agent.fusion.late import G4, depth_labels
+
+from .reference import reference_depth_weight
 
 U, S, M = GunMotion.UNKNOWN, GunMotion.STILL, GunMotion.MOVING
 
@@ -218,13 +219,7 @@ def test_naive_bayes_fit_counts_and_weight_against_scipy():
     lp = np.where((gun == 1)[:, None], np.log(nb.p_moving), np.log1p(-nb.p_moving))
     lp[gun == -1] = 0.0
 
-    def nll(wt):
-        z = wt * pf + lp
-        zmax = z.max(1, keepdims=True)
-        return -np.sum(z[np.arange(y.size), y - 1] - (zmax[:, 0] + np.log(np.exp(z - zmax).sum(1))))
-
-    ref = minimize_scalar(nll, bounds=(0.0, 100.0), method="bounded", options={"xatol": 1e-10})
-    assert nb.depth_weight == pytest.approx(ref.x, rel=1e-5)
+    assert nb.depth_weight == pytest.approx(reference_depth_weight(pf, y, lp), rel=1e-5)
 
 
 def test_naive_bayes_weight_edge_cases():
