@@ -35,7 +35,7 @@ import wc7  # noqa: E402
 from agent.feature_stream import check_feature_set  # noqa: E402
 from agent.fusion import GradedBayesLateFusion, NaiveBayesLateFusion, PaperLateFusion  # noqa: E402
 from agent.online.segmental import (SegmentalSpotter, boundary_bias, decode_symbols, fit_segment_model,  # noqa: E402
-                                    last_state_stay, null_hmm_to_manifest)
+                                    NULL_HOLD, is_hold_gap, last_state_stay, null_hmm_to_manifest)
 from agent.recognition.hmm import fit_hmm  # noqa: E402
 from agent.recognition.classifier import SequenceClassifier  # noqa: E402
 
@@ -325,19 +325,25 @@ def segmental_spotting(sessions, clf, X, seed: int = 0) -> dict:
     """The segmental spotter's durations and transitions, learned from the sessions' truth spans,
     and its boundary bias, measured by decoding the same sessions (``X``: features by worker)."""
     fps = float(sessions[0].fps)
-    model = fit_segment_model([(s.segments, float(s.t[-1])) for s in sessions], clf.classes_, fps)
+    classes = [int(c) for c in clf.classes_] + [NULL_HOLD]
+    model = fit_segment_model([(s.segments, float(s.t[-1])) for s in sessions], classes, fps)
     by_class = {}
     for s in sessions:
         for x, label, _, _ in wc7.gesture_segments(s, X[s.worker_id], with_null=False):
             by_class.setdefault(int(label), []).append(clf.quantize([x])[0])
-    model = dataclasses.replace(model, last_state_stay=last_state_stay(clf.bank_, clf.classes_, by_class, clf.topology))
-    # the stream's filler: ergodic, on the same null pieces as the classifier's null model
-    null_seqs = [clf.quantize([x])[0] for s in sessions
-                 for x, label, _, _ in wc7.gesture_segments(s, X[s.worker_id], with_null=True) if label == 0]
-    null_hmm = fit_hmm(null_seqs, SPOTTING_NULL_STATES, clf.bank_.n_symbols, topology="ergodic",
-                       n_restarts=N_RESTARTS, seed=seed).hmm
+    stay = last_state_stay(clf.bank_, clf.classes_, by_class, clf.topology) + (0.0,)
+    model = dataclasses.replace(model, last_state_stay=stay)
+    # the stream's fillers: ergodic, on the same null pieces as the classifier's null model, one
+    # for the pauses after a take (a part held near the work point) and one for the others
+    pieces = {False: [], True: []}
+    for s in sessions:
+        for x, label, a, _ in wc7.gesture_segments(s, X[s.worker_id], with_null=True):
+            if label == 0:
+                pieces[is_hold_gap(s.segments, a)].append(clf.quantize([x])[0])
+    null_hmm, hold_hmm = (fit_hmm(pieces[h], SPOTTING_NULL_STATES, clf.bank_.n_symbols, topology="ergodic",
+                                  n_restarts=N_RESTARTS, seed=seed).hmm for h in (False, True))
     spotter = SegmentalSpotter(clf.bank_, clf.classes_, model, {}, fps, commit_lag_frames=SEGMENT_COMMIT_LAG_FRAMES,
-                               topology=clf.topology, null_hmm=null_hmm)
+                               topology=clf.topology, null_hmm=null_hmm, hold_hmm=hold_hmm)
     per_session = []
     for s in sessions:
         x = X[s.worker_id]
@@ -348,7 +354,8 @@ def segmental_spotting(sessions, clf, X, seed: int = 0) -> dict:
     # per-session medians averaged, weighted by matched events
     start = float(sum(b[0] * b[2] for b in per_session) / max(n, 1))
     end = float(sum(b[1] * b[2] for b in per_session) / max(n, 1))
-    return {**model.to_manifest(), "null_hmm": null_hmm_to_manifest(null_hmm), "commit_lag_frames": SEGMENT_COMMIT_LAG_FRAMES,
+    return {**model.to_manifest(), "null_hmm": null_hmm_to_manifest(null_hmm), "hold_hmm": null_hmm_to_manifest(hold_hmm),
+            "commit_lag_frames": SEGMENT_COMMIT_LAG_FRAMES,
             "start_shift_s": round(float(np.clip(-start, -0.5, 0.5)), 4),
             "end_shift_s": round(float(np.clip(-end, -0.5, 0.5)), 4)}
 

@@ -123,6 +123,8 @@ class CellAgent:
                                             end_in_last_state=bool(seg.get("end_in_last_state", False)),
                                             null_hmm=(null_hmm_from_manifest(seg["null_hmm"], clf.bank_.n_symbols)
                                                       if "null_hmm" in seg else None),
+                                            hold_hmm=(null_hmm_from_manifest(seg["hold_hmm"], clf.bank_.n_symbols, "hold_hmm")
+                                                      if "hold_hmm" in seg else None),
                                             topology=clf.topology)
         else:
             raise ValueError(f"spotter must be 'segmental', 'network' or 'window', got {spotter!r}")

@@ -28,6 +28,11 @@ from agent.online.segmental_kernels import advance_segments, decode_frame
 from agent.online.spotting import GestureEvent, SpotterStep, _belief6
 from agent.records import NO_GESTURE
 
+#: the filler class of the pauses after a take (the hand holds the part near the work point,
+#: much like a join begins), a pseudo-label beside the null class 0
+NULL_HOLD = -1
+#: gestures after which the pause is a hold
+HOLD_AFTER = (1, 2)
 #: the last state of a gesture HMM emits at least this many frames on average (see last_state_stay)
 LAST_STATE_MIN_DWELL = 1.5
 #: pieces of a long idle gap, in seconds (a long idle is a chain of null segments)
@@ -118,19 +123,20 @@ def null_hmm_to_manifest(hmm) -> dict:
             "emissionprob": [[float(x) for x in row] for row in hmm.emissionprob]}
 
 
-def null_hmm_from_manifest(d, n_symbols: int):
-    """The spotter's filler model from ``spotting.segmental.null_hmm`` (validated)."""
+def null_hmm_from_manifest(d, n_symbols: int, key: str = "null_hmm"):
+    """A filler model of the spotter from ``spotting.segmental.<key>`` (validated)."""
     from agent.recognition.hmm import DiscreteHMM
 
+    where = f"spotting.segmental.{key}"
     if not isinstance(d, dict) or any(k not in d for k in ("startprob", "transmat", "emissionprob")):
-        raise ValueError("spotting.segmental.null_hmm: needs startprob, transmat and emissionprob")
+        raise ValueError(f"{where}: needs startprob, transmat and emissionprob")
     try:
         hmm = DiscreteHMM(np.asarray(d["startprob"], float), np.asarray(d["transmat"], float),
                           np.asarray(d["emissionprob"], float))
     except (ValueError, TypeError) as exc:
-        raise ValueError(f"spotting.segmental.null_hmm: {exc}") from None
+        raise ValueError(f"{where}: {exc}") from None
     if hmm.n_symbols != n_symbols:
-        raise ValueError(f"spotting.segmental.null_hmm: has {hmm.n_symbols} symbols, the model's codebook {n_symbols}")
+        raise ValueError(f"{where}: has {hmm.n_symbols} symbols, the model's codebook {n_symbols}")
     return hmm
 
 
@@ -162,30 +168,43 @@ def last_state_stay(bank, classes, sequences_by_class, topology: str) -> tuple:
     return tuple(out)
 
 
-def _class_pieces(segments: np.ndarray, t_end: float, fps: float):
-    """(label, n_frames) of one session's segments with the null gaps between them."""
+def _class_pieces(segments: np.ndarray, t_end: float, fps: float, hold: bool = False):
+    """(label, n_frames) of one session's segments with the null gaps between them; with
+    ``hold`` the gaps after a take are :data:`NULL_HOLD`."""
     out = []
-    prev_end = 0.0
+    prev_end, prev_label = 0.0, NO_GESTURE
     piece = NULL_PIECE_MAX_S * fps
+
+    def gap_pieces(gap):
+        n = int(math.ceil(gap / piece))
+        label = NULL_HOLD if hold and prev_label in HOLD_AFTER else NO_GESTURE
+        return [(label, gap / n)] * n
+
     for label, a, b in segments:
         gap = (a - prev_end) * fps
         if gap >= 1.0:
-            n = int(math.ceil(gap / piece))
-            out += [(NO_GESTURE, gap / n)] * n
+            out += gap_pieces(gap)
         out.append((int(label), (b - a) * fps))
-        prev_end = b
+        prev_end, prev_label = b, int(label)
     gap = (t_end - prev_end) * fps
     if gap >= 1.0:
-        n = int(math.ceil(gap / piece))
-        out += [(NO_GESTURE, gap / n)] * n
+        out += gap_pieces(gap)
     return out
+
+
+def is_hold_gap(segments, t: float) -> bool:
+    """Does time ``t`` (s) fall in a pause after a take? (training: which filler a piece trains)"""
+    segments = np.asarray(segments, float)
+    before = segments[segments[:, 2] <= t + 1e-9]
+    return bool(before.size) and int(before[np.argmax(before[:, 2]), 0]) in HOLD_AFTER
 
 
 def fit_segment_model(sessions_segments, classes, fps: float) -> SegmentModel:
     """Learn durations and transitions from training sessions.
 
     sessions_segments : list of (segments (n, 3) label/t_start/t_end, session end time)
-    classes : the classifier's labels (0 = null first or anywhere)
+    classes : the classifier's labels (0 = null first or anywhere), and :data:`NULL_HOLD` for a
+        filler of its own for the pauses after a take
     """
     classes = [int(c) for c in classes]
     index = {c: i for i, c in enumerate(classes)}
@@ -193,7 +212,7 @@ def fit_segment_model(sessions_segments, classes, fps: float) -> SegmentModel:
     lengths = {c: [] for c in classes}
     counts = np.zeros((m, m))
     for segs, t_end in sessions_segments:
-        pieces = _class_pieces(np.asarray(segs, float), float(t_end), fps)
+        pieces = _class_pieces(np.asarray(segs, float), float(t_end), fps, hold=NULL_HOLD in index)
         for lab, n in pieces:
             if lab in lengths:
                 lengths[lab].append(n)
@@ -211,9 +230,10 @@ def fit_segment_model(sessions_segments, classes, fps: float) -> SegmentModel:
         lo.append(max(1, int(math.floor(math.exp(x.min() - 2 * sd)))))
         hi.append(int(math.ceil(math.exp(x.max() + 2 * sd))))
     tr = counts / np.maximum(counts.sum(axis=1, keepdims=True), 1.0)
-    null = index[NO_GESTURE]
     floor = np.full((m, m), DIRECT_TRANSITION_FLOOR)
-    floor[null, :] = floor[:, null] = TRANSITION_FLOOR
+    for c in (NO_GESTURE, NULL_HOLD):
+        if c in index:
+            floor[index[c], :] = floor[:, index[c]] = TRANSITION_FLOOR
     tr = np.maximum(tr, floor)
     tr /= tr.sum(axis=1, keepdims=True)
     return SegmentModel(tuple(classes), tuple(log_mean), tuple(log_std), tuple(lo), tuple(hi),
@@ -234,6 +254,8 @@ class SegmentalSpotter:
     start_shift_s, end_shift_s : added to every event's start and end: the decoder's median bias
         on the training sessions (a gesture's first and last frames, slow as a movement starts
         and settles, look like the rest pose around it), see :func:`boundary_bias`
+    hold_hmm : agent.recognition.hmm.DiscreteHMM, a filler of its own for the pauses after a take
+        (segment model class :data:`NULL_HOLD`), or None
     null_hmm : agent.recognition.hmm.DiscreteHMM, the filler model of the stream in place of the
         bank's null model (an ergodic one: a rest pose has no order; the bank's has the
         gestures' left-right topology), at most ``bank.n_states`` states
@@ -245,8 +267,10 @@ class SegmentalSpotter:
 
     def __init__(self, bank, classes, segment_model: SegmentModel, thresholds, fps: float,
                  commit_lag_frames: int = 15, start_shift_s: float = 0.0, end_shift_s: float = 0.0,
-                 end_in_last_state: bool = False, topology: str = "left-right", null_hmm=None):
-        self.classes = np.asarray(classes).astype(int)
+                 end_in_last_state: bool = False, topology: str = "left-right", null_hmm=None, hold_hmm=None):
+        self.bank_classes = np.asarray(classes).astype(int)
+        # the decoder's classes: the bank's, and the hold filler's pseudo-label after them
+        self.classes = self.bank_classes if hold_hmm is None else np.append(self.bank_classes, NULL_HOLD)
         if NO_GESTURE not in self.classes:
             raise ValueError("classes must include 0: segmental spotting needs a null model")
         if tuple(int(c) for c in segment_model.classes) != tuple(self.classes.tolist()):
@@ -267,31 +291,37 @@ class SegmentalSpotter:
         with np.errstate(divide="ignore"):
             self.log_trans = np.log(np.asarray(segment_model.transitions, float))
         self.log_start = np.full(m, -math.log(m))
-        # the kernels' models: the bank's, with the stream's last-state self-loops
-        self.startprobs, self.emissionprobs = bank.startprobs, bank.emissionprobs
-        self.transmats = np.array(bank.transmats)
+        # the kernels' models: the bank's, with the stream's last-state self-loops and fillers
+        n_states = bank.n_states
+
+        def padded(hmm, name):
+            k = hmm.n_states
+            if k > n_states or hmm.n_symbols != bank.n_symbols:
+                raise ValueError(f"{name}: must have at most {n_states} states and {bank.n_symbols} symbols, "
+                                 f"got {k} and {hmm.n_symbols}")
+            sp, tm, em = np.zeros(n_states), np.eye(n_states), np.full((n_states, bank.n_symbols), 1.0 / bank.n_symbols)
+            sp[:k], tm[:k, :k], em[:k] = hmm.startprob, hmm.transmat, hmm.emissionprob  # like HMMBank pads
+            return sp, tm, em
+
+        models = [(bank.startprobs[i], np.array(bank.transmats[i]), bank.emissionprobs[i]) for i in range(bank.n_models)]
         for i, p in enumerate(segment_model.last_state_stay):
-            if p > 0.0:
+            if p > 0.0 and i < bank.n_models:
                 k = bank.hmms[i].n_states - 1
-                self.transmats[i, k, k] = p  # the rest of the row: leaving the gesture
+                models[i][1][k, k] = p  # the rest of the row: leaving the gesture
         if null_hmm is not None:
-            k = null_hmm.n_states
-            if k > bank.n_states or null_hmm.n_symbols != bank.n_symbols:
-                raise ValueError(f"null_hmm: must have at most {bank.n_states} states and {bank.n_symbols} symbols, "
-                                 f"got {k} and {null_hmm.n_symbols}")
-            i = int(np.nonzero(self.classes == NO_GESTURE)[0][0])
-            self.startprobs, self.emissionprobs = np.array(bank.startprobs), np.array(bank.emissionprobs)
-            # padded like HMMBank pads: states past k are never entered
-            self.startprobs[i] = 0.0
-            self.startprobs[i, :k] = null_hmm.startprob
-            self.transmats[i] = np.eye(bank.n_states)
-            self.transmats[i, :k, :k] = null_hmm.transmat
-            self.emissionprobs[i, :k] = null_hmm.emissionprob
+            models[int(np.nonzero(self.bank_classes == NO_GESTURE)[0][0])] = padded(null_hmm, "null_hmm")
+        if hold_hmm is not None:
+            models.append(padded(hold_hmm, "hold_hmm"))
+        self.startprobs = np.stack([x[0] for x in models])
+        self.transmats = np.stack([x[1] for x in models])
+        self.emissionprobs = np.stack([x[2] for x in models])
         self.end_state = np.full(m, -1, np.int64)
         if end_in_last_state and topology == "left-right":
             for i, h in enumerate(bank.hmms):
                 self.end_state[i] = h.n_states - 1
-        self.gesture_idx = [i for i, c in enumerate(self.classes) if int(c) != NO_GESTURE]
+        # labels as the rest of the agent knows them (both fillers are "no gesture")
+        self.labels = np.where(self.classes == NULL_HOLD, NO_GESTURE, self.classes)
+        self.gesture_idx = [i for i, c in enumerate(self.bank_classes) if int(c) != NO_GESTURE]
         # every segment of the best path that ended lag frames ago is committed, so the
         # uncommitted window lo..e is at most one segment plus the lag
         self.ring = r = d + self.lag + 8
@@ -360,13 +390,14 @@ class SegmentalSpotter:
         return out
 
     def _event(self, m: int, start: int, end: int) -> list:
-        label = int(self.classes[m])
+        label = int(self.labels[m])
         if label == NO_GESTURE:
             return []
         seg = self.symbols[np.arange(start, end + 1) % self.ring]
-        ll = self.bank.score(seg) / seg.size
-        score = float(ll[m])
-        others = [ll[i] for i in self.gesture_idx if i != m]
+        ll = self.bank.score(seg) / seg.size  # the bank's classes, as every spotter reports
+        li = int(np.nonzero(self.bank_classes == label)[0][0])
+        score = float(ll[li])
+        others = [ll[i] for i in self.gesture_idx if i != li]
         margin = score - (max(others) if others else -np.inf)
         if score < self.thresholds.get(label, -np.inf):
             return []  # null rejection on the raw per-frame log-likelihood
@@ -381,7 +412,7 @@ class SegmentalSpotter:
         row = e % self.ring
         self.symbols[row] = int(symbol)
         self.times[row] = float(t)
-        self.prior[row] = 0.0 if log_prior6 is None else np.asarray(log_prior6, float)[self.classes]
+        self.prior[row] = 0.0 if log_prior6 is None else np.asarray(log_prior6, float)[self.labels]
         advance_segments(self.startprobs, self.transmats, self.emissionprobs, self.end_state,
                          int(symbol), e, self.fwd, self.fwd_log, self.seg_end, self.seg_any)
         self._decode(e)
@@ -403,8 +434,8 @@ class SegmentalSpotter:
             # nothing explains the frames since lo, or the rings would wrap (neither happens
             # with floored emissions): restart from the next frame
             self.lo, self.root_in = e + 1, self.log_start.copy()
-        self.current = int(self.classes[path[-1][0]]) if path else NO_GESTURE
-        return SpotterStep(_belief6(self.classes, self.belief), self.current, events)
+        self.current = int(self.labels[path[-1][0]]) if path else NO_GESTURE
+        return SpotterStep(_belief6(self.labels, self.belief), self.current, events)
 
     def flush(self) -> list:
         events = []

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from agent.online.segmental import (SegmentalSpotter, SegmentModel, boundary_bias, decode_symbols, fit_segment_model,
-                                    last_state_stay, null_hmm_from_manifest, null_hmm_to_manifest)
+                                    NULL_HOLD, _class_pieces, is_hold_gap, last_state_stay, null_hmm_from_manifest,
+                                    null_hmm_to_manifest)
 from agent.recognition.hmm import DiscreteHMM, HMMBank
 
 
@@ -340,3 +341,36 @@ def test_a_tampered_filler_in_the_manifest_is_refused_naming_it():
     for d, n_symbols, msg in ((bad_rows, 3, "null_hmm"), (good, 4, "symbols"), ({"startprob": [1.0]}, 3, "needs")):
         with pytest.raises(ValueError, match=msg):
             null_hmm_from_manifest(d, n_symbols)
+
+
+def test_pauses_after_a_take_train_a_filler_of_their_own():
+    segs = np.array([[1, 1.0, 3.0], [3, 3.5, 6.0], [2, 6.4, 8.0], [3, 9.0, 11.0]])
+    pieces = _class_pieces(segs, 12.0, 15.0, hold=True)
+    assert [p[0] for p in pieces] == [0, 1, NULL_HOLD, 3, 0, 2, NULL_HOLD, 3, 0]
+    assert [p[0] for p in _class_pieces(segs, 12.0, 15.0)].count(NULL_HOLD) == 0
+    assert is_hold_gap(segs, 3.1) and is_hold_gap(segs, 8.5)
+    assert not is_hold_gap(segs, 0.5) and not is_hold_gap(segs, 6.2)
+    model = fit_segment_model([(segs, 12.0)] * 3, [0, 1, 2, 3, NULL_HOLD], 15.0)
+    tr = np.array(model.transitions)
+    assert tr[1, 4] > 0.9 and tr[2, 4] > 0.9  # a take ends into the hold
+    assert tr[3, 0] > 0.9  # a join into the plain rest
+    assert tr[4, 3] > 0.9  # the hold into the join
+
+
+def test_the_hold_filler_is_no_gesture_to_the_rest_of_the_agent():
+    """A pause after gesture 1 that the hold filler explains: no event, belief on none."""
+    hold = DiscreteHMM(np.array([1.0]), np.array([[1.0]]), np.array([[0.05, 0.05, 0.9]]))
+    bank = _clean_bank()
+    tr = np.array([[0.1, 0.45, 0.45, 0.0], [0.01, 0.01, 0.01, 0.97], [0.98, 0.01, 0.01, 0.0],
+                   [0.05, 0.05, 0.9, 0.0]]) + 1e-3
+    tr /= tr.sum(axis=1, keepdims=True)
+    sm = SegmentModel((0, 1, 2, NULL_HOLD), (math.log(6), math.log(20), math.log(20), math.log(8)),
+                      (0.4, 0.15, 0.15, 0.4), (1, 10, 10, 1), (20, 40, 40, 30), tuple(map(tuple, tr)))
+    sp = SegmentalSpotter(bank, [0, 1, 2], sm, {}, 15.0, commit_lag_frames=8, hold_hmm=hold)
+    assert list(sp.classes) == [0, 1, 2, NULL_HOLD] and list(sp.labels) == [0, 1, 2, 0]
+    x = np.array([0] * 6 + [1] * 20 + [2] * 8 + [2] * 20 + [0] * 12)
+    steps = [sp.step(int(s), k / 15.0) for k, s in enumerate(x)]
+    events = [e for st in steps for e in st.events] + sp.flush()
+    assert [e.label for e in events] == [1, 2]
+    assert all(st.posterior.shape == (6,) and abs(st.posterior.sum() - 1) < 1e-9 for st in steps)
+    assert {st.label for st in steps} <= {0, 1, 2}
