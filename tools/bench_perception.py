@@ -161,7 +161,7 @@ def variants(cfg: CellConfig) -> dict:
     chosen, _ = chosen_config(cfg)
     stepped = dataclasses.replace(chosen, perception=dataclasses.replace(chosen.perception, step_weight_mm_per_px=6))
     inf = math.inf
-    previous = {"hand_core_radius_m": 0.0, "hand_max_behind_head_m": inf, "hand_gate_m": 0.0, "bent_head_drop_m": inf}
+    previous = {"hand_core_radius_m": 0.0, "hand_max_behind_head_m": inf, "hand_gate_m": 0.0}
     return {
         "chosen": (
             chosen,
@@ -175,15 +175,10 @@ def variants(cfg: CellConfig) -> dict:
             "the paper as written, on models/cell.yaml: |d depth| weights, jumps cut, two largest far blobs",
         ),
         "as_configured": (cfg, {}, "chosen method on models/cell.yaml as it is"),
-        "previous": (chosen, previous, "chosen without the four below (the method before the hand search region)"),
+        "previous": (chosen, previous, "chosen without the three below (the method before the hand search region)"),
         "no_hand_core": (chosen, {"hand_core_radius_m": 0.0}, "chosen, hands searched in the whole body (no opening)"),
         "no_behind_head_limit": (chosen, {"hand_max_behind_head_m": inf}, "chosen, hands searched behind the head too"),
         "no_gate": (chosen, {"hand_gate_m": 0.0}, "chosen, without the constant-velocity gate"),
-        "no_bent_hands": (
-            chosen,
-            {"bent_head_drop_m": inf},
-            "chosen, per-arm hands also when the worker is bent over (head 8 cm below its track's highest)",
-        ),
         "with_step_weight": (stepped, {}, "chosen, plus a 6 mm/px in-plane step on every edge (flat regions not free)"),
         "farthest_point": (chosen, {"hand_tip_fraction": 1e-9}, "chosen, hand point = the blob's farthest pixel"),
         "no_penalised_jumps": (chosen, {"max_jump_mm": 0, "jump_penalty_mm": 0}, "chosen, jumps above the limit cut"),

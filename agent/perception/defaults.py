@@ -82,15 +82,6 @@ HAND_STRATEGY = "per_side"
 #: each arm is both hands touching (reported for both, each from its own arm's pixels).
 MERGED_SIDE_SHARE = 0.25
 
-#: A worker bent over (the parts box, G5): his head top this far (m) below the highest head top
-#: of the track (since the last reset: his standing height). The shoulders are then nearly as
-#: high as the head, an arm reaching across the body is reached from the head or the other arm
-#: and the arm labels fail (both hands on one label, the other arm's "hand" on the back);
-#: hands are then the two largest blobs among the farthest pixels of the search region,
-#: left/right by their order along the shoulder axis (the per-arm choice where that finds fewer
-#: than two separate blobs). ``math.inf`` disables it.
-BENT_HEAD_DROP_M = 0.08
-
 #: Gate on each hand's track: a hand found farther than this (m, horizontally) from where the
 #: arm's previous hand, moved at its velocity, should be is searched again within this radius of
 #: the prediction. Hands move up to ~1.5 m/s in the virtual cell (0.1 m per frame at 15 fps).

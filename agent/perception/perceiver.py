@@ -45,7 +45,6 @@ class PerceptionDebug:
     hand_px: dict = field(default_factory=dict)  # "left"/"right" -> (u, v) of the hand point
     hand_blob: dict = field(default_factory=dict)  # "left"/"right" -> (n,) flat indices used
     hand_region: np.ndarray | None = None  # (H, W) uint8, where hands were searched (None = everywhere)
-    bent: bool = False  # the worker bent over: hands by the two largest far blobs (see _bent_hands)
     reason: str = ""
 
 
@@ -77,10 +76,6 @@ class Perceiver:
     hand_max_behind_head_m : float, optional (default :data:`defaults.HAND_MAX_BEHIND_HEAD_M`),
         hands are searched only up to this far behind the head top along the torso's forward
         axis; ``math.inf`` disables the limit.
-    bent_head_drop_m : float > 0, optional (default :data:`defaults.BENT_HEAD_DROP_M`), with the
-        head top this far below the track's highest head top the worker is bent over and the
-        hands are the two largest far blobs ordered along the shoulder axis (see
-        :meth:`_bent_hands`); ``math.inf`` disables it.
     hand_gate_m : float >= 0, optional (default :data:`defaults.HAND_GATE_M`), a hand farther
         than this from its constant-velocity prediction is searched again near the prediction
         (see :meth:`_gate`); 0 disables the gate.
@@ -99,7 +94,6 @@ class Perceiver:
         hand_core_radius_m: float | None = None,
         hand_max_behind_head_m: float | None = None,
         hand_gate_m: float | None = None,
-        bent_head_drop_m: float | None = None,
         keep_debug: bool = False,
     ):
         self.cfg = cfg
@@ -126,9 +120,6 @@ class Perceiver:
         )
         if math.isnan(self.hand_max_behind_head_m):
             raise ValueError("hand_max_behind_head_m: must not be NaN")
-        self.bent_head_drop_m = float(D.BENT_HEAD_DROP_M if bent_head_drop_m is None else bent_head_drop_m)
-        if not self.bent_head_drop_m > 0.0:
-            raise ValueError(f"bent_head_drop_m: must be > 0 (math.inf disables), got {self.bent_head_drop_m}")
         self.hand_gate_m = float(D.HAND_GATE_M if hand_gate_m is None else hand_gate_m)
         if not (math.isfinite(self.hand_gate_m) and self.hand_gate_m >= 0.0):
             raise ValueError(f"hand_gate_m: must be finite and >= 0, got {self.hand_gate_m}")
@@ -157,7 +148,6 @@ class Perceiver:
     def reset(self) -> None:
         """Forget the left/right tracks (a new worker, a new session)."""
         self._prev_t = -math.inf
-        self._top_head_mm = -math.inf  # highest head top of the track: the worker standing
         self._prev = {LEFT: None, RIGHT: None}
         # per arm: (point (3,), velocity (3,), t) of the last reported hand, and how many frames
         # in a row the gate has kept it against the frame's own choice
@@ -246,10 +236,6 @@ class Perceiver:
             return self._absent(t, dbg, "highest blob too low to be a head")
         if dbg is not None:
             dbg.head_px = (src % w, src // w)
-        self._top_head_mm = max(self._top_head_mm, head_m[2] * 1000.0)
-        bent = bool(self._top_head_mm - head_m[2] * 1000.0 > self.bent_head_drop_m * 1000.0)
-        if dbg is not None:
-            dbg.bent = bent
 
         # ---- shoulders and torso angle (paper IV-A 1)
         shoulder_mm = head_m[2] * 1000.0 - self.cfg.perception.head_to_shoulder_drop_m * 1000.0
@@ -298,8 +284,6 @@ class Perceiver:
         # ---- hands: blobs among the geodesically farthest pixels that may be a hand
         allowed = self._hand_search_region(depth, body, head_m, axis)
         hands, merged, far = self._hands(fld, side, depth, body, allowed)
-        if bent and self.hand_strategy == "per_side":
-            hands, merged = self._bent_hands(hands, merged, fld, side, depth, body, allowed, axis, origin)
         if dbg is not None:
             dbg.far_px = far
             dbg.hand_region = None if allowed is None else allowed.reshape(h, w)
@@ -394,41 +378,19 @@ class Perceiver:
             allowed[behind] = 0
         return allowed
 
-    def _bent_hands(self, hands, merged, fld, side, depth, body: UpperBody, allowed, axis, origin):
-        """Hands of a worker bent over: the two largest far blobs, left/right along the shoulders.
-
-        Bent over (the parts box on his left, G5), the shoulders are nearly as high as the head,
-        the arm reaching across the body is hidden under the torso up to the hand, and its hand
-        is reached through the other hand: both hands carry one arm label and the other arm's
-        farthest pixels are its shoulder or the back. The two largest blobs among the farthest
-        pixels of the whole search region (the ``paper`` choice) are the hands; the one farther
-        along the left->right shoulder axis is the right hand. Where that finds fewer than two
-        separate blobs, the per-arm choice (``hands``, ``merged``) stands.
-        """
-        two, touching, _ = self._hands(fld, side, depth, body, allowed, strategy="paper")
-        if len(two) != 2 or touching:
-            return hands, merged
-        a, b = two[LEFT], two[RIGHT]
-        lat_a = (a.point_m[0] * 1000.0 - origin[0]) * axis[0] + (a.point_m[1] * 1000.0 - origin[1]) * axis[1]
-        lat_b = (b.point_m[0] * 1000.0 - origin[0]) * axis[0] + (b.point_m[1] * 1000.0 - origin[1]) * axis[1]
-        if lat_a > lat_b:
-            a, b = b, a
-        return {LEFT: _relabel(a, LEFT), RIGHT: _relabel(b, RIGHT)}, False
-
-    def _hands(self, fld: GeodesicField, side, depth, body: UpperBody, allowed=None, strategy=None):
+    def _hands(self, fld: GeodesicField, side, depth, body: UpperBody, allowed=None):
         """Hand blobs among the geodesically farthest pixels -> ({side: _Hand}, merged, candidates).
 
         ``allowed`` (H * W,) uint8 or None: only these pixels may be hand pixels; the farthest
-        share is taken of the allowed reached pixels. ``strategy`` overrides ``hand_strategy``.
+        share is taken of the allowed reached pixels.
         """
-        strategy = self.hand_strategy if strategy is None else strategy
         h, w = self.shape
         order = fld.order
         if allowed is not None:
             order = order[allowed[order] != 0]
         n = order.shape[0]
         frac = self.cfg.perception.hand_far_fraction
-        if strategy == "per_side":
+        if self.hand_strategy == "per_side":
             s_ord = side[order]
             k = max(1, int(math.ceil(0.5 * frac * n)))
             cands = [order[s_ord == s][-k:] for s in (LEFT, RIGHT)]
@@ -473,7 +435,7 @@ class Perceiver:
 
         hands: dict[int, _Hand] = {}
         big = [lab for lab in np.argsort(area)[::-1] if lab != 0 and area[lab] >= D.HAND_MIN_AREA_M2]
-        if strategy == "per_side":
+        if self.hand_strategy == "per_side":
             chosen = {}
             for s in (LEFT, RIGHT):
                 mine = [lab for lab in big if blob_cls[lab] == s]

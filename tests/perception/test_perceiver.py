@@ -209,34 +209,6 @@ def test_bad_options(cfg):
         Perceiver(cfg, hand_core_radius_m=math.nan)
     with pytest.raises(ValueError, match="hand_max_behind_head_m"):
         Perceiver(cfg, hand_max_behind_head_m=math.nan)
-    for bad in (0.0, -0.1, math.nan):
-        with pytest.raises(ValueError, match="bent_head_drop_m"):
-            Perceiver(cfg, bent_head_drop_m=bad)
-
-
-# G5 frames of workcell-7 (worker bent over the parts box on his left) where the arm labels put
-# both hands on one arm: (worker, first and last frame of its 2-cycle session fed, hand row).
-BENT_OVER_FRAMES = [(2, 389, 430, 2), (0, 709, 741, 1)]
-
-
-@pytest.mark.parametrize("worker, k0, k, row", BENT_OVER_FRAMES)
-def test_bent_over_worker_hands_from_the_two_largest_far_blobs(cfg, worker, k0, k, row):
-    from agent.sim import VirtualCell, make_workers
-
-    cell = VirtualCell(cfg, make_workers(7, seed=7)[worker], n_cycles=2, seed=700 + worker)
-    items = [cell.item(j) for j in range(k0, k + 1)]
-    truth = items[-1].truth.points_m[row]
-    assert items[-1].truth.visible[row]
-    attr = "left_hand_m" if row == 1 else "right_hand_m"
-    old = getattr(_run(Perceiver(cfg, bent_head_drop_m=math.inf), items)[-1], attr)
-    assert np.linalg.norm(old - truth) > 0.15  # per-arm labels: this hand lands on the other arm or the back
-    p = Perceiver(cfg, keep_debug=True)
-    bent = []
-    for it in items:
-        post = p.process(it.frame)
-        bent.append(p.debug.bent)
-    assert any(bent) and not bent[0]  # bent over during the reach (the tracks carry the hands on)
-    assert np.linalg.norm(getattr(post, attr) - truth) < 0.04
 
 
 # Frames of workcell-7 where a hand touches a thinner object lying on the bench (the assembly at
