@@ -1,7 +1,19 @@
-"""scipy references for the fusion rules' fitted values (test-only)."""
+"""Shared by the fusion rules' tests: hand-made likelihoods, scipy references."""
 
 import numpy as np
 from scipy.optimize import minimize_scalar
+
+from agent.fusion import GunMotion
+
+U, S, M = GunMotion.UNKNOWN, GunMotion.STILL, GunMotion.MOVING
+
+
+def ll(**kw):
+    """A (5,) per-frame log-likelihood vector, -6 everywhere except the named gestures."""
+    v = np.full(5, -6.0)
+    for name, x in kw.items():
+        v[int(name[1]) - 1] = x
+    return v
 
 
 def reference_depth_weight(pf, y, motion_log_lik) -> float:

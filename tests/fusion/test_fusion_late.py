@@ -12,17 +12,7 @@ from agent.fusion import (GunMotion, NaiveBayesLateFusion, PaperLateFusion, fusi
                           leave_one_group_out)
 from agent.fusion.late import G4, depth_labels
 
-from .reference import reference_depth_weight
-
-U, S, M = GunMotion.UNKNOWN, GunMotion.STILL, GunMotion.MOVING
-
-
-def ll(**kw):
-    """A (5,) per-frame log-likelihood vector, -6 everywhere except the named gestures."""
-    v = np.full(5, -6.0)
-    for name, x in kw.items():
-        v[int(name[1]) - 1] = x
-    return v
+from .reference import M, S, U, ll, reference_depth_weight
 
 
 # --- the paper's rule, hand-made cases ---
