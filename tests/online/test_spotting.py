@@ -84,8 +84,10 @@ def test_spotters_find_gestures_with_their_boundaries(bank, kind):
     events += sp.flush()
     assert [e.label for e in events] == [1, 2, 1]
     starts = np.flatnonzero(np.diff(np.r_[0, labels]) > 0) / fps
-    for e, true_start in zip(events, [2.0, 7.0, 11.0]):
-        assert abs(e.t_start - true_start) <= (0.35 if kind == "network" else 0.7)
+    for e, true_start, true_end in zip(events, [2.0, 7.0, 11.0], [5.0, 9.5, 13.0]):
+        # the window's label is placed at its middle frame, so it is not late by half a window
+        assert abs(e.t_start - true_start) <= 0.35
+        assert abs(e.t_end - true_end) <= 0.35
         assert e.score > -2.0 and e.margin > 0
     assert len(starts) == 3
 
