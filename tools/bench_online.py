@@ -108,8 +108,12 @@ def _merge(folds, spotter) -> OnlineScore:
     return total
 
 
-def speed(model_dir: Path, n_frames: int = 240) -> dict:
-    """End-to-end agent frames/s on one core (frames rendered beforehand), per resolution."""
+def speed(model_dir: Path, n_frames: int = 240, repeats: int = 5) -> dict:
+    """End-to-end agent frames/s on one core (frames rendered beforehand), per resolution.
+
+    Each resolution runs ``repeats`` times with a fresh agent; the median run is reported (this
+    machine's runs differ by up to 1.5x back to back), the slowest and fastest beside it.
+    """
     from agent.online.runtime import CellAgent
     from agent.recognition.model_files import load_model
     from agent.sim import VirtualCell, make_workers
@@ -121,20 +125,24 @@ def speed(model_dir: Path, n_frames: int = 240) -> dict:
     for w, h in ((320, 240), (640, 480)):
         cell = VirtualCell(cfg, worker, n_cycles=1, seed=99, resolution=(w, h))
         items = [cell.item(k) for k in range(0, min(n_frames, cell.n_frames))]
-        agent = CellAgent(cfg.with_camera(cell.camera_config), model, None)
-        agent.process(items[0])
-        t0, c0 = time.perf_counter(), time.process_time()
-        per = []
-        for it in items[1:]:
-            a = time.perf_counter()
-            agent.process(it)
-            per.append(time.perf_counter() - a)
-        total, cpu = time.perf_counter() - t0, time.process_time() - c0
-        # frames per CPU second of this (single-threaded) process: what one core does, even
-        # when other jobs share the machine; the wall-clock rate beside it
-        out[f"fps_{w}"] = (len(items) - 1) / cpu
-        out[f"fps_{w}_wall"] = (len(items) - 1) / total
-        out[f"ms_per_frame_median_{w}"] = 1000 * float(np.median(per))
+        runs = []
+        for _ in range(repeats):
+            agent = CellAgent(cfg.with_camera(cell.camera_config), model, None)
+            agent.process(items[0])
+            t0, c0 = time.perf_counter(), time.process_time()
+            per = []
+            for it in items[1:]:
+                a = time.perf_counter()
+                agent.process(it)
+                per.append(time.perf_counter() - a)
+            total, cpu = time.perf_counter() - t0, time.process_time() - c0
+            # frames per CPU second of this (single-threaded) process: what one core does,
+            # even when other jobs share the machine; the wall-clock rate beside it
+            runs.append(((len(items) - 1) / cpu, (len(items) - 1) / total, 1000 * float(np.median(per))))
+        runs.sort()
+        mid = runs[len(runs) // 2]
+        out[f"fps_{w}"], out[f"fps_{w}_wall"], out[f"ms_per_frame_median_{w}"] = mid
+        out[f"fps_{w}_range"] = [runs[0][0], runs[-1][0]]
     return out
 
 
@@ -189,7 +197,8 @@ def write_markdown(result: dict, path: Path) -> None:
                      f"{r['correct_opens']} | {r['wrong_opens']} | {100 * r['claw_open_rate']:.1f} % ({r['takes'] - r['missed_opens']}/{r['takes']}) | "
                      f"{r['open_latency_median_ms']:.0f} / {r['open_latency_p95_ms']:.0f} ms |")
     lines += ["", f"End to end on one core (perception included, frames rendered beforehand): "
-                  f"{result['fps_320']:.0f} frames/s at 320x240 per CPU second ({result['fps_320_wall']:.0f} by the wall clock, "
+                  f"{result['fps_320']:.0f} frames/s at 320x240 per CPU second (median of 5 runs, "
+                  f"{result['fps_320_range'][0]:.0f}-{result['fps_320_range'][1]:.0f}; {result['fps_320_wall']:.0f} by the wall clock, "
                   f"{result['ms_per_frame_median_320']:.2f} ms median), {result['fps_640']:.0f} frames/s at 640x480 "
                   f"({result['fps_640_wall']:.0f} wall, {result['ms_per_frame_median_640']:.2f} ms). "
                   f"Peak RSS {result['rss_mib']:.0f} MiB replaying a recording ({result['rss_demo_mib']:.0f} MiB for the whole demo with the virtual cell); process start to first frame {result['startup_s']:.2f} s with a warm "
@@ -243,7 +252,7 @@ def main(argv=None) -> int:
                                                            "claw_open_rate", "open_latency_p95_ms", "open_latency_median_ms")})
     result["wrong_opens"] = int(sum(result["spotters"][sp]["wrong_opens"] for sp in SPOTTERS))
     result.update(margin_check(sessions, load_config()))
-    result.update(speed(args.model, 60 if args.quick else 240))
+    result.update(speed(args.model, 60 if args.quick else 240, 1 if args.quick else 5))
     result.update(startup_and_rss(args.model, sessions[0].path))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1, default=float))
