@@ -10,7 +10,7 @@ from agent.board.frames import FrameParser, encode_frame
 from agent.board.protocol import PROTO_VERSION, Alarm, Hello, Msg, ResetCause
 from agent.config import BoardConfig
 
-from .test_virtual_board import FakeClock
+from .conftest import FakeClock
 
 CFG = BoardConfig()
 STEP_S = 0.01  # the frame loop polls every 10 ms of fake time
@@ -80,16 +80,6 @@ class Tap:
 
     def types_written(self):
         return [f.type for f in FrameParser().feed(b"".join(self.written))]
-
-
-@pytest.fixture
-def clock():
-    return FakeClock()
-
-
-@pytest.fixture
-def board(clock):
-    return VirtualBoard(clock=clock)
 
 
 def make_link(board, clock, tap=False, **kw):

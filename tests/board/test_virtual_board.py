@@ -24,17 +24,6 @@ from agent.board.protocol import (
 )
 
 
-class FakeClock:
-    def __init__(self, t: float = 100.0):
-        self.t = t
-
-    def __call__(self) -> float:
-        return self.t
-
-    def advance(self, dt: float) -> None:
-        self.t += dt
-
-
 class Host:
     """Raw frames onto the virtual board's port."""
 
@@ -57,16 +46,6 @@ class Host:
     def last(self, msg=None):
         r = [x for x in self.replies() if msg is None or x[0] == msg]
         return r[-1] if r else None
-
-
-@pytest.fixture
-def clock():
-    return FakeClock()
-
-
-@pytest.fixture
-def board(clock):
-    return VirtualBoard(clock=clock)
 
 
 def armed_host(board, clock) -> Host:

@@ -18,6 +18,15 @@ from agent.board.protocol import PROTO_VERSION, Msg, decode_payload
 HARNESS_KILL_AFTER_S = 90
 
 
+def _sram_used(lines) -> tuple[int, int]:
+    """The last "SRAM <static> ... <stack>" line of the harness's (time, line) output."""
+    for _, line in reversed(lines):
+        p = line.split()
+        if p and p[0] == "SRAM":
+            return int(p[2]), int(p[4])
+    raise RuntimeError("the harness reported no SRAM use")
+
+
 @dataclass(frozen=True)
 class ServoEvent:
     pin: int
@@ -86,11 +95,7 @@ class Harness:
 
     def sram(self) -> tuple[int, int]:
         """(static bytes, deepest stack bytes) the harness measured; call after :meth:`close`."""
-        for _, l in reversed(self.lines):
-            p = l.split()
-            if p[0] == "SRAM":
-                return int(p[2]), int(p[4])
-        raise RuntimeError("the harness reported no SRAM use")
+        return _sram_used(self.lines)
 
     def close(self) -> None:
         if self.proc.poll() is None:
@@ -179,11 +184,7 @@ class RawClient:
 
     def sram(self) -> tuple[int, int]:
         """(static bytes, deepest stack bytes) the harness measured; call after :meth:`close`."""
-        for _, l in reversed(self.lines):
-            p = l.split()
-            if p[0] == "SRAM":
-                return int(p[2]), int(p[4])
-        raise RuntimeError("the harness reported no SRAM use")
+        return _sram_used(self.lines)
 
     def close(self) -> None:
         if isinstance(self.port, serial.Serial):
