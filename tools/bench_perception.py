@@ -161,7 +161,7 @@ def variants(cfg: CellConfig) -> dict:
     chosen, _ = chosen_config(cfg)
     stepped = dataclasses.replace(chosen, perception=dataclasses.replace(chosen.perception, step_weight_mm_per_px=6))
     inf = math.inf
-    previous = {"hand_core_radius_m": 0.0, "hand_max_behind_head_m": inf, "hand_gate_m": 0.0}
+    previous = {"hand_core_radius_m": 0.0, "hand_core_edge_mm": 0.0, "hand_max_behind_head_m": inf, "hand_gate_m": 0.0}
     return {
         "chosen": (
             chosen,
@@ -177,6 +177,7 @@ def variants(cfg: CellConfig) -> dict:
         "as_configured": (cfg, {}, "chosen method on models/cell.yaml as it is"),
         "previous": (chosen, previous, "chosen without the three below (the method before the hand search region)"),
         "no_hand_core": (chosen, {"hand_core_radius_m": 0.0}, "chosen, hands searched in the whole body (no opening)"),
+        "no_core_steps": (chosen, {"hand_core_edge_mm": 0.0}, "chosen, steps up from low pixels no edge for the opening"),
         "no_behind_head_limit": (chosen, {"hand_max_behind_head_m": inf}, "chosen, hands searched behind the head too"),
         "no_gate": (chosen, {"hand_gate_m": 0.0}, "chosen, without the constant-velocity gate"),
         "with_step_weight": (stepped, {}, "chosen, plus a 6 mm/px in-plane step on every edge (flat regions not free)"),

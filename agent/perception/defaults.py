@@ -65,6 +65,18 @@ HAND_FULL_AREA_M2 = 0.004
 #: assembly's centre line, 0.038 loses hands seen foreshortened (docs/perception.md). 0 disables.
 HAND_CORE_RADIUS_M = 0.034
 
+#: For that opening, a step of more than this (mm) up from a body pixel to a 4-neighbour is an
+#: edge of the body too: the gun lying on the bench touches a forearm reaching over it to the
+#: right claw, 6-10 cm higher, and together they are wide enough for the disc where the forearm
+#: alone is not; the hand was then found at their junction (virtual cell: 21-38 % of the frames
+#: with a hand at the right claw more than 8 cm off). 30-45 mm also cut a resting hand from its
+#: higher wrist; 50-70 mm were alike, 60 best (docs/perception.md). 0 disables.
+HAND_CORE_EDGE_MM = 60.0
+#: ... only from pixels less than this (m) above the bench: what lies on it (the gun's top is
+#: 0.072 m up); a hand holding the gun in the air has the gun's body above it and would lose its
+#: core (G4: 10 % of right hands off at any height, 4 % with this limit).
+HAND_CORE_EDGE_LOW_M = 0.09
+
 #: Hands are searched only up to this far (m) behind the head top along the torso's forward
 #: axis: the back of a leaning torso slopes down away from the head, and its low end is
 #: geodesically as far as a hand. In the virtual cell a hand is never more than 0.10 m behind.

@@ -73,6 +73,8 @@ class Perceiver:
     hand_core_radius_m : float >= 0, optional (default :data:`defaults.HAND_CORE_RADIUS_M`),
         hands are searched only among the upper-body pixels an opening by a disc of this
         radius keeps; 0 disables the opening.
+    hand_core_edge_mm : float >= 0, optional (default :data:`defaults.HAND_CORE_EDGE_MM`), for that
+        opening the lower side of a depth step larger than this is an edge of the body; 0: none.
     hand_max_behind_head_m : float, optional (default :data:`defaults.HAND_MAX_BEHIND_HEAD_M`),
         hands are searched only up to this far behind the head top along the torso's forward
         axis; ``math.inf`` disables the limit.
@@ -92,6 +94,7 @@ class Perceiver:
         max_jump_mm: int | None = None,
         jump_penalty_mm: int | None = None,
         hand_core_radius_m: float | None = None,
+        hand_core_edge_mm: float | None = None,
         hand_max_behind_head_m: float | None = None,
         hand_gate_m: float | None = None,
         keep_debug: bool = False,
@@ -115,6 +118,10 @@ class Perceiver:
         self.hand_core_radius_m = float(D.HAND_CORE_RADIUS_M if hand_core_radius_m is None else hand_core_radius_m)
         if not (math.isfinite(self.hand_core_radius_m) and self.hand_core_radius_m >= 0.0):
             raise ValueError(f"hand_core_radius_m: must be finite and >= 0, got {self.hand_core_radius_m}")
+        self.hand_core_edge_mm = float(D.HAND_CORE_EDGE_MM if hand_core_edge_mm is None else hand_core_edge_mm)
+        if not (math.isfinite(self.hand_core_edge_mm) and self.hand_core_edge_mm >= 0.0):
+            raise ValueError(f"hand_core_edge_mm: must be finite and >= 0, got {self.hand_core_edge_mm}")
+        self.hand_core_edge_low_m = D.HAND_CORE_EDGE_LOW_M
         self.hand_max_behind_head_m = float(
             D.HAND_MAX_BEHIND_HEAD_M if hand_max_behind_head_m is None else hand_max_behind_head_m
         )
@@ -365,7 +372,15 @@ class Perceiver:
         h, w = self.shape
         allowed = None
         if self.hand_core_radius_m > 0.0:
-            allowed = body_hand_core(depth, body.mask, 1.0 / self.camera.fx, self.hand_core_radius_m * 1000.0).ravel()
+            allowed = body_hand_core(
+                depth,
+                body.mask,
+                1.0 / self.camera.fx,
+                self.hand_core_radius_m * 1000.0,
+                body.h_mm,
+                self.hand_core_edge_mm,
+                self.bench_top_mm + self.hand_core_edge_low_m * 1000.0,
+            ).ravel()
         if math.isfinite(self.hand_max_behind_head_m):
             # forward = the left->right shoulder axis turned +90 degrees (the worker faces +y)
             fx_, fy_ = -axis[1], axis[0]

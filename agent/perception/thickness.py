@@ -54,12 +54,17 @@ def open_by_radius(inside, mask, mm_per_px, radius_mm: float) -> np.ndarray:
     return opened
 
 
-def body_hand_core(depth, mask, inv_focal_px: float, radius_mm: float) -> np.ndarray:
+def body_hand_core(
+    depth, mask, inv_focal_px: float, radius_mm: float, height_mm=None, edge_mm: float = 0.0, low_mm: float = np.inf
+) -> np.ndarray:
     """(H, W) uint8: :func:`open_by_radius` of a body mask on its bounding box, from the depth.
 
     ``inside`` = ``mask`` or no reading (``depth == 0``: a dropout or shadow is no edge of the
     body, else every dropout inside a hand would shrink its core), the box's edge is outside,
     ``mm_per_px = depth * inv_focal_px``. Zero outside the box; all zero for an empty mask.
+    With ``edge_mm > 0`` the low side of a step is outside too: a body pixel lower than
+    ``low_mm`` with a 4-neighbour in the mask more than ``edge_mm`` higher (the gun lying on the
+    bench beside a forearm reaching over it then does not widen the forearm for the disc).
 
     Parameters
     ----------
@@ -67,6 +72,9 @@ def body_hand_core(depth, mask, inv_focal_px: float, radius_mm: float) -> np.nda
     mask : (H, W) uint8, the body (depth > 0 wherever it is set).
     inv_focal_px : float > 0, 1 / focal length (px).
     radius_mm : float > 0.
+    height_mm : (H, W) int32, height of each pixel (mm); needed when ``edge_mm > 0``.
+    edge_mm : float >= 0, 0 = steps are no edge.
+    low_mm : float, only pixels lower than this can be the low side of an edge.
     """
     d = _check_2d(depth, "depth", (np.uint16,))
     m = _check_2d(mask, "mask", (np.bool_, np.uint8), d.shape)
@@ -75,12 +83,24 @@ def body_hand_core(depth, mask, inv_focal_px: float, radius_mm: float) -> np.nda
         raise ValueError(f"inv_focal_px: must be finite and > 0, got {inv_focal_px!r}")
     if not np.isfinite(radius_mm) or radius_mm <= 0:
         raise ValueError(f"radius_mm: must be finite and > 0, got {radius_mm!r}")
+    edge_mm = float(edge_mm)
+    if not (np.isfinite(edge_mm) and edge_mm >= 0):
+        raise ValueError(f"edge_mm: must be finite and >= 0, got {edge_mm!r}")
+    low_mm = float(low_mm)
+    if np.isnan(low_mm):
+        raise ValueError("low_mm: must not be NaN")
+    if edge_mm > 0:
+        if height_mm is None:
+            raise ValueError("height_mm: needed when edge_mm > 0")
+        hgt = _check_2d(height_mm, "height_mm", (np.int32,), d.shape)
+    else:
+        hgt = np.zeros((1, 1), np.int32)
     out = np.zeros(d.shape, np.uint8)
     rows = np.flatnonzero(m.any(axis=1))
     if rows.size == 0:
         return out
     cols = np.flatnonzero(m.any(axis=0))
-    _open_body_kernel(d, m, int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1, inv_focal_px, radius_mm, out)
+    _open_body_kernel(d, m, hgt, int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1, inv_focal_px, radius_mm, edge_mm, low_mm, out)
     return out
 
 

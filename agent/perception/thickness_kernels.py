@@ -148,19 +148,22 @@ def open_by_radius(inside, mask, mm_per_px, radius_mm, opened):
 
 
 @njit(cache=True)
-def open_body_by_radius(depth, mask, v0, v1, u0, u1, inv_f, radius_mm, out):
+def open_body_by_radius(depth, mask, height, v0, v1, u0, u1, inv_f, radius_mm, edge_mm, low_mm, out):
     """:func:`open_by_radius` on the window ``[v0:v1, u0:u1]`` of a depth frame's body mask.
 
-    ``inside`` = mask or no reading (a pixel without a reading is no edge of the body),
-    ``mm_per_px`` = depth * ``inv_f`` (``inv_f`` = 1 / focal length in px); the window's edge
-    is outside. Writes the window of ``out`` ((H, W) uint8, zero elsewhere left as it is).
-    Returns the number of core pixels.
+    ``inside`` = mask or no reading (a pixel without a reading is no edge of the body), except,
+    with ``edge_mm > 0``, a mask pixel lower than ``low_mm`` with a 4-neighbour in the mask more
+    than ``edge_mm`` higher (``height``, (H, W) mm; read only then): the lower side of a step
+    from something lying low to a body part over it; ``mm_per_px`` = depth * ``inv_f``
+    (``inv_f`` = 1 / focal length in px); the window's edge is outside. Writes the window of
+    ``out`` ((H, W) uint8, zero elsewhere left as it is). Returns the number of core pixels.
     """
     hh = v1 - v0
     ww = u1 - u0
     inside = np.empty((hh, ww), np.uint8)
     m = np.empty((hh, ww), np.uint8)
     s = np.empty((hh, ww), np.float64)
+    h, w = depth.shape
     for r in range(hh):
         for c in range(ww):
             d = depth[v0 + r, u0 + c]
@@ -168,6 +171,24 @@ def open_body_by_radius(depth, mask, v0, v1, u0, u1, inv_f, radius_mm, out):
             m[r, c] = 1 if mk != 0 else 0
             inside[r, c] = 1 if (mk != 0 or d == 0) else 0
             s[r, c] = d * inv_f
+            if edge_mm > 0 and mk != 0 and height[v0 + r, u0 + c] < low_mm:
+                hp = float(height[v0 + r, u0 + c])
+                vv = v0 + r
+                uu = u0 + c
+                for k in range(4):
+                    if k == 0:
+                        nv, nu = vv - 1, uu
+                    elif k == 1:
+                        nv, nu = vv + 1, uu
+                    elif k == 2:
+                        nv, nu = vv, uu - 1
+                    else:
+                        nv, nu = vv, uu + 1
+                    if nv < 0 or nv >= h or nu < 0 or nu >= w:
+                        continue
+                    if mask[nv, nu] != 0 and float(height[nv, nu]) - hp > edge_mm:
+                        inside[r, c] = 0
+                        break
     opened = np.empty((hh, ww), np.uint8)
     n_core = open_by_radius(inside, m, s, radius_mm, opened)
     for r in range(hh):

@@ -117,6 +117,66 @@ def test_body_hand_core_is_the_opening_of_the_body_box(depth, radius, inv_f, dat
     np.testing.assert_array_equal(got, want)
 
 
+def _edge_reference(mask, height, edge_mm, low_mm):
+    """Body pixels lower than low_mm with a 4-neighbour in the mask more than edge_mm higher."""
+    h = np.pad(height.astype(np.float64), 1, constant_values=-np.inf)
+    m = np.pad(mask, 1)
+    out = np.zeros(mask.shape, bool)
+    for dv, du in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+        nb_h = h[1 + dv:h.shape[0] - 1 + dv, 1 + du:h.shape[1] - 1 + du]
+        nb_m = m[1 + dv:m.shape[0] - 1 + dv, 1 + du:m.shape[1] - 1 + du]
+        out |= nb_m & (nb_h - height > edge_mm)
+    return out & mask & (height < low_mm)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    arrays(np.uint16, st.tuples(st.integers(1, 24), st.integers(1, 24)), elements=st.integers(0, 3000)),
+    st.floats(0.5, 40.0),
+    st.floats(1 / 600, 1 / 150),
+    st.floats(1.0, 200.0),
+    st.integers(0, 1200),
+    st.data(),
+)
+def test_body_hand_core_with_steps_is_the_opening_without_the_low_side_of_steps(depth, radius, inv_f, edge, low, data):
+    mask = data.draw(arrays(np.bool_, depth.shape, elements=st.booleans())) & (depth > 0)
+    height = data.draw(arrays(np.int32, depth.shape, elements=st.integers(0, 1200)))
+    got = body_hand_core(depth, mask, inv_f, radius, height, edge, low)
+    want = np.zeros(depth.shape, np.uint8)
+    if mask.any():
+        rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
+        box = np.s_[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+        # the step test sees the whole frame's mask, the opening only the box
+        low_side = _edge_reference(mask, height, edge, low)[box]
+        inside = (mask[box] | (depth[box] == 0)) & ~low_side
+        want[box] = open_by_radius_reference(inside, mask[box], depth[box] * inv_f, radius)
+    np.testing.assert_array_equal(got, want)
+
+
+def test_a_thin_low_object_beside_a_higher_arm_does_not_widen_it():
+    """A 4-px-wide arm beside a 3-px-wide tool 80 mm lower: together 7 px fit a 3-px disc; with the
+    step as an edge neither does; a 40 mm step or a tool higher than low_mm changes nothing."""
+    depth = np.full((20, 20), 1500, np.uint16)
+    mask = np.zeros((20, 20), bool)
+    mask[2:18, 5:9] = True  # arm
+    mask[2:18, 9:12] = True  # tool beside it
+    height = np.zeros((20, 20), np.int32)
+    height[:, 5:9] = 1100
+    height[:, 9:12] = 1020
+    inv_f = 1.0 / 500.0  # 3 mm per px at 1500 mm
+    r = 10.0  # mm: a disc of 7 px across
+    assert body_hand_core(depth, mask, inv_f, r).any()  # the pair passes
+    assert not body_hand_core(depth, mask, inv_f, r, height, 60.0, 1050.0).any()
+    assert body_hand_core(depth, mask, inv_f, r, height, 90.0, 1050.0).any()  # step too small
+    assert body_hand_core(depth, mask, inv_f, r, height, 60.0, 1000.0).any()  # tool not low
+    with pytest.raises(ValueError, match="height_mm: needed"):
+        body_hand_core(depth, mask, inv_f, r, None, 60.0)
+    with pytest.raises(ValueError, match="edge_mm"):
+        body_hand_core(depth, mask, inv_f, r, height, -1.0)
+    with pytest.raises(ValueError, match="height_mm: dtype"):
+        body_hand_core(depth, mask, inv_f, r, height.astype(np.float64), 60.0)
+
+
 def test_body_hand_core_bad_input():
     d = np.full((5, 5), 1500, np.uint16)
     with pytest.raises(ValueError, match="depth: dtype"):
