@@ -133,7 +133,7 @@ class InterlockConfig:
     interlock_radius_m: float = _f(0.12, _positive)
     max_frame_age_s: float = _f(0.15, _positive)
     min_take_confidence: float = _f(0.5, _range(1e-9, 1.0))
-    position_margin_m: float = _f(0.02, _non_negative)
+    position_margin_m: float = _f(0.015, _non_negative)
 
 
 @dataclass(frozen=True)

@@ -76,8 +76,8 @@ interlock:
   interlock_radius_m: 0.12     # a hand farther than this from the claw point never opens it
   max_frame_age_s: 0.15        # perception / gesture results older than this deny
   min_take_confidence: 0.5     # lowest G1/G2 confidence that may open a claw
-  position_margin_m: 0.02      # the perceived hand must be this far inside the radius (perception error;
-                               # workcell-7: at 0.01, 2 frames put a hand inside that truly was not)
+  position_margin_m: 0.015     # the perceived hand must be this far inside the radius (perception error;
+                               # workcell-7: 0 frames put a hand inside that truly was not; at 0.01, 3)
 
 assembly:
   cycle_timeout_s: 60.0        # no progress for this long abandons the cycle

@@ -203,7 +203,7 @@ def write_markdown(result: dict, path: Path) -> None:
                   f"({result['fps_640_wall']:.0f} wall, {result['ms_per_frame_median_640']:.2f} ms). "
                   f"Peak RSS {result['rss_mib']:.0f} MiB replaying a recording ({result['rss_demo_mib']:.0f} MiB for the whole demo with the virtual cell); process start to first frame {result['startup_s']:.2f} s with a warm "
                   f"numba cache ({result['startup_cold_s']:.1f} s cold). The paper: 12 frames/s in C++.", "",
-              f"Interlock margin {100 * result['position_margin_m']:.0f} cm: frames of all sessions where the perceived hand is "
+              f"Interlock margin {100 * result['position_margin_m']:.1f} cm: frames of all sessions where the perceived hand is "
               f"inside the open radius while the true hand is outside the interlock radius: "
               f"{result['frames_inside_truly_outside']} (at half the margin: {result['frames_inside_truly_outside_half_margin']}).",
               ]
