@@ -83,16 +83,27 @@ def top_fraction_threshold(values, mask, lo, hi, fraction):
     hist = np.zeros(n_bins, np.int64)
     v_flat = values.ravel()
     m_flat = mask.ravel()
+    n_pix = v_flat.shape[0]
+    n_words = n_pix // 8
+    # the mask is mostly zero: skip it eight pixels at a time (the tail pixel by pixel)
+    m64 = m_flat[: 8 * n_words].view(np.uint64)
     n = 0
-    for i in range(v_flat.shape[0]):
-        if m_flat[i] != 0:
-            x = v_flat[i]
-            if x < lo:
-                x = lo
-            elif x > hi:
-                x = hi
-            hist[x - lo] += 1
-            n += 1
+    for j in range(n_words + 1):
+        if j < n_words:
+            if m64[j] == 0:
+                continue
+            i0, i1 = 8 * j, 8 * j + 8
+        else:
+            i0, i1 = 8 * n_words, n_pix
+        for i in range(i0, i1):
+            if m_flat[i] != 0:
+                x = v_flat[i]
+                if x < lo:
+                    x = lo
+                elif x > hi:
+                    x = hi
+                hist[x - lo] += 1
+                n += 1
     if n == 0:
         return hi + 1, 0
     k = int(np.ceil(fraction * n))
@@ -107,3 +118,100 @@ def top_fraction_threshold(values, mask, lo, hi, fraction):
             return lo + b + 1, acc
         acc += hist[b]
     return lo, acc
+
+
+@njit(cache=True)
+def label_pixel_set(idx, cls, n_pix, w, labels):
+    """8-connected blobs of a set of distinct pixels, labelled on their bounding box only.
+
+    Parameters
+    ----------
+    idx : (n,) integer flat indices ``v * w + u``, n >= 1, distinct.
+    cls : (n,) uint8 in 1..255, the pixels' classes; neighbours join only within a class.
+    n_pix, w : int, image size (H * W) and width.
+    labels : (n,) int32 out, the blob (1..n_blobs) of each pixel, numbered in raster order of the
+        blobs' first pixels (as :func:`label8` numbers them on the whole image).
+
+    Returns
+    -------
+    n_blobs : int, or -1 if an index is outside ``[0, n_pix)``, -2 if a class is 0 (nothing
+        written then).
+
+    One pass from the given pixels (each blob flooded from its first pixel in input order, its
+    raster-first pixel noted), then the blobs renumbered by their raster-first pixels: no scan of
+    the bounding box for seeds.
+    """
+    n = idx.shape[0]
+    for i in range(n):
+        if idx[i] < 0 or idx[i] >= n_pix:
+            return -1
+        if cls[i] == 0:
+            return -2
+    u0 = w
+    u1 = -1
+    v0 = idx[0] // w
+    v1 = v0
+    for i in range(n):
+        v = idx[i] // w
+        u = idx[i] - v * w
+        if u < u0:
+            u0 = u
+        if u > u1:
+            u1 = u
+        if v < v0:
+            v0 = v
+        if v > v1:
+            v1 = v
+    bw = u1 - u0 + 1
+    bh = v1 - v0 + 1
+    img = np.zeros(bh * bw, np.uint8)
+    lab = np.zeros(bh * bw, np.int32)
+    pos = np.empty(n, np.int64)
+    for i in range(n):
+        v = idx[i] // w
+        p = (v - v0) * bw + (idx[i] - v * w - u0)
+        pos[i] = p
+        img[p] = cls[i]
+    stack = np.empty(n, np.int64)
+    first = np.empty(n + 1, np.int64)  # per blob, its raster-first pixel in the box
+    n_blobs = 0
+    for i in range(n):
+        start = pos[i]
+        if lab[start] != 0:
+            continue
+        n_blobs += 1
+        lab[start] = n_blobs
+        c = img[start]
+        lo = start
+        stack[0] = start
+        top = 1
+        while top > 0:
+            top -= 1
+            node = stack[top]
+            if node < lo:
+                lo = node
+            v = node // bw
+            u = node - v * bw
+            for dv in range(-1, 2):
+                vv = v + dv
+                if vv < 0 or vv >= bh:
+                    continue
+                for du in range(-1, 2):
+                    uu = u + du
+                    if uu < 0 or uu >= bw:
+                        continue
+                    nb = vv * bw + uu
+                    if img[nb] == c and lab[nb] == 0:
+                        lab[nb] = n_blobs
+                        stack[top] = nb
+                        top += 1
+        first[n_blobs] = lo
+    # renumber: rank of each blob's raster-first pixel (box raster order = image raster order)
+    rank = np.argsort(first[1 : n_blobs + 1])
+    new = np.empty(n_blobs + 1, np.int32)
+    new[0] = 0
+    for r in range(n_blobs):
+        new[rank[r] + 1] = r + 1
+    for i in range(n):
+        labels[i] = new[lab[pos[i]]]
+    return n_blobs

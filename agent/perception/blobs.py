@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent.perception.blob_kernels import label8, top_fraction_threshold
+from agent.perception.blob_kernels import label8, label_pixel_set, top_fraction_threshold
 
 
 def _check_mask(mask, name="mask"):
@@ -109,17 +109,17 @@ def label_pixels(flat_idx, shape, classes=None) -> tuple[np.ndarray, int]:
     h, w = (int(s) for s in shape)
     if idx.size == 0:
         return np.zeros(0, np.int32), 0
-    if idx.min() < 0 or idx.max() >= h * w:
-        raise ValueError(f"flat_idx: indices must be within [0, {h * w}), got [{idx.min()}, {idx.max()}]")
     if classes is None:
         cls = np.ones(idx.size, np.uint8)
     else:
         cls = np.asarray(classes)
-        if cls.shape != idx.shape or cls.dtype != np.uint8 or (cls.size and cls.min() == 0):
+        if cls.shape != idx.shape or cls.dtype != np.uint8:
             raise ValueError("classes: must be a uint8 array of flat_idx's shape with values in 1..255")
-    u, v = idx % w, idx // w
-    u0, v0 = int(u.min()), int(v.min())
-    crop = np.zeros((int(v.max()) - v0 + 1, int(u.max()) - u0 + 1), np.uint8)
-    crop[v - v0, u - u0] = cls
-    labels, sizes = label_blobs(crop)
-    return labels[v - v0, u - u0], int(sizes.shape[0] - 1)
+    labels = np.empty(idx.size, np.int32)
+    # one kernel call: the range checks, the bounding box, the labelling and the gather
+    n = label_pixel_set(idx, np.ascontiguousarray(cls), h * w, w, labels)
+    if n == -1:
+        raise ValueError(f"flat_idx: indices must be within [0, {h * w}), got [{idx.min()}, {idx.max()}]")
+    if n == -2:
+        raise ValueError("classes: must be a uint8 array of flat_idx's shape with values in 1..255")
+    return labels, int(n)

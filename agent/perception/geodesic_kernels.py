@@ -19,7 +19,6 @@ from numba import njit
 
 #: distance of a node not reached (also the kernel's "not yet queued" marker)
 UNREACHED = np.int32(-1)
-_INF = np.int32(2**31 - 1)
 
 
 @njit(cache=True)
@@ -46,6 +45,11 @@ def dial_geodesic(depth, mask, jump_ok, source, jump_limit, max_jump, jump_penal
     Returns
     -------
     n : int, number of reached pixels (including the source).
+
+    Bucket indices follow ``cur`` incrementally (every queued distance is within
+    ``[cur, cur + max_w]``: no modulo per edge), and when no node lies on the image border the
+    neighbours are flat offsets without bounds checks; neighbours are relaxed in the same order
+    either way, so ties (and thus ``parent`` and ``order``) come out the same.
     """
     h, w = depth.shape
     n_pix = h * w
@@ -61,8 +65,28 @@ def dial_geodesic(depth, mask, jump_ok, source, jump_limit, max_jump, jump_penal
     nxt = np.empty(n_pix, np.int32)
     prv = np.empty(n_pix, np.int32)
     for i in range(n_pix):
-        dist[i] = _INF
+        dist[i] = -1
         parent[i] = -1
+    # neighbours in the order (dv, du) = (-1,-1), (-1,0), (-1,1), (0,-1), (0,1), (1,-1), (1,0), (1,1)
+    dvs = np.array([-1, -1, -1, 0, 0, 1, 1, 1], np.int64)
+    dus = np.array([-1, 0, 1, -1, 1, -1, 0, 1], np.int64)
+    off = np.empty(8, np.int64)
+    stp = np.empty(8, np.int64)
+    for k in range(8):
+        off[k] = dvs[k] * w + dus[k]
+        stp[k] = w_diag if (dvs[k] != 0 and dus[k] != 0) else w_straight
+    # no node on the image border: every node's 8 neighbours are inside, no bounds checks
+    interior = h >= 3 and w >= 3
+    if interior:
+        for u in range(w):
+            if m_flat[u] != 0 or m_flat[(h - 1) * w + u] != 0:
+                interior = False
+                break
+    if interior:
+        for v in range(h):
+            if m_flat[v * w] != 0 or m_flat[v * w + w - 1] != 0:
+                interior = False
+                break
 
     dist[source] = 0
     head[0] = source
@@ -71,11 +95,10 @@ def dial_geodesic(depth, mask, jump_ok, source, jump_limit, max_jump, jump_penal
     n_queued = 1
     n_settled = 0
     cur = 0
+    b = 0  # cur % n_buckets
     while n_queued > 0:
-        b = cur % n_buckets
         while head[b] != -1:
             node = head[b]
-            # pop the bucket's first node
             nx = nxt[node]
             head[b] = nx
             if nx != -1:
@@ -85,56 +108,61 @@ def dial_geodesic(depth, mask, jump_ok, source, jump_limit, max_jump, jump_penal
             n_settled += 1
 
             d0 = np.int64(d_flat[node])
-            v = node // w
-            u = node - v * w
-            for dv in range(-1, 2):
-                vv = v + dv
-                if vv < 0 or vv >= h:
+            j0 = j_flat[node]
+            v = 0
+            u = 0
+            if not interior:
+                v = node // w
+                u = node - v * w
+            for k in range(8):
+                if not interior:
+                    vv = v + dvs[k]
+                    uu = u + dus[k]
+                    if vv < 0 or vv >= h or uu < 0 or uu >= w:
+                        continue
+                nb = node + off[k]
+                if m_flat[nb] == 0:
                     continue
-                for du in range(-1, 2):
-                    if du == 0 and dv == 0:
+                dd = np.int64(d_flat[nb]) - d0
+                if dd < 0:
+                    dd = -dd
+                wgt = dd + stp[k]
+                if dd > jump_limit:
+                    if dd > max_jump or j0 == 0 or j_flat[nb] == 0:
                         continue
-                    uu = u + du
-                    if uu < 0 or uu >= w:
-                        continue
-                    nb = vv * w + uu
-                    if m_flat[nb] == 0:
-                        continue
-                    dd = np.int64(d_flat[nb]) - d0
-                    if dd < 0:
-                        dd = -dd
-                    step = w_diag if (du != 0 and dv != 0) else w_straight
-                    if dd > jump_limit:
-                        if dd > max_jump or j_flat[node] == 0 or j_flat[nb] == 0:
-                            continue
-                        step += jump_penalty
-                    nd = cur + dd + step
-                    old = dist[nb]
-                    if nd < old:
-                        if old != _INF:
-                            # unlink nb from the bucket of its old distance
-                            p = prv[nb]
-                            q = nxt[nb]
-                            if p != -1:
-                                nxt[p] = q
-                            else:
-                                head[old % n_buckets] = q
-                            if q != -1:
-                                prv[q] = p
-                        else:
-                            n_queued += 1
-                        dist[nb] = nd
-                        parent[nb] = node
-                        nb_b = nd % n_buckets
-                        q = head[nb_b]
-                        nxt[nb] = q
-                        prv[nb] = -1
-                        if q != -1:
-                            prv[q] = nb
-                        head[nb_b] = nb
+                    wgt += jump_penalty
+                nd = cur + wgt
+                old = dist[nb]
+                if old < 0:
+                    n_queued += 1
+                elif nd < old:
+                    # unlink nb from the bucket of its old distance (old in [cur, cur + max_w])
+                    p = prv[nb]
+                    q = nxt[nb]
+                    if p != -1:
+                        nxt[p] = q
+                    else:
+                        ob = b + (old - cur)
+                        if ob >= n_buckets:
+                            ob -= n_buckets
+                        head[ob] = q
+                    if q != -1:
+                        prv[q] = p
+                else:
+                    continue
+                dist[nb] = nd
+                parent[nb] = node
+                nb_b = b + wgt
+                if nb_b >= n_buckets:
+                    nb_b -= n_buckets
+                q = head[nb_b]
+                nxt[nb] = q
+                prv[nb] = -1
+                if q != -1:
+                    prv[q] = nb
+                head[nb_b] = nb
         cur += 1
-
-    for i in range(n_pix):
-        if dist[i] == _INF:
-            dist[i] = -1
+        b += 1
+        if b == n_buckets:
+            b = 0
     return n_settled

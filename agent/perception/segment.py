@@ -6,12 +6,13 @@ numba kernel (:mod:`segment_kernels`); :func:`upper_body_reference` is the plain
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 import numpy as np
 
 from agent.geometry import Camera
-from agent.perception.segment_kernels import upper_body
+from agent.perception.segment_kernels import box_depth_ranges, upper_body
 
 
 @dataclass(frozen=True)
@@ -91,6 +92,8 @@ class UpperBodySegmenter:
         ko = np.zeros((0, 6)) if keep_out_mm is None else np.asarray(keep_out_mm, dtype=np.float64)
         if ko.ndim != 2 or ko.shape[1] != 6 or not np.all(np.isfinite(ko)):
             raise ValueError(f"keep_out_mm: must be (n, 6) finite numbers, got shape {ko.shape}")
+        if ko.shape[0] > 8:
+            raise ValueError(f"keep_out_mm: at most 8 volumes, got {ko.shape[0]}")
         self._keep_out = np.ascontiguousarray(ko)
         self.camera = camera
         self.shape = (camera.height, camera.width)
@@ -100,25 +103,43 @@ class UpperBodySegmenter:
         self._box = box
         self.jump_limit_mm = int(jump_limit_mm)
         self.min_support = int(min_support)
+        # per pixel, the readings that put its cell point in the box (and which keep-out
+        # volumes they may reach): the per-frame box test is then two integer comparisons
+        h, w = self.shape
+        self._d_lo = np.empty((h, w), np.uint16)
+        self._d_span = np.empty((h, w), np.uint16)
+        self._ko_bits = np.empty((h, w), np.uint8)
+        box_depth_ranges(self._dx, self._dy, self._dz, self._pos_mm, box, self._keep_out, self._d_lo, self._d_span, self._ko_bits)
+        self._flags = np.empty(-(-(h * w) // 8) * 8, np.uint8)  # kernel scratch, never returned
+        # the last frame's (mask, x, y, h) images: handed out again, cleared where the last frame
+        # wrote them, once nothing outside holds them (zeroing four whole images per frame is
+        # memory traffic of the size of the frame's other work)
+        self._out = None
 
     def __call__(self, depth_mm: np.ndarray) -> UpperBody:
         check_depth_image(depth_mm, self.shape)
         h, w = self.shape
-        mask = np.zeros((h, w), np.uint8)
-        x = np.zeros((h, w), np.int32)
-        y = np.zeros((h, w), np.int32)
-        z = np.zeros((h, w), np.int32)
+        out = self._out
+        clear = out is not None and _unshared(out)
+        if not clear:
+            out = (np.zeros((h, w), np.uint8), np.zeros((h, w), np.int32), np.zeros((h, w), np.int32), np.zeros((h, w), np.int32))
+            self._out = out
+        mask, x, y, z = out
         kept = np.empty(h * w, np.int32)
         n = upper_body(
             np.ascontiguousarray(depth_mm),
+            self._d_lo,
+            self._d_span,
+            self._ko_bits,
             self._dx,
             self._dy,
             self._dz,
             self._pos_mm,
-            self._box,
             self._keep_out,
             self.jump_limit_mm,
             self.min_support,
+            self._flags,
+            clear,
             mask,
             x,
             y,
@@ -131,6 +152,12 @@ class UpperBodySegmenter:
         return upper_body_reference(
             depth_mm, self.camera, self._box, self.jump_limit_mm, self.min_support, self._keep_out
         )
+
+
+def _unshared(arrays) -> bool:
+    """True if nothing but ``arrays`` (a tuple) refers to its arrays: no UpperBody, view or name."""
+    # references: the tuple's slot, getrefcount's argument and the loop variable
+    return all(sys.getrefcount(a) <= 3 for a in arrays)
 
 
 def check_depth_image(depth_mm, shape: tuple[int, int]) -> None:

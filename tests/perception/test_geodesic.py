@@ -77,6 +77,31 @@ def test_equals_scipy_with_penalised_jumps(img, jump_limit, max_jump, penalty, s
     _check_field(depth, mask, src, jump_limit, step, max_jump, penalty, zone)
 
 
+@settings(max_examples=150, deadline=None)
+@given(images(), st.integers(0, 100), st.integers(0, 400), st.integers(0, 600), st.integers(0, 4), st.data())
+def test_equals_scipy_and_the_border_path_inside_an_empty_border(img, jump_limit, max_jump, penalty, step, data):
+    # no node on the image border: the kernel's path without bounds checks; the same image with
+    # a node on the border (the checked path) must give the very same field, parents and order
+    depth, mask, src = img
+    depth = np.pad(depth, 1, constant_values=data.draw(st.sampled_from([0, 1000])))
+    mask = np.pad(mask, 1)
+    src = (src[0] + 1, src[1] + 1)
+    zone = data.draw(st.one_of(st.none(), arrays(np.bool_, depth.shape, elements=st.booleans())))
+    f = _check_field(depth, mask, src, jump_limit, step, max_jump, penalty, zone)
+    h, w = depth.shape
+    wide_d = np.pad(depth, ((0, 0), (0, 2)))
+    wide_m = np.pad(mask, ((0, 0), (0, 2)))
+    wide_m[0, w + 1] = True  # an isolated border node, never reached from the source
+    wide_z = None if zone is None else np.pad(zone, ((0, 0), (0, 2)))
+    g = geodesic_field(wide_d, wide_m, src, jump_limit, step, max_jump, penalty, wide_z)
+    np.testing.assert_array_equal(g.dist[:, :w], f.dist)
+    assert g.dist[0, w + 1] == -1
+    to_wide = lambda i: (i // w) * (w + 2) + i % w  # noqa: E731
+    np.testing.assert_array_equal(g.order, to_wide(f.order))
+    par = f.parent.ravel()
+    np.testing.assert_array_equal(g.parent[:, :w].ravel(), np.where(par < 0, -1, to_wide(par)))
+
+
 def test_jump_limit_cuts_a_wall_and_disconnected_regions_stay_unreached():
     depth = np.full((9, 12), 1500, np.uint16)
     depth[:, 6] = 1300  # a ridge 200 mm higher than both sides
