@@ -322,8 +322,9 @@ def write_report(result: dict, out_dir: Path) -> str:
 
 
 def segmental_spotting(sessions, clf, X, seed: int = 0) -> dict:
-    """The segmental spotter's durations and transitions, learned from the sessions' truth spans,
-    and its boundary bias, measured by decoding the same sessions (``X``: features by worker)."""
+    """The segmental spotter's durations (pooled and within one worker, for its online pace) and
+    transitions, learned from the sessions' truth spans, and its boundary bias, measured by
+    decoding the same sessions (``X``: features by worker)."""
     fps = float(sessions[0].fps)
     classes = [int(c) for c in clf.classes_] + [NULL_HOLD]
     model = fit_segment_model([(s.segments, float(s.t[-1])) for s in sessions], classes, fps)

@@ -13,12 +13,17 @@ restarts from that boundary. The filtered belief of the current frame (no lag) f
 interlock's early G1/G2 decision. The assembly state machine's log-prior weights each segment
 class as it ends; unexpected gestures keep a floor weight, so they are still decoded.
 
+The worker's pace (how much faster or slower than the training average), learned online from
+the committed takes and screwings, shifts and narrows every gesture's duration distribution
+(:data:`PACE_FROM`, :meth:`SegmentModel.paced`).
+
 Training-side helper :func:`fit_segment_model` turns the training sessions' segment spans into
 the manifest's ``extras.spotting.segmental`` entry.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -33,6 +38,11 @@ from agent.records import NO_GESTURE
 NULL_HOLD = -1
 #: gestures after which the pause is a hold
 HOLD_AFTER = (1, 2)
+#: transition weight into the hold from any class but a take or the hold itself (next to none:
+#: the hold is the pause right after a take; floored like null, it was entered after joins and
+#: took the pause before a screwing and its first 0.4-0.7 s. Decoder alone, 7 folds: event F1
+#: 0.870 -> 0.883; 0 instead: 0.877)
+HOLD_ENTRY_FLOOR = 1e-6
 #: the last state of a gesture HMM emits at least this many frames on average (see last_state_stay)
 LAST_STATE_MIN_DWELL = 1.5
 #: pieces of a long idle gap, in seconds (a long idle is a chain of null segments)
@@ -46,8 +56,24 @@ DIRECT_TRANSITION_FLOOR = 1e-4
 #: a duration pmf is a discretised log-normal with the training std times this (1.5 was tried
 #: for unseen workers' own pace: it lets gestures swallow the gaps around them, F1 -0.05)
 DURATION_STD_WIDEN = 1.0
-#: ... with at least this std in log-duration (a class seen with nearly one duration)
+#: ... with at least this std in log-duration (a class seen with nearly one duration; also the
+#: floor of the within-worker spread the paced durations narrow to: the decoded durations the
+#: pace comes from carry boundary errors)
 DURATION_MIN_LOG_STD = 0.08
+#: the worker's pace: a worker is faster or slower than the training average in every gesture
+#: alike (about +-15 %), while one worker's takes and screwings last nearly the same each time.
+#: Online, the log-ratio of each committed gesture of these classes to its training mean ...
+PACE_FROM = (1, 2, 4)
+#: ... over the last this many of them, median, shrunk towards 0 as if this many more events had
+#: ratio 0 (the prior: an average worker) ...
+PACE_WINDOW = 8
+PACE_PRIOR_EVENTS = 1.0
+#: ... within this factor of the training mean either way (the decoder's rings are sized for it)
+PACE_STRETCH_MAX = 1.3
+#: ... shifts every gesture's log-duration mean, and its spread narrows to the within-worker one
+#: learned at training (``within_log_std``; the pooled spread keeps the between-worker part).
+#: Decoder alone, 7 folds: event F1 0.883 -> 0.892; shifting the means only 0.886; narrowing
+#: every spread by 0.3 instead collapsed (0.80)
 
 
 @dataclass(frozen=True)
@@ -63,6 +89,9 @@ class SegmentModel:
     #: per class, the self-loop of its left-right HMM's last state in the stream (0: keep the
     #: HMM's own), see :func:`last_state_stay`
     last_state_stay: tuple = ()
+    #: per class, the spread of log(duration) within one worker (0: not paced, the fillers), see
+    #: :data:`PACE_FROM`
+    within_log_std: tuple = ()
 
     def to_manifest(self) -> dict:
         d = {"classes": [int(c) for c in self.classes], "log_mean": [float(x) for x in self.log_mean],
@@ -71,6 +100,8 @@ class SegmentModel:
              "transitions": [[float(x) for x in row] for row in self.transitions]}
         if self.last_state_stay:
             d["last_state_stay"] = [float(x) for x in self.last_state_stay]
+        if self.within_log_std:
+            d["within_log_std"] = [float(x) for x in self.within_log_std]
         return d
 
     @classmethod
@@ -97,9 +128,32 @@ class SegmentModel:
             if st.shape != (m,) or not np.all(np.isfinite(st)) or np.any(st < 0) or np.any(st >= 1):
                 raise ValueError(f"spotting.segmental.last_state_stay: must be {m} values within [0, 1)")
             stay = tuple(float(x) for x in st)
+        within = ()
+        if "within_log_std" in d:
+            wl = np.asarray(d["within_log_std"], float)
+            if wl.shape != (m,) or not np.all(np.isfinite(wl)) or np.any(wl < 0):
+                raise ValueError(f"spotting.segmental.within_log_std: must be {m} finite values >= 0")
+            within = tuple(float(x) for x in wl)
         return cls(tuple(int(c) for c in d["classes"]), tuple(float(x) for x in d["log_mean"]),
                    tuple(float(x) for x in d["log_std"]), tuple(int(x) for x in lo), tuple(int(x) for x in hi),
-                   tuple(tuple(float(x) for x in row) for row in tr), stay)
+                   tuple(tuple(float(x) for x in row) for row in tr), stay, within)
+
+    def paced(self, pace: float, n_events: int) -> "SegmentModel":
+        """The durations of a worker ``pace`` (log-ratio) faster or slower than the training mean:
+        every paced class's (``within_log_std`` > 0) mean shifted by it, its support stretched
+        with it, and, once ``n_events`` > 0, its spread narrowed to the within-worker one."""
+        if not self.within_log_std:
+            return self
+        f = math.exp(pace)
+        lm, sd, lo, hi = list(self.log_mean), list(self.log_std), list(self.min_frames), list(self.max_frames)
+        for i, w in enumerate(self.within_log_std):
+            if w > 0:
+                lm[i] += pace
+                if n_events > 0:
+                    sd[i] = min(sd[i], max(w, DURATION_MIN_LOG_STD))
+                lo[i] = max(1, int(math.floor(lo[i] * min(f, 1.0))))
+                hi[i] = int(math.ceil(hi[i] * max(f, 1.0)))
+        return dataclasses.replace(self, log_mean=tuple(lm), log_std=tuple(sd), min_frames=tuple(lo), max_frames=tuple(hi))
 
     def duration_tables(self, max_frames: int) -> tuple[np.ndarray, np.ndarray]:
         """log pmf and log survival (M, max_frames + 1) over d = 0..max_frames."""
@@ -108,7 +162,7 @@ class SegmentModel:
         pmf = np.zeros((m, max_frames + 1))
         for i in range(m):
             mu, sd = self.log_mean[i], self.log_std[i]
-            ok = (d >= self.min_frames[i]) & (d <= self.max_frames[i])
+            ok = (d >= self.min_frames[i]) & (d <= min(self.max_frames[i], max_frames))
             z = (np.log(np.maximum(d, 1.0)) - mu) / sd
             w = np.where(ok, np.exp(-0.5 * z * z) / np.maximum(d, 1.0), 0.0)
             pmf[i] = w / w.sum()
@@ -210,12 +264,17 @@ def fit_segment_model(sessions_segments, classes, fps: float) -> SegmentModel:
     index = {c: i for i, c in enumerate(classes)}
     m = len(classes)
     lengths = {c: [] for c in classes}
+    within = {c: [] for c in classes}  # log-durations less their session's mean
     counts = np.zeros((m, m))
     for segs, t_end in sessions_segments:
         pieces = _class_pieces(np.asarray(segs, float), float(t_end), fps, hold=NULL_HOLD in index)
         for lab, n in pieces:
             if lab in lengths:
                 lengths[lab].append(n)
+        for c in classes:
+            x = np.log(np.maximum([n for lab, n in pieces if lab == c], 1.0))
+            if c > 0 and x.size > 1:
+                within[c] += list(x - x.mean())
         for (a, _), (b, _) in zip(pieces, pieces[1:]):
             if a in index and b in index:
                 counts[index[a], index[b]] += 1
@@ -234,10 +293,18 @@ def fit_segment_model(sessions_segments, classes, fps: float) -> SegmentModel:
     for c in (NO_GESTURE, NULL_HOLD):
         if c in index:
             floor[index[c], :] = floor[:, index[c]] = TRANSITION_FLOOR
+    if NULL_HOLD in index:
+        # the hold follows a take, or itself (a long pause in pieces), nothing else
+        into = [i for i, c in enumerate(classes) if c not in HOLD_AFTER + (NULL_HOLD,)]
+        h = index[NULL_HOLD]
+        floor[into, h] = HOLD_ENTRY_FLOOR
+        tr[into, h] = np.minimum(tr[into, h], HOLD_ENTRY_FLOOR)
     tr = np.maximum(tr, floor)
     tr /= tr.sum(axis=1, keepdims=True)
+    # gestures are paced (a filler is not: a pause is as long as the worker idles)
+    within_sd = tuple(float(np.std(within[c])) if within[c] else 0.0 for c in classes)
     return SegmentModel(tuple(classes), tuple(log_mean), tuple(log_std), tuple(lo), tuple(hi),
-                        tuple(tuple(float(x) for x in row) for row in tr))
+                        tuple(tuple(float(x) for x in row) for row in tr), within_log_std=within_sd)
 
 
 class SegmentalSpotter:
@@ -286,8 +353,12 @@ class SegmentalSpotter:
                 and abs(self.start_shift_s) < 1.0 and abs(self.end_shift_s) < 1.0):
             raise ValueError(f"start_shift_s, end_shift_s: must be finite and within 1 s, got {start_shift_s!r}, {end_shift_s!r}")
         m = len(self.classes)
-        self.max_frames = d = int(max(segment_model.max_frames))
+        self.segment_model = segment_model
+        # the ring holds the longest segment of the slowest pace the support allows
+        self.max_frames = d = int(max(segment_model.paced(math.log(PACE_STRETCH_MAX), 0).max_frames))
         self.log_pmf, self.log_surv = segment_model.duration_tables(d)
+        self.pace_from = {int(c) for c, w in zip(segment_model.classes, segment_model.within_log_std)
+                          if w > 0 and int(c) in PACE_FROM}
         with np.errstate(divide="ignore"):
             self.log_trans = np.log(np.asarray(segment_model.transitions, float))
         self.log_start = np.full(m, -math.log(m))
@@ -350,6 +421,20 @@ class SegmentalSpotter:
         self.root_in = self.log_start.copy()
         self.current = NO_GESTURE
         self.fwd_log[:] = -np.inf
+        self.pace_ratios = []  # log-ratios of the committed PACE_FROM gestures to their means
+        self.pace = 0.0
+        self._set_durations(self.segment_model)
+
+    def _set_durations(self, model: SegmentModel) -> None:
+        self.log_pmf[:], self.log_surv[:] = model.duration_tables(self.max_frames)
+
+    def _update_pace(self, label: int, n_frames: float) -> None:
+        i = int(np.nonzero(self.classes == label)[0][0])
+        self.pace_ratios.append(math.log(max(n_frames, 1.0)) - self.segment_model.log_mean[i])
+        r = self.pace_ratios[-PACE_WINDOW:]
+        self.pace = len(r) / (len(r) + PACE_PRIOR_EVENTS) * float(np.median(r))
+        p = float(np.clip(self.pace, -math.log(PACE_STRETCH_MAX), math.log(PACE_STRETCH_MAX)))
+        self._set_durations(self.segment_model.paced(p, len(r)))
 
     @property
     def runs(self):  # the runtime reads ``spotter.runs.current`` of every spotter
@@ -404,6 +489,8 @@ class SegmentalSpotter:
         half = 0.5 / self.fps
         t0 = float(self.times[start % self.ring]) - half + self.start_shift_s
         t1 = max(float(self.times[end % self.ring]) + half + self.end_shift_s, t0 + half)
+        if label in self.pace_from:
+            self._update_pace(label, (t1 - t0) * self.fps)
         return [GestureEvent(label, t0, t1, score, margin, ll, int(seg.size))]
 
     def step(self, symbol: int, t: float, log_prior6=None) -> SpotterStep:

@@ -1,5 +1,6 @@
 """Segmental (semi-Markov) spotting: the kernels against brute force, online decoding, manifests."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -8,6 +9,7 @@ import pytest
 from agent.online.segmental import (SegmentalSpotter, SegmentModel, boundary_bias, decode_symbols, fit_segment_model,
                                     NULL_HOLD, _class_pieces, is_hold_gap, last_state_stay, null_hmm_from_manifest,
                                     null_hmm_to_manifest)
+import agent.online.segmental as seg_mod
 from agent.recognition.hmm import DiscreteHMM, HMMBank
 
 
@@ -243,6 +245,8 @@ def test_fit_segment_model_learns_durations_and_transitions():
     (lambda d: d.update(min_frames=[5, 5, 5], max_frames=[4, 40, 40]), "min_frames <= max_frames"),
     (lambda d: d.update(log_std=[0.1, -0.2, 0.1]), "log_std"),
     (lambda d: d.update(log_mean=[1.0]), "log_mean"),
+    (lambda d: d.update(within_log_std=[0.0, -0.1, 0.1]), "within_log_std"),
+    (lambda d: d.update(within_log_std=[0.0, 0.1]), "within_log_std"),
 ])
 def test_a_bad_segmental_manifest_is_refused_naming_what_is_wrong(change, message):
     d = _clean_model().to_manifest()
@@ -374,3 +378,113 @@ def test_the_hold_filler_is_no_gesture_to_the_rest_of_the_agent():
     assert [e.label for e in events] == [1, 2]
     assert all(st.posterior.shape == (6,) and abs(st.posterior.sum() - 1) < 1e-9 for st in steps)
     assert {st.label for st in steps} <= {0, 1, 2}
+
+
+def test_the_hold_is_entered_only_after_a_take(monkeypatch):
+    """The hold is the pause right after a take: learned transitions into it from anything else
+    are at HOLD_ENTRY_FLOOR, so a pause after a join that the hold explains better than the
+    null filler is still decoded as the null filler (it once took the pause before a screwing
+    and the screwing's start); with the old floor the same stream goes to the hold."""
+    import agent.online.segmental as seg
+
+    fps = 15.0
+    # sessions: take (1), pause, join (3), pause, ...: 20-frame gestures, 8-frame pauses
+    spans, t = [], 8 / fps
+    for k in range(8):
+        spans.append([1 if k % 2 == 0 else 3, t, t + 20 / fps])
+        t += 28 / fps
+    segs = np.array(spans)
+    classes = [0, 1, 3, NULL_HOLD]
+    model = fit_segment_model([(segs, t)] * 3, classes, fps)
+    tr = np.array(model.transitions)
+    assert tr[1, 3] > 0.9  # a take into the hold
+    assert tr[0, 3] <= seg.HOLD_ENTRY_FLOOR and tr[2, 3] <= seg.HOLD_ENTRY_FLOOR  # nothing else does
+    assert tr[3, 0] >= seg.TRANSITION_FLOOR * 0.9 and tr[3, 2] > 0.9  # the hold into the join, or the null
+
+    def lr(symbol):  # a 2-state left-right gesture emitting ``symbol``
+        em = np.full((2, 3), 0.05)
+        em[:, symbol] = 0.9
+        return DiscreteHMM(np.array([1.0, 0.0]), np.array([[0.8, 0.2], [0.0, 1.0]]), em)
+
+    null = DiscreteHMM(np.array([1.0]), np.array([[1.0]]), np.array([[0.5, 0.25, 0.25]]))
+    hold = DiscreteHMM(np.array([1.0]), np.array([[1.0]]), np.array([[0.95, 0.025, 0.025]]))
+    bank = HMMBank([null, lr(1), lr(2)])
+    x = np.array(([0] * 8 + [1] * 20 + [0] * 8 + [2] * 20) * 2 + [0] * 10)
+
+    def fillers_after(m):
+        sp = SegmentalSpotter(bank, [0, 1, 3], m, {}, fps, commit_lag_frames=10, hold_hmm=hold)
+        path, record = [], sp._event
+
+        def event(i, a, b):
+            path.append(int(sp.classes[i]))
+            return record(i, a, b)
+
+        sp._event = event
+        events = decode_symbols(sp, x, np.arange(len(x)) / fps)
+        assert [e.label for e in events] == [1, 3, 1, 3]
+        return {(a, b) for a, b in zip(path, path[1:]) if a > 0}
+
+    assert fillers_after(model) == {(1, NULL_HOLD), (3, 0)}
+    monkeypatch.setattr(seg, "HOLD_ENTRY_FLOOR", seg.TRANSITION_FLOOR)
+    assert (3, NULL_HOLD) in fillers_after(fit_segment_model([(segs, t)] * 3, classes, fps))
+
+
+def test_the_within_worker_spread_is_learned_apart_from_the_pace():
+    """Two workers, one 30 % slower in everything: the pooled log-duration spread carries the
+    pace, the within-worker one only each worker's own jitter; fillers are not paced."""
+    rng = np.random.default_rng(0)
+    sessions = []
+    for pace in (1.0, 1.3):
+        segs, t = [], 1.0
+        for _ in range(12):
+            for label, d in ((1, 2.0), (3, 3.0)):
+                d = d * pace * math.exp(rng.normal(0.0, 0.02))
+                segs.append((label, t, t + d))
+                t += d + rng.uniform(0.3, 0.9)
+        sessions.append((np.array(segs), t + 1.0))
+    model = fit_segment_model(sessions, [0, 1, 3], 15.0)
+    assert model.log_std[1] > 0.1  # log(1.3) / 2 between the workers
+    assert model.within_log_std[1] == pytest.approx(0.02, abs=0.01)
+    assert model.within_log_std[0] == 0.0
+    assert SegmentModel.from_manifest(model.to_manifest()) == model
+
+
+def test_paced_durations_shift_stretch_and_narrow_gestures_only():
+    sm = dataclasses.replace(_clean_model(), within_log_std=(0.0, 0.03, 0.2))
+    p = math.log(0.8)
+    fast = sm.paced(p, 0)
+    assert fast.log_mean[0] == sm.log_mean[0] and fast.log_std == sm.log_std  # no event yet: no narrowing
+    assert fast.log_mean[1] == pytest.approx(sm.log_mean[1] + p)
+    assert fast.min_frames[1] == 8 and fast.max_frames[1] == 40  # support stretched towards the pace
+    after = sm.paced(p, 3)
+    # narrowed to the within-worker spread, at least DURATION_MIN_LOG_STD, never widened
+    assert after.log_std == (0.4, pytest.approx(seg_mod.DURATION_MIN_LOG_STD), 0.15)
+    assert sm.paced(math.log(1.25), 1).max_frames[1] == 50
+
+
+def test_online_pace_follows_a_fast_worker_and_reset_forgets_it():
+    """Gestures 20 % shorter than the training mean: after a few committed takes the spotter's
+    pace is their log-ratio (shrunk by the prior), its duration pmf peaks at the worker's
+    length; reset() goes back to the average worker."""
+    rng = np.random.default_rng(5)
+    sm = dataclasses.replace(_clean_model(), within_log_std=(0.0, 0.03, 0.03))
+    sp = SegmentalSpotter(_clean_bank(), [0, 1, 2], sm, {}, 15.0, commit_lag_frames=10)
+    base_pmf = sp.log_pmf.copy()
+    spans = [(0, 6)] + [(c, n) for _ in range(3) for c, n in ((1, 16), (0, 6), (2, 16), (0, 6))]
+    events = decode_symbols_keep(sp, _stream(spans, rng, flip=0.0))
+    assert [e.label for e in events] == [1, 2] * 3
+    n = len(sp.pace_ratios)
+    assert n == 6
+    assert sp.pace == pytest.approx(n / (n + seg_mod.PACE_PRIOR_EVENTS) * math.log(16 / 20), abs=0.03)
+    assert int(np.argmax(sp.log_pmf[1])) in (15, 16, 17) and int(np.argmax(base_pmf[1])) in (19, 20)
+    sp.reset()
+    assert sp.pace == 0.0 and not sp.pace_ratios
+    np.testing.assert_array_equal(sp.log_pmf, base_pmf)
+
+
+def decode_symbols_keep(sp, x):
+    """Every event of a stream, without resetting the spotter at the end (its pace stays)."""
+    events = []
+    for k, s in enumerate(x):
+        events += sp.step(int(s), k / 15.0).events
+    return events + sp.flush()
