@@ -71,6 +71,29 @@ def top_threshold(values, mask, lo: int, hi: int, fraction: float) -> tuple[int,
     return int(t), int(n)
 
 
+def top_threshold_values(values, lo: int, hi: int, fraction: float) -> tuple[int, int]:
+    """:func:`top_threshold` of a compact set of values: the same threshold as ``top_threshold``
+    on an image holding ``values`` at its masked pixels (no image, no mask, no scan of either).
+
+    Parameters
+    ----------
+    values : (n,) int32, e.g. the heights of the body's candidate pixels.
+    lo, hi, fraction : as :func:`top_threshold`.
+    """
+    if not isinstance(values, np.ndarray) or values.ndim != 1:
+        raise ValueError("values: must be a 1-D numpy array")
+    if values.dtype != np.int32:
+        raise ValueError(f"values: dtype must be int32, got {values.dtype}")
+    if not (0.0 < fraction <= 1.0):
+        raise ValueError(f"fraction: must be within (0, 1], got {fraction!r}")
+    lo, hi = int(lo), int(hi)
+    if hi < lo or hi - lo > 10_000_000:
+        raise ValueError(f"lo, hi: need lo <= hi and a range of at most 1e7, got [{lo}, {hi}]")
+    v = np.ascontiguousarray(values).reshape(1, -1)
+    t, n = top_fraction_threshold(v, np.ones(v.shape, np.uint8), lo, hi, float(fraction))
+    return int(t), int(n)
+
+
 def top_threshold_reference(values, mask, lo: int, hi: int, fraction: float) -> tuple[int, int]:
     """Plain-numpy version of :func:`top_threshold` (tests only)."""
     x = np.clip(values[np.asarray(mask, bool)].astype(np.int64), lo, hi)

@@ -109,3 +109,17 @@ def test_label_pixels_bad_input():
     with pytest.raises(ValueError, match="classes"):
         label_pixels(np.array([0, 1]), (2, 2), np.array([1, 0], np.uint8))
     assert label_pixels(np.zeros(0, np.int64), (2, 2))[1] == 0
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    arrays(np.int32, st.tuples(st.integers(1, 12), st.integers(1, 12)), elements=st.integers(900, 2300)),
+    st.data(),
+    st.sampled_from([0.05, 0.1, 0.5, 1.0]),
+)
+def test_top_threshold_of_compact_values_equals_the_image_version(values, data, fraction):
+    from agent.perception.blobs import top_threshold_values
+
+    mask = data.draw(arrays(np.uint8, values.shape, elements=st.integers(0, 1)))
+    got = top_threshold_values(values[mask != 0], 935, 2200, fraction)
+    assert got == top_threshold(values, mask, 935, 2200, fraction)
