@@ -17,7 +17,7 @@ import numpy as np
 from agent.config import CellConfig
 from agent.geometry import Camera
 from agent.perception import defaults as D
-from agent.perception.blobs import label_pixels, top_threshold
+from agent.perception.blobs import label_pixels, top_threshold_values
 from agent.perception.geodesic import GeodesicField, geodesic_field
 from agent.perception.thickness import body_hand_core
 from agent.perception.segment import (
@@ -217,11 +217,8 @@ class Perceiver:
         on_worker_side = y_b <= self._head_max_y_mm
         if not on_worker_side.any():
             return self._absent(t, dbg, "no upper-body pixels on the worker's side")
-        cand_img = np.zeros(h * w, np.uint8)
-        cand_img[idx[on_worker_side]] = 1
-        thr, _ = top_threshold(
-            body.h_mm, cand_img.reshape(h, w), self._h_lo, self._h_hi, self.cfg.perception.head_top_fraction
-        )
+        # the same histogram threshold as on an image of these candidates, from their heights alone
+        thr, _ = top_threshold_values(z_b[on_worker_side], self._h_lo, self._h_hi, self.cfg.perception.head_top_fraction)
         is_top = on_worker_side & (z_b >= thr)
         top_idx = idx[is_top]
         top_lab, n_top = label_pixels(top_idx, (h, w))
@@ -289,13 +286,15 @@ class Perceiver:
             dbg.side = side.reshape(h, w)
 
         # ---- hands: blobs among the geodesically farthest pixels that may be a hand
-        allowed = self._hand_search_region(depth, body, head_m, axis)
-        hands, merged, far = self._hands(fld, side, depth, body, allowed)
+        allowed = self._hand_search_region(depth, body, head_m, axis, x_b, y_b)
+        # the reached pixels of the search region, in settling order (for _hands and _gate)
+        order = fld.order if allowed is None else fld.order[allowed[fld.order] != 0]
+        hands, merged, far = self._hands(fld, side, depth, body, allowed, order)
         if dbg is not None:
             dbg.far_px = far
             dbg.hand_region = None if allowed is None else allowed.reshape(h, w)
         if self.hand_gate_m > 0.0:
-            hands, regated = self._gate(hands, t, fld, side, depth, body, allowed)
+            hands, regated = self._gate(hands, t, fld, side, depth, body, allowed, order)
             if regated and LEFT in hands and RIGHT in hands:
                 merged = _touching(hands[LEFT].blob, hands[RIGHT].blob, w)
         hands = self._track(hands)
@@ -360,7 +359,7 @@ class Perceiver:
         ) / 1000.0
         return angle, shoulders, (ax, ay), (mx, my)
 
-    def _hand_search_region(self, depth, body: UpperBody, head_m, axis):
+    def _hand_search_region(self, depth, body: UpperBody, head_m, axis, x_b=None, y_b=None):
         """(H * W,) uint8, 1 where a hand may be (None = everywhere); see docs/perception.md.
 
         Two limits: (1) the opening by a disc of ``hand_core_radius_m``: what a hand holds or
@@ -385,7 +384,9 @@ class Perceiver:
             # forward = the left->right shoulder axis turned +90 degrees (the worker faces +y)
             fx_, fy_ = -axis[1], axis[0]
             idx = body.index
-            fwd = (body.x_mm.ravel()[idx] - head_m[0] * 1000.0) * fx_ + (body.y_mm.ravel()[idx] - head_m[1] * 1000.0) * fy_
+            if x_b is None:
+                x_b, y_b = body.x_mm.ravel()[idx], body.y_mm.ravel()[idx]
+            fwd = (x_b - head_m[0] * 1000.0) * fx_ + (y_b - head_m[1] * 1000.0) * fy_
             behind = idx[fwd < -self.hand_max_behind_head_m * 1000.0]
             if allowed is None:
                 allowed = np.zeros(h * w, np.uint8)
@@ -393,16 +394,15 @@ class Perceiver:
             allowed[behind] = 0
         return allowed
 
-    def _hands(self, fld: GeodesicField, side, depth, body: UpperBody, allowed=None):
+    def _hands(self, fld: GeodesicField, side, depth, body: UpperBody, allowed=None, order=None):
         """Hand blobs among the geodesically farthest pixels -> ({side: _Hand}, merged, candidates).
 
         ``allowed`` (H * W,) uint8 or None: only these pixels may be hand pixels; the farthest
         share is taken of the allowed reached pixels.
         """
         h, w = self.shape
-        order = fld.order
-        if allowed is not None:
-            order = order[allowed[order] != 0]
+        if order is None:
+            order = fld.order if allowed is None else fld.order[allowed[fld.order] != 0]
         n = order.shape[0]
         frac = self.cfg.perception.hand_far_fraction
         if self.hand_strategy == "per_side":
@@ -449,7 +449,8 @@ class Perceiver:
             )
 
         hands: dict[int, _Hand] = {}
-        big = [lab for lab in np.argsort(area)[::-1] if lab != 0 and area[lab] >= D.HAND_MIN_AREA_M2]
+        by_area = np.argsort(area)[::-1]
+        big = by_area[(by_area != 0) & (area[by_area] >= D.HAND_MIN_AREA_M2)].tolist()
         if self.hand_strategy == "per_side":
             chosen = {}
             for s in (LEFT, RIGHT):
@@ -480,7 +481,7 @@ class Perceiver:
                 hands[LEFT], hands[RIGHT] = make(b, LEFT), make(a, RIGHT)
         return hands, merged, far
 
-    def _gate(self, hands: dict, t: float, fld: GeodesicField, side, depth, body: UpperBody, allowed):
+    def _gate(self, hands: dict, t: float, fld: GeodesicField, side, depth, body: UpperBody, allowed, order=None):
         """Reject a hand that jumps away from where its arm's hand was heading.
 
         Per arm, the hand is predicted at constant velocity from the last reported one; when the
@@ -494,7 +495,8 @@ class Perceiver:
         h, w = self.shape
         out = dict(hands)
         replaced = False
-        order = fld.order if allowed is None else fld.order[allowed[fld.order] != 0]
+        if order is None:
+            order = fld.order if allowed is None else fld.order[allowed[fld.order] != 0]
         n = order.shape[0]
         for s in (LEFT, RIGHT):
             mo = self._motion[s]
