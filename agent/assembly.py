@@ -113,13 +113,13 @@ class AssemblyTunables:
     prior_floor : float
         Prior weight of a gesture the table does not expect next, relative to an expected one
         (weight 1; "no gesture" also has weight 1). In (0, 1]; 1 makes the prior flat. The
-        default 0.1 puts an unexpected gesture at most ln(10) = 2.3 nats behind an expected
+        default 0.02 puts an unexpected gesture at most ln(50) = 3.9 nats behind an expected
         one, far less than the log-likelihood margin of a clearly performed gesture, so
-        out-of-order gestures are still recognised.
+        out-of-order gestures are still recognised (docs/assembly.md: why not 0.1).
     """
 
     cycle_timeout_s: float = 60.0
-    prior_floor: float = 0.1
+    prior_floor: float = 0.02
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.cycle_timeout_s) and self.cycle_timeout_s > 0):

@@ -139,7 +139,7 @@ class InterlockConfig:
 @dataclass(frozen=True)
 class AssemblyConfig:
     cycle_timeout_s: float = _f(60.0, _positive)
-    prior_floor: float = _f(0.1, _range(1e-9, 1.0))
+    prior_floor: float = _f(0.02, _range(1e-9, 1.0))
 
 
 @dataclass(frozen=True)

@@ -81,7 +81,7 @@ interlock:
 
 assembly:
   cycle_timeout_s: 60.0        # no progress for this long abandons the cycle
-  prior_floor: 0.1             # prior weight of an unexpected next gesture (1 = flat prior)
+  prior_floor: 0.02            # prior weight of an unexpected next gesture (1 = flat prior; docs/assembly.md)
 
 board:
   port: ""                 # serial device of the Arduino, e.g. /dev/ttyACM0 (empty: virtual board)
