@@ -48,6 +48,15 @@ def label_blobs_reference(mask) -> tuple[np.ndarray, int]:
     return out, n_total
 
 
+def _check_top_range(lo, hi, fraction) -> tuple[int, int]:
+    if not (0.0 < fraction <= 1.0):
+        raise ValueError(f"fraction: must be within (0, 1], got {fraction!r}")
+    lo, hi = int(lo), int(hi)
+    if hi < lo or hi - lo > 10_000_000:
+        raise ValueError(f"lo, hi: need lo <= hi and a range of at most 1e7, got [{lo}, {hi}]")
+    return lo, hi
+
+
 def top_threshold(values, mask, lo: int, hi: int, fraction: float) -> tuple[int, int]:
     """Integer threshold ``t`` keeping (about) the ``fraction`` largest masked values (``>= t``).
 
@@ -62,11 +71,7 @@ def top_threshold(values, mask, lo: int, hi: int, fraction: float) -> tuple[int,
         raise ValueError(f"values: shape {values.shape} differs from mask shape {m.shape}")
     if values.dtype != np.int32:
         raise ValueError(f"values: dtype must be int32, got {values.dtype}")
-    if not (0.0 < fraction <= 1.0):
-        raise ValueError(f"fraction: must be within (0, 1], got {fraction!r}")
-    lo, hi = int(lo), int(hi)
-    if hi < lo or hi - lo > 10_000_000:
-        raise ValueError(f"lo, hi: need lo <= hi and a range of at most 1e7, got [{lo}, {hi}]")
+    lo, hi = _check_top_range(lo, hi, fraction)
     t, n = top_fraction_threshold(np.ascontiguousarray(values), m, lo, hi, float(fraction))
     return int(t), int(n)
 
@@ -84,11 +89,7 @@ def top_threshold_values(values, lo: int, hi: int, fraction: float) -> tuple[int
         raise ValueError("values: must be a 1-D numpy array")
     if values.dtype != np.int32:
         raise ValueError(f"values: dtype must be int32, got {values.dtype}")
-    if not (0.0 < fraction <= 1.0):
-        raise ValueError(f"fraction: must be within (0, 1], got {fraction!r}")
-    lo, hi = int(lo), int(hi)
-    if hi < lo or hi - lo > 10_000_000:
-        raise ValueError(f"lo, hi: need lo <= hi and a range of at most 1e7, got [{lo}, {hi}]")
+    lo, hi = _check_top_range(lo, hi, fraction)
     v = np.ascontiguousarray(values).reshape(1, -1)
     t, n = top_fraction_threshold(v, np.ones(v.shape, np.uint8), lo, hi, float(fraction))
     return int(t), int(n)
