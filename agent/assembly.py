@@ -188,8 +188,9 @@ class AssemblyMachine:
         self._events: list[AssemblyEvent] = []
         self._loaded = {c: True for c in CLAWS}
         self._reload_at: dict[str, float | None] = {c: None for c in CLAWS}
-        # A claw opened by the agent whose take gesture has not been reported yet.
+        # A claw opened by the agent whose take gesture has not been reported yet, and when.
         self._open_credit = {c: False for c in CLAWS}
+        self._open_credit_t = {c: -math.inf for c in CLAWS}
         self._last_progress_t = self._t
         self.n_cycles_complete = 0
         self.n_cycles_aborted = 0
@@ -270,7 +271,9 @@ class AssemblyMachine:
         """The agent commanded ``claw`` open at ``t``: its part is gone, the robot reloads it.
 
         The next take gesture of that claw counts as taking this part (not as a take from an
-        empty claw); any other gesture in between cancels that.
+        empty claw); any other gesture that starts after the open cancels that. One that started
+        before it was the worker's previous gesture, reported late (gestures are decided a
+        second or so after they end, takes open the claw while they go on), and does not.
         """
         claw = _check_claw(claw)
         t = max(_check_time("t", t), self._t)
@@ -278,6 +281,7 @@ class AssemblyMachine:
         if self._loaded[claw]:
             self._empty_claw(claw, t)
             self._open_credit[claw] = True
+            self._open_credit_t[claw] = t
         return self._take_events()
 
     def on_gesture(self, label: int, t: float, t_start: float | None = None) -> list[AssemblyEvent]:
@@ -307,8 +311,9 @@ class AssemblyMachine:
             return self._take_events()
         trigger = TRIGGER_OF_LABEL[label]
         for claw in CLAWS:
-            # an open credits only the very next gesture, and only if it is that claw's take
-            if self._open_credit[claw] and trigger != f"take_{claw}":
+            # an open credits only the next gesture begun after it, and only if it is that
+            # claw's take
+            if self._open_credit[claw] and trigger != f"take_{claw}" and t_start >= self._open_credit_t[claw]:
                 self._open_credit[claw] = False
         source = self.state
         if not self.machine.get_transitions(trigger=trigger, source=source):

@@ -305,6 +305,27 @@ def test_an_open_credit_survives_the_reload_but_not_another_gesture():
     assert anomalies(events, "take_from_empty_claw")
 
 
+def test_a_gesture_begun_before_the_open_and_decided_after_it_keeps_the_credit():
+    """The screwing before a take is reported a second after it ended, when the take has already
+    opened the claw: the take must still be credited with the open (it was a take from a
+    loaded claw), while a gesture begun after the open still cancels the credit."""
+    m = AssemblyMachine(reload_s=5.0)
+    for label, t_start, t_end in ((1, 0.0, 1.0), (2, 1.5, 2.5), (3, 3.0, 6.0)):
+        m.on_gesture(label, t_end, t_start)
+    m.mark_claw_emptied("left", 9.0)  # the third take, while it goes on (reloaded at 7.5)
+    assert not anomalies(m.on_gesture(4, 9.2, 6.5))  # the screwing 6.5-8.8, decided at 9.2
+    assert m.state == "joined_screwed"
+    events = m.on_gesture(2, 10.5, 8.9)
+    assert not anomalies(events)
+    assert m.state == "third_taken"
+    m = AssemblyMachine(reload_s=5.0)
+    for label, t_start, t_end in ((1, 0.0, 1.0), (2, 1.5, 2.5), (3, 3.0, 6.0)):
+        m.on_gesture(label, t_end, t_start)
+    m.mark_claw_emptied("left", 9.0)  # reloaded again at 14.0
+    m.on_gesture(4, 12.0, 9.5)  # begun after the open: it was no take, the credit goes
+    assert anomalies(m.on_gesture(2, 13.0, 12.5), "take_from_empty_claw")
+
+
 def test_opening_an_empty_claw_changes_nothing():
     m = AssemblyMachine(reload_s=10.0)
     m.on_gesture(1, 1.0)
