@@ -188,9 +188,8 @@ class AssemblyMachine:
         self._events: list[AssemblyEvent] = []
         self._loaded = {c: True for c in CLAWS}
         self._reload_at: dict[str, float | None] = {c: None for c in CLAWS}
-        # A claw opened by the agent whose take gesture has not been reported yet, and when.
-        self._open_credit = {c: False for c in CLAWS}
-        self._open_credit_t = {c: -math.inf for c in CLAWS}
+        # When the agent opened a claw whose take gesture has not been reported yet (else None).
+        self._open_credit: dict[str, float | None] = {c: None for c in CLAWS}
         self._last_progress_t = self._t
         self.n_cycles_complete = 0
         self.n_cycles_aborted = 0
@@ -280,8 +279,7 @@ class AssemblyMachine:
         self._advance(t)
         if self._loaded[claw]:
             self._empty_claw(claw, t)
-            self._open_credit[claw] = True
-            self._open_credit_t[claw] = t
+            self._open_credit[claw] = t
         return self._take_events()
 
     def on_gesture(self, label: int, t: float, t_start: float | None = None) -> list[AssemblyEvent]:
@@ -313,8 +311,9 @@ class AssemblyMachine:
         for claw in CLAWS:
             # an open credits only the next gesture begun after it, and only if it is that
             # claw's take
-            if self._open_credit[claw] and trigger != f"take_{claw}" and t_start >= self._open_credit_t[claw]:
-                self._open_credit[claw] = False
+            opened = self._open_credit[claw]
+            if opened is not None and trigger != f"take_{claw}" and t_start >= opened:
+                self._open_credit[claw] = None
         source = self.state
         if not self.machine.get_transitions(trigger=trigger, source=source):
             self._anomaly("out_of_order", t, label, source, expected=self._names(self.expected_next()))
@@ -335,10 +334,10 @@ class AssemblyMachine:
     # ------------------------------------------------------------------ callbacks named in TRANSITIONS
 
     def right_claw_has_part(self, event) -> bool:
-        return self._open_credit["right"] or self._loaded["right"]
+        return self._open_credit["right"] is not None or self._loaded["right"]
 
     def left_claw_has_part(self, event) -> bool:
-        return self._open_credit["left"] or self._loaded["left"]
+        return self._open_credit["left"] is not None or self._loaded["left"]
 
     def take_right_part(self, event) -> None:
         self._take_part("right", event.kwargs["t"])
@@ -436,8 +435,8 @@ class AssemblyMachine:
         self._t = t
 
     def _take_part(self, claw: str, t: float) -> None:
-        if self._open_credit[claw]:
-            self._open_credit[claw] = False  # emptied already, when the agent opened it
+        if self._open_credit[claw] is not None:
+            self._open_credit[claw] = None  # emptied already, when the agent opened it
         else:
             self._empty_claw(claw, t)
 

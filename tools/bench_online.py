@@ -87,17 +87,18 @@ def margin_check(sessions, cfg) -> dict:
     interlock radius (each one a wrong open if the rest agreed), at the configured margin and
     at half of it."""
     r = cfg.interlock.interlock_radius_m
-    out = {"position_margin_m": cfg.interlock.position_margin_m}
-    for name, m in (("frames_inside_truly_outside", cfg.interlock.position_margin_m),
-                    ("frames_inside_truly_outside_half_margin", 0.5 * cfg.interlock.position_margin_m)):
-        n = 0
-        for s in sessions:
-            for claw, i, key in ((cfg.robot.right_claw_m, 2, "right_hand_m"), (cfg.robot.left_claw_m, 1, "left_hand_m")):
-                d_true = np.linalg.norm(s.truth["points_m"][:, i] - np.asarray(claw), axis=1)
-                d_seen = np.linalg.norm(s.postures[key] - np.asarray(claw), axis=1)
-                n += int(np.sum((np.nan_to_num(d_seen, nan=np.inf) <= r - m) & (d_true > r)))
-        out[name] = n
-    return out
+    margin = cfg.interlock.position_margin_m
+    # the perceived distances of the frames whose true hand is outside the interlock radius
+    seen = []
+    for s in sessions:
+        for claw, i, key in ((cfg.robot.right_claw_m, 2, "right_hand_m"), (cfg.robot.left_claw_m, 1, "left_hand_m")):
+            d_true = np.linalg.norm(s.truth["points_m"][:, i] - np.asarray(claw), axis=1)
+            d_seen = np.linalg.norm(s.postures[key] - np.asarray(claw), axis=1)
+            seen.append(np.nan_to_num(d_seen, nan=np.inf)[d_true > r])
+    seen = np.concatenate(seen)
+    return {"position_margin_m": margin,
+            "frames_inside_truly_outside": int(np.sum(seen <= r - margin)),
+            "frames_inside_truly_outside_half_margin": int(np.sum(seen <= r - 0.5 * margin))}
 
 
 def _merge(folds, spotter) -> OnlineScore:

@@ -328,19 +328,19 @@ def segmental_spotting(sessions, clf, X, seed: int = 0) -> dict:
     fps = float(sessions[0].fps)
     classes = [int(c) for c in clf.classes_] + [NULL_HOLD]
     model = fit_segment_model([(s.segments, float(s.t[-1])) for s in sessions], classes, fps)
+    # the gestures' symbols (for the last states' stay) and the stream's fillers: ergodic, on the
+    # same null pieces as the classifier's null model, one for the pauses after a take (a part
+    # held near the work point) and one for the others
     by_class = {}
-    for s in sessions:
-        for x, label, _, _ in wc7.gesture_segments(s, X[s.worker_id], with_null=False):
-            by_class.setdefault(int(label), []).append(clf.quantize([x])[0])
-    stay = last_state_stay(clf.bank_, clf.classes_, by_class, clf.topology) + (0.0,)
-    model = dataclasses.replace(model, last_state_stay=stay)
-    # the stream's fillers: ergodic, on the same null pieces as the classifier's null model, one
-    # for the pauses after a take (a part held near the work point) and one for the others
     pieces = {False: [], True: []}
     for s in sessions:
         for x, label, a, _ in wc7.gesture_segments(s, X[s.worker_id], with_null=True):
             if label == 0:
                 pieces[is_hold_gap(s.segments, a)].append(clf.quantize([x])[0])
+            else:
+                by_class.setdefault(int(label), []).append(clf.quantize([x])[0])
+    stay = last_state_stay(clf.bank_, clf.classes_, by_class, clf.topology) + (0.0,)
+    model = dataclasses.replace(model, last_state_stay=stay)
     null_hmm, hold_hmm = (fit_hmm(pieces[h], SPOTTING_NULL_STATES, clf.bank_.n_symbols, topology="ergodic",
                                   n_restarts=N_RESTARTS, seed=seed).hmm for h in (False, True))
     spotter = SegmentalSpotter(clf.bank_, clf.classes_, model, {}, fps, commit_lag_frames=SEGMENT_COMMIT_LAG_FRAMES,

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -356,7 +357,8 @@ class SegmentalSpotter:
         self.segment_model = segment_model
         # the ring holds the longest segment of the slowest pace the support allows
         self.max_frames = d = int(max(segment_model.paced(math.log(PACE_STRETCH_MAX), 0).max_frames))
-        self.log_pmf, self.log_surv = segment_model.duration_tables(d)
+        # filled by reset() (the durations of an average worker), then paced as the worker goes
+        self.log_pmf, self.log_surv = np.empty((m, d + 1)), np.empty((m, d + 1))
         self.pace_from = {int(c) for c, w in zip(segment_model.classes, segment_model.within_log_std)
                           if w > 0 and int(c) in PACE_FROM}
         with np.errstate(divide="ignore"):
@@ -421,7 +423,7 @@ class SegmentalSpotter:
         self.root_in = self.log_start.copy()
         self.current = NO_GESTURE
         self.fwd_log[:] = -np.inf
-        self.pace_ratios = []  # log-ratios of the committed PACE_FROM gestures to their means
+        self.pace_ratios = deque(maxlen=PACE_WINDOW)  # log-ratios of the last committed PACE_FROM gestures to their means
         self.pace = 0.0
         self._set_durations(self.segment_model)
 
@@ -431,7 +433,7 @@ class SegmentalSpotter:
     def _update_pace(self, label: int, n_frames: float) -> None:
         i = int(np.nonzero(self.classes == label)[0][0])
         self.pace_ratios.append(math.log(max(n_frames, 1.0)) - self.segment_model.log_mean[i])
-        r = self.pace_ratios[-PACE_WINDOW:]
+        r = self.pace_ratios
         self.pace = len(r) / (len(r) + PACE_PRIOR_EVENTS) * float(np.median(r))
         p = float(np.clip(self.pace, -math.log(PACE_STRETCH_MAX), math.log(PACE_STRETCH_MAX)))
         self._set_durations(self.segment_model.paced(p, len(r)))

@@ -10,6 +10,43 @@ from numba import njit
 
 
 @njit(cache=True)
+def _flood(img, lab, start, label, h, w, stack):
+    """Give ``label`` to the unlabelled 8-connected pixels of ``start``'s value in the flat (h, w)
+    image ``img`` (``lab`` flat, 0 = unlabelled; ``stack`` has room for every pixel of the blob).
+
+    Returns (number of pixels labelled, lowest flat index among them).
+    """
+    c = img[start]
+    lab[start] = label
+    stack[0] = start
+    top = 1
+    count = 0
+    lo = start
+    while top > 0:
+        top -= 1
+        node = stack[top]
+        count += 1
+        if node < lo:
+            lo = node
+        v = node // w
+        u = node - v * w
+        for dv in range(-1, 2):
+            vv = v + dv
+            if vv < 0 or vv >= h:
+                continue
+            for du in range(-1, 2):
+                uu = u + du
+                if uu < 0 or uu >= w:
+                    continue
+                nb = vv * w + uu
+                if img[nb] == c and lab[nb] == 0:
+                    lab[nb] = label
+                    stack[top] = nb
+                    top += 1
+    return count, lo
+
+
+@njit(cache=True)
 def label8(mask, labels, sizes):
     """Label the 8-connected components of ``mask``; neighbours join only if their values are equal.
 
@@ -35,31 +72,7 @@ def label8(mask, labels, sizes):
         if m[start] == 0 or labels[start] != 0:
             continue
         n_blobs += 1
-        labels[start] = n_blobs
-        cls = m[start]
-        stack[0] = start
-        top = 1
-        count = 0
-        while top > 0:
-            top -= 1
-            node = stack[top]
-            count += 1
-            v = node // w
-            u = node - v * w
-            for dv in range(-1, 2):
-                vv = v + dv
-                if vv < 0 or vv >= h:
-                    continue
-                for du in range(-1, 2):
-                    uu = u + du
-                    if uu < 0 or uu >= w:
-                        continue
-                    nb = vv * w + uu
-                    if m[nb] == cls and labels[nb] == 0:
-                        labels[nb] = n_blobs
-                        stack[top] = nb
-                        top += 1
-        sizes[n_blobs] = count
+        sizes[n_blobs] = _flood(m, labels, start, n_blobs, h, w, stack)[0]
     return n_blobs
 
 
@@ -180,32 +193,7 @@ def label_pixel_set(idx, cls, n_pix, w, labels):
         if lab[start] != 0:
             continue
         n_blobs += 1
-        lab[start] = n_blobs
-        c = img[start]
-        lo = start
-        stack[0] = start
-        top = 1
-        while top > 0:
-            top -= 1
-            node = stack[top]
-            if node < lo:
-                lo = node
-            v = node // bw
-            u = node - v * bw
-            for dv in range(-1, 2):
-                vv = v + dv
-                if vv < 0 or vv >= bh:
-                    continue
-                for du in range(-1, 2):
-                    uu = u + du
-                    if uu < 0 or uu >= bw:
-                        continue
-                    nb = vv * bw + uu
-                    if img[nb] == c and lab[nb] == 0:
-                        lab[nb] = n_blobs
-                        stack[top] = nb
-                        top += 1
-        first[n_blobs] = lo
+        first[n_blobs] = _flood(img, lab, start, n_blobs, bh, bw, stack)[1]
     # renumber: rank of each blob's raster-first pixel (box raster order = image raster order)
     rank = np.argsort(first[1 : n_blobs + 1])
     new = np.empty(n_blobs + 1, np.int32)

@@ -121,7 +121,6 @@ class Perceiver:
         self.hand_core_edge_mm = float(D.HAND_CORE_EDGE_MM if hand_core_edge_mm is None else hand_core_edge_mm)
         if not (math.isfinite(self.hand_core_edge_mm) and self.hand_core_edge_mm >= 0.0):
             raise ValueError(f"hand_core_edge_mm: must be finite and >= 0, got {self.hand_core_edge_mm}")
-        self.hand_core_edge_low_m = D.HAND_CORE_EDGE_LOW_M
         self.hand_max_behind_head_m = float(
             D.HAND_MAX_BEHIND_HEAD_M if hand_max_behind_head_m is None else hand_max_behind_head_m
         )
@@ -131,6 +130,8 @@ class Perceiver:
         if not (math.isfinite(self.hand_gate_m) and self.hand_gate_m >= 0.0):
             raise ValueError(f"hand_gate_m: must be finite and >= 0, got {self.hand_gate_m}")
         self.bench_top_mm = cfg.bench.top_height_m * 1000.0
+        # only pixels lower than this can be the low side of a step edge of the hand core
+        self._core_edge_low_mm = self.bench_top_mm + D.HAND_CORE_EDGE_LOW_M * 1000.0
         # the worker's reach ends a little beyond the claws' take points: farther is the robot
         # (its arm carries the claws into the workspace and would extend the hand's geodesic)
         y_hi = min(ws.y_range_m[1], max(cfg.robot.right_claw_m[1], cfg.robot.left_claw_m[1]) + D.REACH_BEYOND_CLAWS_M)
@@ -289,12 +290,12 @@ class Perceiver:
         allowed = self._hand_search_region(depth, body, head_m, axis, x_b, y_b)
         # the reached pixels of the search region, in settling order (for _hands and _gate)
         order = fld.order if allowed is None else fld.order[allowed[fld.order] != 0]
-        hands, merged, far = self._hands(fld, side, depth, body, allowed, order)
+        hands, merged, far = self._hands(fld, side, depth, body, order)
         if dbg is not None:
             dbg.far_px = far
             dbg.hand_region = None if allowed is None else allowed.reshape(h, w)
         if self.hand_gate_m > 0.0:
-            hands, regated = self._gate(hands, t, fld, side, depth, body, allowed, order)
+            hands, regated = self._gate(hands, t, side, depth, body, order)
             if regated and LEFT in hands and RIGHT in hands:
                 merged = _touching(hands[LEFT].blob, hands[RIGHT].blob, w)
         hands = self._track(hands)
@@ -359,7 +360,7 @@ class Perceiver:
         ) / 1000.0
         return angle, shoulders, (ax, ay), (mx, my)
 
-    def _hand_search_region(self, depth, body: UpperBody, head_m, axis, x_b=None, y_b=None):
+    def _hand_search_region(self, depth, body: UpperBody, head_m, axis, x_b, y_b):
         """(H * W,) uint8, 1 where a hand may be (None = everywhere); see docs/perception.md.
 
         Two limits: (1) the opening by a disc of ``hand_core_radius_m``: what a hand holds or
@@ -378,14 +379,12 @@ class Perceiver:
                 self.hand_core_radius_m * 1000.0,
                 body.h_mm,
                 self.hand_core_edge_mm,
-                self.bench_top_mm + self.hand_core_edge_low_m * 1000.0,
+                self._core_edge_low_mm,
             ).ravel()
         if math.isfinite(self.hand_max_behind_head_m):
             # forward = the left->right shoulder axis turned +90 degrees (the worker faces +y)
             fx_, fy_ = -axis[1], axis[0]
             idx = body.index
-            if x_b is None:
-                x_b, y_b = body.x_mm.ravel()[idx], body.y_mm.ravel()[idx]
             fwd = (x_b - head_m[0] * 1000.0) * fx_ + (y_b - head_m[1] * 1000.0) * fy_
             behind = idx[fwd < -self.hand_max_behind_head_m * 1000.0]
             if allowed is None:
@@ -394,15 +393,13 @@ class Perceiver:
             allowed[behind] = 0
         return allowed
 
-    def _hands(self, fld: GeodesicField, side, depth, body: UpperBody, allowed=None, order=None):
+    def _hands(self, fld: GeodesicField, side, depth, body: UpperBody, order):
         """Hand blobs among the geodesically farthest pixels -> ({side: _Hand}, merged, candidates).
 
-        ``allowed`` (H * W,) uint8 or None: only these pixels may be hand pixels; the farthest
-        share is taken of the allowed reached pixels.
+        ``order``: the reached pixels that may be hand pixels (the search region), in settling
+        order; the farthest share is taken of them.
         """
         h, w = self.shape
-        if order is None:
-            order = fld.order if allowed is None else fld.order[allowed[fld.order] != 0]
         n = order.shape[0]
         frac = self.cfg.perception.hand_far_fraction
         if self.hand_strategy == "per_side":
@@ -481,7 +478,7 @@ class Perceiver:
                 hands[LEFT], hands[RIGHT] = make(b, LEFT), make(a, RIGHT)
         return hands, merged, far
 
-    def _gate(self, hands: dict, t: float, fld: GeodesicField, side, depth, body: UpperBody, allowed, order=None):
+    def _gate(self, hands: dict, t: float, side, depth, body: UpperBody, order):
         """Reject a hand that jumps away from where its arm's hand was heading.
 
         Per arm, the hand is predicted at constant velocity from the last reported one; when the
@@ -495,8 +492,6 @@ class Perceiver:
         h, w = self.shape
         out = dict(hands)
         replaced = False
-        if order is None:
-            order = fld.order if allowed is None else fld.order[allowed[fld.order] != 0]
         n = order.shape[0]
         for s in (LEFT, RIGHT):
             mo = self._motion[s]

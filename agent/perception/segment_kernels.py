@@ -14,6 +14,26 @@ def _lower_ok(f, lo, strict):
 
 
 @njit(cache=True)
+def _holds(f, which, lo, hi, strict):
+    """Test ``which`` (0: the lower bound, 1: the upper bound) of :func:`_axis_range` at ``f``."""
+    return _lower_ok(f, lo, strict) if which == 0 else f <= hi
+
+
+@njit(cache=True)
+def _switch(pos, dirn, which, lo, hi, strict, l, r):
+    """The last ``d`` in ``[l, r)`` where test ``which`` has the value it has at ``l`` (it has the
+    other at ``r``): a binary search, the test being monotone in ``d``."""
+    at_l = _holds(pos + float(l) * dirn, which, lo, hi, strict)
+    while r - l > 1:
+        m = (l + r) // 2
+        if _holds(pos + float(m) * dirn, which, lo, hi, strict) == at_l:
+            l = m
+        else:
+            r = m
+    return l
+
+
+@njit(cache=True)
 def _axis_range(pos, dirn, lo, hi, strict, a0, b0):
     """The integer depths ``d`` in ``[a0, b0]`` with ``lo < pos + d * dirn <= hi`` (``lo <=`` unless
     ``strict``), as ``(a, b)``; ``a > b`` if there are none.
@@ -32,36 +52,18 @@ def _axis_range(pos, dirn, lo, hi, strict, a0, b0):
     a, b = a0, b0
     for which in range(2):  # 0: the lower test, 1: the upper test
         up = (dirn > 0.0) == (which == 0)  # the test holds on the depths from some d up
-        fa = pos + float(a) * dirn
-        fb = pos + float(b) * dirn
-        ok_a = _lower_ok(fa, lo, strict) if which == 0 else fa <= hi
-        ok_b = _lower_ok(fb, lo, strict) if which == 0 else fb <= hi
+        ok_a = _holds(pos + float(a) * dirn, which, lo, hi, strict)
+        ok_b = _holds(pos + float(b) * dirn, which, lo, hi, strict)
         if up:
             if not ok_b:
                 return 1, 0
             if not ok_a:
-                l, r = a, b  # ok(l) false, ok(r) true
-                while r - l > 1:
-                    m = (l + r) // 2
-                    fm = pos + float(m) * dirn
-                    if _lower_ok(fm, lo, strict) if which == 0 else fm <= hi:
-                        r = m
-                    else:
-                        l = m
-                a = r
+                a = _switch(pos, dirn, which, lo, hi, strict, a, b) + 1
         else:
             if not ok_a:
                 return 1, 0
             if not ok_b:
-                l, r = a, b  # ok(l) true, ok(r) false
-                while r - l > 1:
-                    m = (l + r) // 2
-                    fm = pos + float(m) * dirn
-                    if _lower_ok(fm, lo, strict) if which == 0 else fm <= hi:
-                        l = m
-                    else:
-                        r = m
-                b = l
+                b = _switch(pos, dirn, which, lo, hi, strict, a, b)
     return a, b
 
 
