@@ -34,7 +34,7 @@ import wc7  # noqa: E402
 
 from agent.feature_stream import check_feature_set  # noqa: E402
 from agent.fusion import GradedBayesLateFusion, NaiveBayesLateFusion, PaperLateFusion  # noqa: E402
-from agent.online.segmental import (SegmentalSpotter, boundary_bias, decode_symbols, fit_segment_model,  # noqa: E402
+from agent.online.segmental import (SegmentalSpotter, boundary_bias, decode_symbols, fit_gun_model, fit_segment_model,  # noqa: E402
                                     NULL_HOLD, is_hold_gap, last_state_stay, null_hmm_to_manifest)
 from agent.recognition.hmm import fit_hmm  # noqa: E402
 from agent.recognition.classifier import SequenceClassifier  # noqa: E402
@@ -341,22 +341,25 @@ def segmental_spotting(sessions, clf, X, seed: int = 0) -> dict:
                 by_class.setdefault(int(label), []).append(clf.quantize([x])[0])
     stay = last_state_stay(clf.bank_, clf.classes_, by_class, clf.topology) + (0.0,)
     model = dataclasses.replace(model, last_state_stay=stay)
+    # the gun's states as the detector decides them, an observation of the screwings
+    gun_states = {s.worker_id: wc7.session_gun_detector(s).states_at(s.t) for s in sessions}
+    gun = fit_gun_model([(s.segments, s.t, gun_states[s.worker_id]) for s in sessions])
     null_hmm, hold_hmm = (fit_hmm(pieces[h], SPOTTING_NULL_STATES, clf.bank_.n_symbols, topology="ergodic",
                                   n_restarts=N_RESTARTS, seed=seed).hmm for h in (False, True))
     spotter = SegmentalSpotter(clf.bank_, clf.classes_, model, {}, fps, commit_lag_frames=SEGMENT_COMMIT_LAG_FRAMES,
-                               topology=clf.topology, null_hmm=null_hmm, hold_hmm=hold_hmm)
+                               topology=clf.topology, null_hmm=null_hmm, hold_hmm=hold_hmm, gun=gun)
     per_session = []
     for s in sessions:
         x = X[s.worker_id]
         ok = np.all(np.isfinite(x), axis=1)
-        ev = decode_symbols(spotter, clf.quantize([x[ok]])[0], s.t[ok])
+        ev = decode_symbols(spotter, clf.quantize([x[ok]])[0], s.t[ok], gun_states[s.worker_id][ok])
         per_session.append(boundary_bias(ev, s.segments))
     n = sum(b[2] for b in per_session)
     # per-session medians averaged, weighted by matched events
     start = float(sum(b[0] * b[2] for b in per_session) / max(n, 1))
     end = float(sum(b[1] * b[2] for b in per_session) / max(n, 1))
     return {**model.to_manifest(), "null_hmm": null_hmm_to_manifest(null_hmm), "hold_hmm": null_hmm_to_manifest(hold_hmm),
-            "commit_lag_frames": SEGMENT_COMMIT_LAG_FRAMES,
+            "gun": gun.to_manifest(), "commit_lag_frames": SEGMENT_COMMIT_LAG_FRAMES,
             "start_shift_s": round(float(np.clip(-start, -0.5, 0.5)), 4),
             "end_shift_s": round(float(np.clip(-end, -0.5, 0.5)), 4)}
 

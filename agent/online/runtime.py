@@ -23,7 +23,7 @@ from agent.fusion import GunMotionDetector, fusion_from_manifest
 from agent.fusion.motion import GunMotion
 from agent.interlock import BoardState, HandsObservation, Interlock, TakeHypothesis
 from agent.online import DEFAULT_SPOTTER
-from agent.online.segmental import SegmentalSpotter, SegmentModel, null_hmm_from_manifest
+from agent.online.segmental import GunModel, SegmentalSpotter, SegmentModel, null_hmm_from_manifest
 from agent.online.spotting import GestureEvent, NetworkSpotter, SpotterParams, WindowSpotter
 from agent.perception import Perceiver
 from agent.records import NO_GESTURE, ImuBatch, Posture, SourceItem
@@ -32,9 +32,11 @@ from agent.recognition.classifier import OnlineScorer
 #: how long past the detector's own lag a finished gesture may wait for the IMU verdict (s)
 FUSION_EXTRA_WAIT_S = 0.4
 #: IMU samples are handed to the gun motion detector in batches of about this span (s): its cost
-#: is mostly per call, its verdicts do not depend on how samples are batched, and nothing reads
-#: them sooner (a gesture is fused at least a second after it ends)
+#: is mostly per call and its verdicts do not depend on how samples are batched; the spotter
+#: sees the gun's states this much later at most (segments wait for them, GUN_WAIT_MARGIN_FRAMES)
 IMU_PUSH_INTERVAL_S = 1.0
+#: frames a segment waits for the gun's states beyond the detector's lag and the push interval
+GUN_WAIT_MARGIN_FRAMES = 2
 CLAWS = ("right", "left")
 
 
@@ -116,8 +118,13 @@ class CellAgent:
             if "segmental" not in sp:
                 raise ValueError(f"{model.path}: manifest extras.spotting has no 'segmental' section (retrain it with tools/train_offline.py)")
             seg = sp["segmental"]
+            lag = int(seg.get("commit_lag_frames", 15))
+            # the gun's states through a segment's end are decided the detector's lag after it,
+            # and seen once the agent next feeds the detector
+            gun_wait = max(0, math.ceil((GunMotionDetector(cfg.imu, cfg.gun_motion).lag_s + IMU_PUSH_INTERVAL_S) * self.fps)
+                           + GUN_WAIT_MARGIN_FRAMES - lag)
             self.spotter = SegmentalSpotter(clf.bank_, classes, SegmentModel.from_manifest(seg), thresholds, self.fps,
-                                            commit_lag_frames=int(seg.get("commit_lag_frames", 15)),
+                                            commit_lag_frames=lag,
                                             start_shift_s=float(seg.get("start_shift_s", 0.0)),
                                             end_shift_s=float(seg.get("end_shift_s", 0.0)),
                                             end_in_last_state=bool(seg.get("end_in_last_state", False)),
@@ -125,7 +132,9 @@ class CellAgent:
                                                       if "null_hmm" in seg else None),
                                             hold_hmm=(null_hmm_from_manifest(seg["hold_hmm"], clf.bank_.n_symbols, "hold_hmm")
                                                       if "hold_hmm" in seg else None),
-                                            topology=clf.topology)
+                                            topology=clf.topology,
+                                            gun=GunModel.from_manifest(seg["gun"]) if "gun" in seg else None,
+                                            gun_wait_frames=gun_wait)
         else:
             raise ValueError(f"spotter must be 'segmental', 'network' or 'window', got {spotter!r}")
         self.spotter_kind = spotter
@@ -149,6 +158,7 @@ class CellAgent:
         self._pending: list[GestureEvent] = []
         self._imu_queue: list = []
         self._imu_pushed_t = -math.inf
+        self._gun_seen_t = -math.inf  # the detector's decided-until time the spotter last saw
         self.gestures: list[dict] = []  # accepted gestures (after fusion)
         self.claw_opens: list[dict] = []
 
@@ -223,6 +233,10 @@ class CellAgent:
         belief[0] = 1.0
         if x is not None:
             symbol = self.scorer.quantize_one(x)
+            decided = self.motion.decided_until_s
+            if decided > self._gun_seen_t and hasattr(self.spotter, "observe_gun"):
+                self.spotter.observe_gun(self.motion.states_at, decided)
+                self._gun_seen_t = decided
             step = self.spotter.step(symbol, t, self.assembly.log_prior())
             belief = step.posterior
             self._pending.extend(step.events)

@@ -13,6 +13,11 @@ restarts from that boundary. The filtered belief of the current frame (no lag) f
 interlock's early G1/G2 decision. The assembly state machine's log-prior weights each segment
 class as it ends; unexpected gestures keep a floor weight, so they are still decoded.
 
+The screwgun's motion, as the IMU detector decides it (up to a second and a half late), is a
+second observation of every screwing segment (:class:`GunModel`): decisions that arrive late
+re-decode the uncommitted frames, and a segment is committed only once the gun's states through
+its end are decided, or :attr:`SegmentalSpotter.gun_wait` frames later (a dead IMU).
+
 The worker's pace (how much faster or slower than the training average), learned online from
 the committed takes and screwings, shifts and narrows every gesture's duration distribution
 (:data:`PACE_FROM`, :meth:`SegmentModel.paced`).
@@ -30,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agent.fusion.late import G4
 from agent.online.segmental_kernels import advance_segments, decode_frame
 from agent.online.spotting import GestureEvent, SpotterStep, _belief6
 from agent.records import NO_GESTURE
@@ -75,6 +81,92 @@ PACE_STRETCH_MAX = 1.3
 #: learned at training (``within_log_std``; the pooled spread keeps the between-worker part).
 #: Decoder alone, 7 folds: event F1 0.883 -> 0.892; shifting the means only 0.886; narrowing
 #: every spread by 0.3 instead collapsed (0.80)
+#: a zone's probability of a gun state is kept within this of 0 and 1 (a detector's dropout or
+#: a false alarm inside a screwing costs a few nats, it does not forbid the segment)
+GUN_RATE_CLIP = 0.02
+#: ... and the other classes' rate of "moving" (the detector's false alarms) at least this
+GUN_FALSE_MOVING_MIN = 1e-3
+
+
+@dataclass(frozen=True)
+class GunModel:
+    """The screwgun's decided states through a screwing, against any other class.
+
+    A screwing fetches the gun (the first ``lead_frac`` of its length), runs it, and puts it
+    down (the last ``tail_frac``); ``log_ratio`` (3, 2): log P(state | that zone of a
+    screwing) - log P(state | any other class), rows lead, middle, tail, columns moving, still.
+    Learned from the detector run over the training sessions (:func:`fit_gun_model`).
+    """
+
+    lead_frac: float
+    tail_frac: float
+    log_ratio: tuple
+
+    def to_manifest(self) -> dict:
+        return {"lead_frac": float(self.lead_frac), "tail_frac": float(self.tail_frac),
+                "log_ratio": [[float(x) for x in row] for row in self.log_ratio]}
+
+    @classmethod
+    def from_manifest(cls, d) -> "GunModel":
+        where = "spotting.segmental.gun"
+        if not isinstance(d, dict) or any(k not in d for k in ("lead_frac", "tail_frac", "log_ratio")):
+            raise ValueError(f"{where}: needs lead_frac, tail_frac and log_ratio")
+        try:
+            lead, tail = float(d["lead_frac"]), float(d["tail_frac"])
+            lr = np.asarray(d["log_ratio"], float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{where}: lead_frac, tail_frac must be numbers and log_ratio a 3 x 2 table of numbers") from None
+        if not (0.0 <= lead < 0.5 and 0.0 <= tail < 0.5):
+            raise ValueError(f"{where}: lead_frac and tail_frac must be within [0, 0.5), got {lead!r}, {tail!r}")
+        if lr.shape != (3, 2) or not np.all(np.isfinite(lr)):
+            raise ValueError(f"{where}.log_ratio: must be 3 x 2 finite numbers (lead, middle, tail x moving, still)")
+        return cls(lead, tail, tuple(tuple(float(x) for x in row) for row in lr))
+
+
+def _zones(d: int, lead_frac: float, tail_frac: float) -> tuple[int, int]:
+    """Frames of the lead and the tail of a screwing ``d`` frames long (the kernel's rounding)."""
+    a = min(int(lead_frac * d + 0.5), d)
+    return a, min(int(tail_frac * d + 0.5), d - a)
+
+
+def fit_gun_model(sessions) -> GunModel:
+    """Learn :class:`GunModel` from ``(segments (n, 3), frame times (T,), gun states (T,))`` per
+    training session (states: -1 unknown, 0 still, 1 moving, as the detector decided them)."""
+    leads, tails = [], []
+    spans = []
+    for segs, t, st in sessions:
+        t, st = np.asarray(t, float), np.asarray(st)
+        for label, a, b in np.asarray(segs, float):
+            if int(label) != G4:
+                continue
+            k = np.nonzero((t >= a) & (t <= b))[0]
+            if k.size < 3:
+                continue
+            spans.append(st[k])
+            mov = np.nonzero(st[k] == 1)[0]
+            if mov.size:
+                leads.append(mov[0] / k.size)
+                tails.append((k.size - 1 - mov[-1]) / k.size)
+    if not leads:
+        raise ValueError("no training screwing with the gun decided moving: cannot learn the gun model")
+    lead, tail = float(np.median(leads)), float(np.median(tails))
+    n = np.zeros((3, 2))  # zone x (moving, still)
+    for st in spans:
+        a, b = _zones(st.size, lead, tail)
+        for z, part in enumerate((st[:a], st[a:st.size - b], st[st.size - b:])):
+            n[z] += (np.count_nonzero(part == 1), np.count_nonzero(part == 0))
+    other = np.zeros(2)
+    for segs, t, st in sessions:
+        t, st = np.asarray(t, float), np.asarray(st)
+        screw = np.zeros(t.size, bool)
+        for label, a, b in np.asarray(segs, float):
+            if int(label) == G4:
+                screw |= (t >= a) & (t <= b)
+        other += (np.count_nonzero(st[~screw] == 1), np.count_nonzero(st[~screw] == 0))
+    q = np.clip((n[:, 0] + 1.0) / (n.sum(axis=1) + 2.0), GUN_RATE_CLIP, 1.0 - GUN_RATE_CLIP)
+    eps = max((other[0] + 1.0) / (other.sum() + 2.0), GUN_FALSE_MOVING_MIN)
+    lr = np.stack([np.log(q / eps), np.log((1.0 - q) / (1.0 - eps))], axis=1)
+    return GunModel(lead, tail, tuple(tuple(float(x) for x in row) for row in lr))
 
 
 @dataclass(frozen=True)
@@ -327,6 +419,10 @@ class SegmentalSpotter:
     null_hmm : agent.recognition.hmm.DiscreteHMM, the filler model of the stream in place of the
         bank's null model (an ergodic one: a rest pose has no order; the bank's has the
         gestures' left-right topology), at most ``bank.n_states`` states
+    gun : :class:`GunModel`, the screwgun's states as an observation of screwings, or None
+    gun_wait_frames : a segment waits at most this many frames beyond ``commit_lag_frames`` for
+        the gun's states through its end to be decided (the detector's lag and how often the
+        agent feeds it); 0 without a gun model
     end_in_last_state : segments of left-right models must end in their last state. Off by
         default: the HMMs are trained on isolated gestures, so their last state absorbs (self-
         loop 1) and forcing it makes the rest pose after a gesture part of it (event F1 0.50 vs
@@ -335,7 +431,8 @@ class SegmentalSpotter:
 
     def __init__(self, bank, classes, segment_model: SegmentModel, thresholds, fps: float,
                  commit_lag_frames: int = 15, start_shift_s: float = 0.0, end_shift_s: float = 0.0,
-                 end_in_last_state: bool = False, topology: str = "left-right", null_hmm=None, hold_hmm=None):
+                 end_in_last_state: bool = False, topology: str = "left-right", null_hmm=None, hold_hmm=None,
+                 gun: GunModel | None = None, gun_wait_frames: int = 0):
         self.bank_classes = np.asarray(classes).astype(int)
         # the decoder's classes: the bank's, and the hold filler's pseudo-label after them
         self.classes = self.bank_classes if hold_hmm is None else np.append(self.bank_classes, NULL_HOLD)
@@ -349,6 +446,9 @@ class SegmentalSpotter:
         self.fps = float(fps)
         self.thresholds = thresholds
         self.lag = int(commit_lag_frames)
+        if int(gun_wait_frames) < 0:
+            raise ValueError(f"gun_wait_frames: must be >= 0, got {gun_wait_frames!r}")
+        self.gun_wait = int(gun_wait_frames) if gun is not None else 0
         self.start_shift_s, self.end_shift_s = float(start_shift_s), float(end_shift_s)
         if not (math.isfinite(self.start_shift_s) and math.isfinite(self.end_shift_s)
                 and abs(self.start_shift_s) < 1.0 and abs(self.end_shift_s) < 1.0):
@@ -397,7 +497,13 @@ class SegmentalSpotter:
         self.gesture_idx = [i for i, c in enumerate(self.bank_classes) if int(c) != NO_GESTURE]
         # every segment of the best path that ended lag frames ago is committed, so the
         # uncommitted window lo..e is at most one segment plus the lag
-        self.ring = r = d + self.lag + 8
+        self.ring = r = d + self.lag + self.gun_wait + 8
+        self.gun = gun
+        self.screw = int(np.nonzero(self.classes == G4)[0][0]) if gun is not None and G4 in self.classes else -1
+        self.gun_frac = np.array([gun.lead_frac, gun.tail_frac] if gun is not None else [0.0, 0.0])
+        self.gun_lr = np.asarray(gun.log_ratio, float) if gun is not None else np.zeros((3, 2))
+        self.gun_one = np.zeros((r, 2))  # per frame: decided moving, decided still (one-hot or 0)
+        self.gun_cum = np.zeros((r, 2))
         self.fwd = np.zeros((m, d, bank.n_states))
         self.fwd_log = np.full((m, d), -np.inf)
         self.seg_end = np.full((r, m, d + 1), -np.inf)
@@ -423,12 +529,17 @@ class SegmentalSpotter:
         self.root_in = self.log_start.copy()
         self.current = NO_GESTURE
         self.fwd_log[:] = -np.inf
+        self.gun_one[:] = 0.0
+        self.gun_cum[:] = 0.0
+        self.gun_final = -1  # last frame whose gun state is final (decided or never to be)
         self.pace_ratios = deque(maxlen=PACE_WINDOW)  # log-ratios of the last committed PACE_FROM gestures to their means
         self.pace = 0.0
         self._set_durations(self.segment_model)
 
     def _set_durations(self, model: SegmentModel) -> None:
         self.log_pmf[:], self.log_surv[:] = model.duration_tables(self.max_frames)
+        # a screwing going on is expected to last its mean length (the worker's pace included)
+        self.gun_expect = float(np.exp(self.log_pmf[self.screw]) @ np.arange(self.max_frames + 1)) if self.screw >= 0 else 0.0
 
     def _update_pace(self, label: int, n_frames: float) -> None:
         i = int(np.nonzero(self.classes == label)[0][0])
@@ -446,7 +557,47 @@ class SegmentalSpotter:
     def _decode(self, k: int) -> None:
         decode_frame(k, self.lo, self.seg_end, self.seg_any, self.log_pmf, self.log_surv, self.log_trans,
                      self.prior[k % self.ring], self.root_in, self.v, self.v_len, self.f, self.v_in,
-                     self.v_in_arg, self.f_in, self.belief, self.open_v, self.open_len)
+                     self.v_in_arg, self.f_in, self.belief, self.open_v, self.open_len,
+                     self.screw, self.gun_expect, self.gun_one, self.gun_cum, self.gun_frac, self.gun_lr)
+
+    def _gun_sums(self, first: int) -> None:
+        """Running sums of the gun states from frame ``first`` to the last one."""
+        r = self.ring
+        base = self.gun_cum[(first - 1) % r] if first > 0 else np.zeros(2)
+        for k in range(first, self.e + 1):
+            base = base + self.gun_one[k % r]
+            self.gun_cum[k % r] = base
+
+    def observe_gun(self, states_at, decided_until_t: float) -> None:
+        """Take the gun states decided since the last call (the IMU detector decides late).
+
+        ``states_at(times)``: the detector's state (-1 unknown, 0 still, 1 moving) at frame
+        times; ``decided_until_t``: the time up to which those states are final. The frames
+        not yet committed are re-decoded from the first one that changed.
+        """
+        if self.screw < 0 or self.e < 0:
+            return
+        r = self.ring
+        first = max(self.gun_final + 1, self.lo - 1, self.e - r + 2, 0)
+        if first > self.e:
+            return
+        frames = np.arange(first, self.e + 1)
+        times = self.times[frames % r]
+        n = int(np.searchsorted(times, decided_until_t, side="right"))
+        if n == 0:
+            return
+        states = np.asarray(states_at(times[:n]))
+        self.gun_final = first + n - 1
+        known = states >= 0
+        if not np.any(known):
+            return
+        rows = frames[:n] % r
+        self.gun_one[rows, 0] = states == 1
+        self.gun_one[rows, 1] = states == 0
+        changed = first + int(np.argmax(known))
+        self._gun_sums(changed)
+        for k in range(max(changed, self.lo), self.e + 1):
+            self._decode(k)
 
     def _best_path(self, e: int, final: bool = False) -> list:
         """Segments (class index, first frame, last frame) of the best segmentation of lo..e.
@@ -495,12 +646,19 @@ class SegmentalSpotter:
             self._update_pace(label, (t1 - t0) * self.fps)
         return [GestureEvent(label, t0, t1, score, margin, ll, int(seg.size))]
 
-    def step(self, symbol: int, t: float, log_prior6=None) -> SpotterStep:
+    def step(self, symbol: int, t: float, log_prior6=None, gun_state: int | None = None) -> SpotterStep:
+        """One frame. ``gun_state``: the gun's decided state at this frame when already known
+        (offline decoding); online the states come late through :meth:`observe_gun`."""
         self.e += 1
         e = self.e
         row = e % self.ring
         self.symbols[row] = int(symbol)
         self.times[row] = float(t)
+        self.gun_one[row] = 0.0
+        if gun_state is not None and self.screw >= 0:
+            self.gun_one[row] = (gun_state == 1, gun_state == 0)
+            self.gun_final = e
+        self.gun_cum[row] = (self.gun_cum[(e - 1) % self.ring] if e > 0 else 0.0) + self.gun_one[row]
         self.prior[row] = 0.0 if log_prior6 is None else np.asarray(log_prior6, float)[self.labels]
         advance_segments(self.startprobs, self.transmats, self.emissionprobs, self.end_state,
                          int(symbol), e, self.fwd, self.fwd_log, self.seg_end, self.seg_any)
@@ -509,7 +667,8 @@ class SegmentalSpotter:
         path = self._best_path(e)
         committed = False
         for m, start, end in path:
-            if end > e - self.lag:
+            # final once it ended lag frames ago and the gun's states through its end are in
+            if end > e - self.lag or (end > self.gun_final and end > e - self.lag - self.gun_wait):
                 break
             events += self._event(m, start, end)
             # restart from the boundary: what follows a committed segment of class m
@@ -555,10 +714,12 @@ def boundary_bias(events, segments) -> tuple[float, float, int]:
     return float(np.median(d_start)), float(np.median(d_end)), len(d_start)
 
 
-def decode_symbols(spotter: "SegmentalSpotter", symbols, times) -> list:
-    """Every event of a whole stream of symbols (training-side: calibration, benchmarks)."""
+def decode_symbols(spotter: "SegmentalSpotter", symbols, times, gun_states=None) -> list:
+    """Every event of a whole stream of symbols (training-side: calibration, benchmarks), with
+    the gun's decided state per frame if given (known at once, as offline)."""
     spotter.reset()
     events = []
-    for s, t in zip(symbols, times):
-        events += spotter.step(int(s), float(t)).events
+    for k, (s, t) in enumerate(zip(symbols, times)):
+        g = None if gun_states is None else int(gun_states[k])
+        events += spotter.step(int(s), float(t), gun_state=g).events
     return events + spotter.flush()

@@ -488,3 +488,186 @@ def decode_symbols_keep(sp, x):
     for k, s in enumerate(x):
         events += sp.step(int(s), k / 15.0).events
     return events + sp.flush()
+
+
+# --------------------------------------------------------------------------- the gun's states
+def _gun_term(states, s, e, zone_len, lead, tail, lr, finished):
+    """The screwing's gun log-ratio of frames s..e, written out zone by zone."""
+    d = e - s + 1
+    a = min(int(math.floor(lead * zone_len + 0.5)), d)
+    b = min(int(math.floor(tail * zone_len + 0.5)), d - a) if finished else 0
+    out = 0.0
+    for k in range(s, e + 1):
+        z = 0 if k < s + a else (2 if k > e - b else 1)
+        if states[k] == 1:
+            out += lr[z][0]
+        elif states[k] == 0:
+            out += lr[z][1]
+    return out
+
+
+_GUN = seg_mod.GunModel(0.2, 0.15, ((1.0, -0.1), (4.0, -3.0), (1.5, -0.2)))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_gun_term_of_screwings_equals_brute_force_over_every_segmentation(seed):
+    rng = np.random.default_rng(100 + seed)
+    m_n, s_n, k_n, d_max, n = 3, 3, 4, 4, 7
+    bank = _random_bank(rng, m_n, s_n, k_n, zeros=seed % 2 == 1)
+    sm = dataclasses.replace(_segment_model(rng, m_n, d_max), classes=(0, 4, 2))  # class index 1 is G4
+    x = rng.integers(0, k_n, n)
+    states = rng.integers(-1, 2, n)  # unknown, still, moving
+    prior = np.log(rng.dirichlet(np.ones(m_n)))
+    sp = SegmentalSpotter(bank, [0, 4, 2], sm, {}, 15.0, commit_lag_frames=1000, topology="ergodic", gun=_GUN)
+    for k in range(n):
+        step_prior = np.zeros(6)
+        step_prior[[0, 4, 2]] = prior
+        sp.step(int(x[k]), k / 15.0, step_prior, gun_state=int(states[k]))
+    lpmf, lsurv = sm.duration_tables(d_max)
+    tr = np.asarray(sm.transitions)
+    expect = sp.gun_expect
+    best, total, best_open = -math.inf, -math.inf, -math.inf
+    belief = np.full(m_n, -math.inf)
+
+    def rec(pos, prev, score):
+        nonlocal best, total, best_open
+        for d in range(1, d_max + 1):
+            if pos + d > n:
+                break
+            for m in range(m_n):
+                enter = -math.log(m_n) if prev is None else (math.log(tr[prev, m]) if tr[prev, m] > 0 else -math.inf)
+                if enter == -math.inf:
+                    continue
+                ll = bank.hmms[m].log_likelihood(x[pos:pos + d]) + prior[m]
+                end = pos + d - 1
+                g_end = _gun_term(states, pos, end, d, _GUN.lead_frac, _GUN.tail_frac, _GUN.log_ratio, True) if m == 1 else 0.0
+                if pos + d == n:
+                    g_on = (_gun_term(states, pos, end, max(d, expect), _GUN.lead_frac, _GUN.tail_frac, _GUN.log_ratio, False)
+                            if m == 1 else 0.0)
+                    s_end = score + enter + ll + g_end + lpmf[m, d]
+                    best, total = max(best, s_end), np.logaddexp(total, s_end)
+                    s_on = score + enter + ll + g_on + lsurv[m, d]
+                    belief[m] = np.logaddexp(belief[m], s_on)
+                    best_open = max(best_open, s_on)
+                else:
+                    rec(pos + d, m, score + enter + ll + g_end + lpmf[m, d])
+
+    rec(0, None, 0.0)
+    row = (n - 1) % sp.ring
+    assert sp.v[row].max() == pytest.approx(best, abs=1e-9)
+    assert np.logaddexp.reduce(sp.f[row]) == pytest.approx(total, abs=1e-9)
+    np.testing.assert_allclose(sp.belief, np.exp(belief - np.logaddexp.reduce(belief)), atol=1e-9)
+    assert sp.open_v.max() == pytest.approx(best_open, abs=1e-9)
+
+
+def _screw_bank():
+    """Class index 1 (G4) and 2 emit the same symbols: only the gun tells them apart."""
+    hmms = []
+    for c in (0, 1, 1):
+        em = np.full((1, 2), 0.1)
+        em[0, c] = 0.9
+        hmms.append(DiscreteHMM(np.ones(1), np.ones((1, 1)), em))
+    return HMMBank(hmms)
+
+
+def _screw_model():
+    tr = np.array([[0.1, 0.45, 0.45], [0.98, 0.01, 0.01], [0.98, 0.01, 0.01]])
+    return SegmentModel((0, 4, 2), (math.log(8), math.log(30), math.log(30)), (0.4, 0.15, 0.15),
+                        (1, 15, 15), (30, 60, 60), tuple(map(tuple, tr)))
+
+
+def _screw_stream():
+    """null 10, a screwing of 30 frames (gun moving from its 7th to its 26th), null 10, the other
+    gesture 30 frames (gun still), null 20; the gun's states per frame."""
+    x = np.array([0] * 10 + [1] * 30 + [0] * 10 + [1] * 30 + [0] * 20)
+    gun = np.zeros(x.size, int)
+    gun[10 + 6:10 + 26] = 1
+    return x, gun
+
+
+def test_the_gun_tells_a_screwing_from_a_gesture_that_looks_the_same():
+    x, gun = _screw_stream()
+    labels = {}
+    for use in (False, True):
+        sp = SegmentalSpotter(_screw_bank(), [0, 4, 2], _screw_model(), {}, 15.0, commit_lag_frames=10,
+                              topology="ergodic", gun=_GUN if use else None)
+        labels[use] = [(e.label, round(e.t_start * 15 + 0.5), round(e.t_end * 15 - 0.5))
+                       for e in decode_symbols(sp, x, np.arange(x.size) / 15.0, gun if use else None)]
+    assert [lab for lab, _, _ in labels[True]] == [4, 2]
+    for (_, a, b), (a0, b0) in zip(labels[True], ((10, 39), (50, 79))):
+        assert abs(a - a0) <= 1 and abs(b - b0) <= 1
+    assert [lab for lab, _, _ in labels[False]] != [4, 2]  # depth alone cannot tell them apart
+
+
+def test_gun_states_arriving_late_decode_like_states_known_at_once():
+    x, gun = _screw_stream()
+    x, gun = np.tile(x, 3), np.tile(gun, 3)
+    t = np.arange(x.size) / 15.0
+    known = SegmentalSpotter(_screw_bank(), [0, 4, 2], _screw_model(), {}, 15.0, commit_lag_frames=10,
+                             topology="ergodic", gun=_GUN, gun_wait_frames=30)
+    expected = decode_symbols(known, x, t, gun)
+    late = SegmentalSpotter(_screw_bank(), [0, 4, 2], _screw_model(), {}, 15.0, commit_lag_frames=10,
+                            topology="ergodic", gun=_GUN, gun_wait_frames=30)
+    events = []
+    for k in range(x.size):
+        if k % 15 == 0 and k >= 20:  # every second, the states up to 1.3 s ago are decided
+            decided = t[k] - 1.3
+            late.observe_gun(lambda tt: gun[np.rint(np.asarray(tt) * 15).astype(int)], decided)
+        events += late.step(int(x[k]), float(t[k])).events
+    events += late.flush()
+    assert [(e.label, e.t_start, e.t_end) for e in events] == [(e.label, e.t_start, e.t_end) for e in expected]
+    assert [e.label for e in expected] == [4, 2] * 3
+
+
+def test_a_segment_waits_for_the_gun_then_commits_without_it():
+    x, _ = _screw_stream()
+    lag, wait = 10, 12
+    sp = SegmentalSpotter(_screw_bank(), [0, 4, 2], _screw_model(), {}, 15.0, commit_lag_frames=lag,
+                          topology="ergodic", gun=_GUN, gun_wait_frames=wait)
+    assert sp.ring >= sp.max_frames + lag + wait
+    first = next(k for k in range(x.size) if sp.step(int(x[k]), k / 15.0).events)
+    assert first >= 39 + lag + wait  # the gesture's last frame, the lag, the wait for the gun (which never came)
+    sp2 = SegmentalSpotter(_screw_bank(), [0, 4, 2], _screw_model(), {}, 15.0, commit_lag_frames=lag,
+                           topology="ergodic", gun=_GUN, gun_wait_frames=wait)
+    first2 = None
+    for k in range(x.size):
+        sp2.observe_gun(lambda tt: np.zeros(len(tt), int), k / 15.0)  # every state decided at once
+        if sp2.step(int(x[k]), k / 15.0).events:
+            first2 = k
+            break
+    assert first2 is not None and 39 + lag <= first2 < 39 + lag + wait
+
+
+def test_fit_gun_model_learns_where_a_screwing_runs_the_gun():
+    t = np.arange(400) / 10.0
+    st = np.zeros(t.size, int)
+    st[[300, 301]] = 1  # a false alarm outside any screwing
+    segs = []
+    for a in (2.0, 10.0, 20.0):  # screwings of 4 s: the gun runs from 0.8 s to 3.4 s
+        segs.append((4, a, a + 3.95))
+        st[int(round((a + 0.8) * 10)):int(round((a + 3.5) * 10))] = 1
+    segs.append((3, 30.0, 32.0))
+    g = seg_mod.fit_gun_model([(np.array(segs), t, st)])
+    assert g.lead_frac == pytest.approx(0.2)
+    assert g.tail_frac == pytest.approx(0.125)
+    lr = np.array(g.log_ratio)
+    assert lr[1, 0] > 3.0 and lr[1, 1] < -2.0  # the middle runs the gun
+    assert lr[0, 1] > -0.5 and lr[2, 1] > -0.5  # the lead and the tail need not
+    st[:] = 0
+    with pytest.raises(ValueError, match="gun model"):
+        seg_mod.fit_gun_model([(np.array(segs), t, st)])
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"lead_frac": 0.7}, "within \\[0, 0.5\\)"),
+    ({"log_ratio": [[1.0, 0.0]]}, "3 x 2"),
+    ({"log_ratio": [[1.0, 0.0], [float("nan"), 0.0], [1.0, 0.0]]}, "3 x 2"),
+    ({"tail_frac": "x"}, "numbers"),
+])
+def test_a_bad_gun_model_in_the_manifest_is_refused_naming_it(change, message):
+    good = _GUN.to_manifest()
+    assert seg_mod.GunModel.from_manifest(good) == _GUN
+    with pytest.raises(ValueError, match=message):
+        seg_mod.GunModel.from_manifest({**good, **change})
+    with pytest.raises(ValueError, match="spotting.segmental.gun"):
+        seg_mod.GunModel.from_manifest({"lead_frac": 0.1})
