@@ -4,8 +4,9 @@
     python tools/bench_online.py --data data/workcell-7          # writes docs/benchmarks/online.json
     python tools/bench_online.py --data /tmp/wc-quick --quick    # seconds, a smoke run
 
-For each worker: a model is trained on the six others (the `best` configuration chosen for that
-fold by tools/train_offline.py --jackknife, or the paper's when --spec paper), then the agent
+For each worker: a model is trained on the six others (the configuration chosen for that fold on
+those six by tools/train_offline.py --spotting-specs, the one that spots best; without that file
+the `best` one of --jackknife; the paper's when --spec paper), then the agent
 runs over the worker's unsegmented session with the virtual board on the session's clock.
 Scored: gesture events (precision/recall/F1, start and end within 300 ms), claw opens (hand under
 the claw when commanded / not / takes never opened), latency from the hand arriving under the claw
@@ -216,6 +217,8 @@ def main(argv=None) -> int:
     ap.add_argument("--data", type=Path, default=ROOT / "data" / "workcell-7")
     ap.add_argument("--jackknife", type=Path, default=ROOT / "docs" / "benchmarks" / "tables" / "jackknife.json",
                     help="the per-fold choices of tools/train_offline.py --jackknife")
+    ap.add_argument("--spotting-specs", type=Path, default=ROOT / "docs" / "benchmarks" / "tables" / "spotting_specs.json",
+                    help="the per-fold choices of tools/train_offline.py --spotting-specs (preferred)")
     ap.add_argument("--spec", choices=("best", "paper"), default="best")
     ap.add_argument("--model", type=Path, default=ROOT / "models" / "default", help="model for the speed runs")
     ap.add_argument("--quick", action="store_true")
@@ -236,7 +239,9 @@ def main(argv=None) -> int:
         return 0
     workers = [s.worker_id for s in sessions]
     chosen = {}
-    if args.spec == "best" and args.jackknife.exists():
+    if args.spec == "best" and args.spotting_specs.exists():
+        chosen = {f["test_worker"]: f["spec"] for f in json.loads(args.spotting_specs.read_text())["folds"]}
+    elif args.spec == "best" and args.jackknife.exists():
         jk = json.loads(args.jackknife.read_text())
         chosen = {f["test_worker"]: f["best"]["spec"] for f in jk["folds"] if "best" in f}
     specs = {w: chosen.get(w, train_offline.PAPER) for w in workers}

@@ -34,8 +34,9 @@ import wc7  # noqa: E402
 
 from agent.feature_stream import check_feature_set  # noqa: E402
 from agent.fusion import GradedBayesLateFusion, NaiveBayesLateFusion, PaperLateFusion  # noqa: E402
+from agent.online.evaluate import match_events  # noqa: E402
 from agent.online.segmental import (SegmentalSpotter, boundary_bias, decode_symbols, fit_gun_model, fit_segment_model,  # noqa: E402
-                                    NULL_HOLD, is_hold_gap, last_state_stay, null_hmm_to_manifest)
+                                    NULL_HOLD, is_hold_gap, last_state_stay, null_hmm_to_manifest, spotter_from_manifest)
 from agent.recognition.hmm import fit_hmm  # noqa: E402
 from agent.recognition.classifier import SequenceClassifier  # noqa: E402
 
@@ -49,8 +50,15 @@ CANDIDATES = [
     {"feature_set": "normalised+velocity", "n_clusters": 60, "n_states": 10, "topology": "left-right", "standardize": True},
 ]
 N_RESTARTS = 2
+#: the configurations the online spotter is chosen among (:func:`select_for_spotting`): those
+#: with an order (left-right); a segment's boundaries are where its HMM's chain begins and ends
+SPOTTING_CANDIDATES = [c for c in CANDIDATES if c["topology"] == "left-right"]
 NULL_QUANTILE = 0.01  # null rejection: keep a span if it scores above this quantile of its class
-NULL_MARGIN = 0.5  # ... minus this many nats per frame
+#: ... minus this many nats per frame. The cross-validated scores are of workers the model has
+#: seen five others of; the fastest worker's box puts score 0.2-0.6 nats below the 0.5 margin's
+#: floor. With the gun in the spotter, 7 folds: event F1 0.910 at 0.5, 0.915 at 1.5, 0.912 with
+#: no rejection at all (only w7 changes)
+NULL_MARGIN = 1.5
 #: the segmental spotter commits a segment this many frames after it ended (1 s at 15 fps)
 SEGMENT_COMMIT_LAG_FRAMES = 15
 #: states of its ergodic filler model (4: event F1 -0.05, 10: -0.04 on two folds)
@@ -125,6 +133,74 @@ def select_best(sessions, seed, cache) -> tuple[dict, list]:
         results.append((float(acc), spec))
     best = max(results, key=lambda r: r[0])
     return best[1], [{"spec": s, "inner_accuracy": a} for a, s in results]
+
+
+def spotting_scores(sessions, spec, seed, cache, n_groups: int = 3) -> dict:
+    """Out-of-fold event counts of the segmental spotter (decoder alone, gun included, no null
+    rejection) on the whole sessions of ``sessions``, grouped by worker as :func:`cross_val_scores`."""
+    X = _features(sessions, spec, cache)
+    segs = _segments(sessions, X)
+    workers = [s.worker_id for s in sessions]
+    by_id = {s.worker_id: s for s in sessions}
+    n_groups = min(n_groups, len(workers))
+    groups = [workers[i::n_groups] for i in range(n_groups)]
+    n_true = n_events = n_matched = 0
+    for g in groups:
+        train_ids = [w for w in workers if w not in g or len(workers) == 1]
+        clf = fit([x for w in train_ids for x in segs[w]], spec, seed)
+        seg = segmental_spotting([by_id[w] for w in train_ids], clf, X, seed)
+        spotter = spotter_from_manifest(clf, seg, {}, float(sessions[0].fps))
+        for w in g:
+            s = by_id[w]
+            ok = np.all(np.isfinite(X[w]), axis=1)
+            gun = _gun_states(s, cache)
+            ev = decode_symbols(spotter, clf.quantize([X[w][ok]])[0], s.t[ok], gun[ok])
+            events = [(e.label, e.t_start, e.t_end) for e in ev]
+            truth = [(int(l), a, b) for l, a, b in s.segments if int(l) != 0]
+            n_true, n_events = n_true + len(truth), n_events + len(events)
+            n_matched += match_events(events, truth)
+    p, r = n_matched / max(n_events, 1), n_matched / max(n_true, 1)
+    return {"event_f1": 2 * p * r / (p + r) if p + r else 0.0, "n_true": n_true, "n_events": n_events, "n_matched": n_matched}
+
+
+def select_for_spotting(sessions, seed, cache) -> tuple[dict, list]:
+    """Pick the candidate whose segmental spotter finds the most events on ``sessions`` only
+    (out of fold, as :func:`select_best` but on the unsegmented stream: the candidates tie at
+    about 99 % on pre-cut gestures and differ by up to 0.1 in event F1)."""
+    results = []
+    for spec in SPOTTING_CANDIDATES:
+        # leave-one-worker-out inside too: trained on three or four workers, the richer models
+        # are under-rated (w6's fold: 60 clusters and 10 states 0.903 against 40 and 6 0.906 with
+        # three groups, 0.912 against 0.888 one worker out)
+        sc = spotting_scores(sessions, spec, seed, cache, n_groups=len(sessions))
+        results.append((sc["event_f1"], spec, sc))
+    best = max(results, key=lambda r: r[0])
+    return best[1], [{"spec": sp, "inner_event_f1": f, **{k: v for k, v in sc.items() if k != "event_f1"}} for f, sp, sc in results]
+
+
+def _gun_states(session, cache) -> np.ndarray:
+    key = ("gun", session.worker_id)
+    if key not in cache:
+        cache[key] = wc7.session_gun_detector(session).states_at(session.t)
+    return cache[key]
+
+
+def spotting_fold(args) -> dict:
+    data_dir, test_worker, seed, fingerprint = args
+    sessions = wc7.load_sessions(data_dir, progress=False, fingerprint=fingerprint)
+    spec, inner = select_for_spotting([s for s in sessions if s.worker_id != test_worker], seed, {})
+    return {"test_worker": test_worker, "spec": spec, "inner": inner}
+
+
+def spotting_specs(data_dir: Path, seed: int = 0, jobs: int = 2) -> dict:
+    """Leave-one-worker-out: per fold, the spotting configuration chosen on its training workers."""
+    t0 = time.time()
+    sessions = wc7.load_sessions(data_dir, jobs=jobs)
+    workers = [s.worker_id for s in sessions]
+    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+        folds = list(pool.map(spotting_fold, [(data_dir, w, seed, sessions[0].fingerprint) for w in workers]))
+    return {"dataset": wc7.dataset_identity(data_dir), "workers": workers, "folds": folds,
+            "minutes": (time.time() - t0) / 60.0}
 
 
 # the rule the trained model's agent uses, and the one the benchmark's headline figures report
@@ -408,8 +484,8 @@ def train_full(data_dir: Path, out: Path, config: str, seed: int, jobs: int) -> 
     cache = {}
     if config == "paper":
         spec, inner = PAPER, []
-    else:
-        spec, inner = select_best(sessions, seed, cache)
+    else:  # the agent spots gestures in the stream: the configuration that spots best
+        spec, inner = select_for_spotting(sessions, seed, cache)
     clf, extras = train_model(sessions, spec, seed, cache)
     dataset_id, dataset_hash = wc7.dataset_identity(data_dir)
     prov = ModelProvenance(dataset_id, dataset_hash,
@@ -427,12 +503,21 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="write the trained model directory here")
     ap.add_argument("--config", choices=("paper", "best"), default="best")
     ap.add_argument("--jackknife", action="store_true", help="leave-one-worker-out Tables I and II")
+    ap.add_argument("--spotting-specs", action="store_true",
+                    help="leave-one-worker-out: each fold's configuration for the online spotter, chosen on its training workers")
     ap.add_argument("--report", type=Path, default=Path("docs/benchmarks/tables"), help="where the tables go")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args(argv)
-    if not args.jackknife and args.out is None:
-        ap.error("give --out DIR (train a model) or --jackknife (evaluate)")
+    if not (args.jackknife or args.spotting_specs) and args.out is None:
+        ap.error("give --out DIR (train a model), --jackknife or --spotting-specs (evaluate)")
+    if args.spotting_specs:
+        result = spotting_specs(args.data, args.seed, args.jobs)
+        args.report.mkdir(parents=True, exist_ok=True)
+        (args.report / "spotting_specs.json").write_text(json.dumps(result, indent=1, default=float))
+        for f in result["folds"]:
+            print(f["test_worker"], f["spec"], [round(x["inner_event_f1"], 3) for x in f["inner"]])
+        print(f"spotting specs: {len(result['folds'])} folds in {result['minutes']:.1f} min -> {args.report}")
     if args.jackknife:
         result = jackknife(args.data, args.seed, args.jobs)
         write_report(result, args.report)

@@ -23,7 +23,7 @@ from agent.fusion import GunMotionDetector, fusion_from_manifest
 from agent.fusion.motion import GunMotion
 from agent.interlock import BoardState, HandsObservation, Interlock, TakeHypothesis
 from agent.online import DEFAULT_SPOTTER
-from agent.online.segmental import GunModel, SegmentalSpotter, SegmentModel, null_hmm_from_manifest
+from agent.online.segmental import spotter_from_manifest
 from agent.online.spotting import GestureEvent, NetworkSpotter, SpotterParams, WindowSpotter
 from agent.perception import Perceiver
 from agent.records import NO_GESTURE, ImuBatch, Posture, SourceItem
@@ -123,18 +123,7 @@ class CellAgent:
             # and seen once the agent next feeds the detector
             gun_wait = max(0, math.ceil((GunMotionDetector(cfg.imu, cfg.gun_motion).lag_s + IMU_PUSH_INTERVAL_S) * self.fps)
                            + GUN_WAIT_MARGIN_FRAMES - lag)
-            self.spotter = SegmentalSpotter(clf.bank_, classes, SegmentModel.from_manifest(seg), thresholds, self.fps,
-                                            commit_lag_frames=lag,
-                                            start_shift_s=float(seg.get("start_shift_s", 0.0)),
-                                            end_shift_s=float(seg.get("end_shift_s", 0.0)),
-                                            end_in_last_state=bool(seg.get("end_in_last_state", False)),
-                                            null_hmm=(null_hmm_from_manifest(seg["null_hmm"], clf.bank_.n_symbols)
-                                                      if "null_hmm" in seg else None),
-                                            hold_hmm=(null_hmm_from_manifest(seg["hold_hmm"], clf.bank_.n_symbols, "hold_hmm")
-                                                      if "hold_hmm" in seg else None),
-                                            topology=clf.topology,
-                                            gun=GunModel.from_manifest(seg["gun"]) if "gun" in seg else None,
-                                            gun_wait_frames=gun_wait)
+            self.spotter = spotter_from_manifest(clf, seg, thresholds, self.fps, gun_wait)
         else:
             raise ValueError(f"spotter must be 'segmental', 'network' or 'window', got {spotter!r}")
         self.spotter_kind = spotter

@@ -695,6 +695,22 @@ class SegmentalSpotter:
         return events
 
 
+def spotter_from_manifest(clf, seg: dict, thresholds: dict, fps: float, gun_wait_frames: int = 0) -> "SegmentalSpotter":
+    """The spotter of a manifest's ``extras.spotting.segmental`` section, over ``clf``'s HMMs."""
+    n_symbols = clf.bank_.n_symbols
+    return SegmentalSpotter(clf.bank_, clf.classes_.astype(int), SegmentModel.from_manifest(seg), thresholds, fps,
+                            commit_lag_frames=int(seg.get("commit_lag_frames", 15)),
+                            start_shift_s=float(seg.get("start_shift_s", 0.0)),
+                            end_shift_s=float(seg.get("end_shift_s", 0.0)),
+                            end_in_last_state=bool(seg.get("end_in_last_state", False)),
+                            null_hmm=null_hmm_from_manifest(seg["null_hmm"], n_symbols) if "null_hmm" in seg else None,
+                            hold_hmm=(null_hmm_from_manifest(seg["hold_hmm"], n_symbols, "hold_hmm")
+                                      if "hold_hmm" in seg else None),
+                            topology=clf.topology,
+                            gun=GunModel.from_manifest(seg["gun"]) if "gun" in seg else None,
+                            gun_wait_frames=gun_wait_frames)
+
+
 def boundary_bias(events, segments) -> tuple[float, float, int]:
     """Median (start, end) offset in seconds of decoded events from the true segments they match
     (same label, overlapping by more than half of the shorter), and how many matched."""

@@ -213,3 +213,19 @@ def test_bad_config_names_the_key(tmp_path):
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 1
     assert "interlock.interlock_radius_m: must be > 0" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_the_spotter_sees_the_guns_states_and_goes_on_without_them(cfg, model, items):
+    """The bundled model observes the gun in its spotter: the agent hands it the detector's
+    decided states as they come; with the IMU dead it still commits (after its wait), depth only."""
+    agent, clock, vb, _ = _agent(cfg, model)
+    sp = agent.spotter
+    assert sp.screw >= 0 and sp.gun_wait > 0, "the bundled model must carry the gun model"
+    _feed(agent, clock, items, vb)
+    horizon = int(np.ceil((agent.motion.lag_s + 1.0) * agent.fps)) + 2
+    assert sp.gun_final >= len(items) - 1 - horizon  # states seen up to the detector's lag
+    assert sp.gun_one[:, 1].sum() > 0  # decided "still" frames reached the decoder
+    dead, clock2, vb2, _ = _agent(cfg, model)
+    _feed(dead, clock2, [SourceItem(it.frame, ImuBatch.empty(), it.truth) for it in items], vb2)
+    assert dead.spotter.gun_final == -1 and not dead.spotter.gun_one.any()
+    assert dead._pending or dead.gestures, "segments are committed without the gun's states"
