@@ -187,10 +187,16 @@ def startup_and_rss(model_dir: Path, recording: Path) -> dict:
             "rss_mib": max(r[1] for r in runs[1:]), "rss_demo_mib": float(demo.stdout.split()[-1])}
 
 
+def _spec_name(spec: dict) -> str:
+    return f"{spec['feature_set']}/{spec['n_clusters']}/{spec['n_states']}/{spec['topology']}"
+
+
 def write_markdown(result: dict, path: Path) -> None:
     lines = ["## Online agent (continuous, leave-one-worker-out)", "",
              f"Command: `{result['command']}`; dataset {result['dataset'][0]} ({result['dataset'][1][:12]}...), "
-             f"{result['n_folds']} folds; every session whole and unsegmented, the model never saw the worker.", "",
+             f"{result['n_folds']} folds; every session whole and unsegmented, the model never saw the worker. "
+             f"Configurations: {result.get('spec_source', 'the jackknife')}: "
+             + ", ".join(f"{w} {_spec_name(sp)}" for w, sp in result["specs"].items()) + ".", "",
              "| spotter | event precision | event recall | event F1 | opens correct | wrong opens | takes opened | latency median / p95 |",
              "|---|---|---|---|---|---|---|---|"]
     for sp in SPOTTERS:
@@ -238,19 +244,21 @@ def main(argv=None) -> int:
         print({k: result[k] for k in ("startup_s", "startup_cold_s", "rss_mib", "rss_demo_mib")})
         return 0
     workers = [s.worker_id for s in sessions]
-    chosen = {}
+    chosen, source = {}, "paper"
     if args.spec == "best" and args.spotting_specs.exists():
         chosen = {f["test_worker"]: f["spec"] for f in json.loads(args.spotting_specs.read_text())["folds"]}
+        source = "train_offline.py --spotting-specs (chosen per fold on its training workers by event F1)"
     elif args.spec == "best" and args.jackknife.exists():
         jk = json.loads(args.jackknife.read_text())
         chosen = {f["test_worker"]: f["best"]["spec"] for f in jk["folds"] if "best" in f}
+        source = "train_offline.py --jackknife (chosen per fold on its training workers by classification accuracy)"
     specs = {w: chosen.get(w, train_offline.PAPER) for w in workers}
     t0 = time.time()
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         folds = list(pool.map(run_fold, [(args.data, w, specs[w], args.seed) for w in workers]))
     result = {"command": "python tools/bench_online.py " + " ".join(argv if argv is not None else sys.argv[1:]),
               "dataset": list(wc7.dataset_identity(args.data)), "n_folds": len(folds), "minutes": (time.time() - t0) / 60,
-              "specs": specs, "spotters": {sp: _merge(folds, sp).summary() for sp in SPOTTERS}}
+              "specs": specs, "spec_source": source, "spotters": {sp: _merge(folds, sp).summary() for sp in SPOTTERS}}
     # the headline is the agent's own method, not the one that did best on these test workers
     best = DEFAULT_SPOTTER
     result["spotter"] = best
