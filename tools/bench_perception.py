@@ -167,11 +167,13 @@ def variants(cfg: CellConfig) -> dict:
             chosen,
             {},
             "per-arm farthest blobs in the hand search region (3.4 cm opening, not behind the head), "
-            "|d depth| weights, penalised jumps near the torso, blob centroid, velocity gate",
+            "|d depth| weights (a 6 mm/px step when bent over), penalised jumps near the torso, blob centroid, "
+            "velocity gate",
         ),
         "paper": (
             cfg,
-            {"hand_strategy": "paper", "step_weight_mm_per_px": 0, "max_jump_mm": 0, "jump_penalty_mm": 0, **previous},
+            {"hand_strategy": "paper", "step_weight_mm_per_px": 0, "max_jump_mm": 0, "jump_penalty_mm": 0,
+             "bent_step_weight_mm_per_px": 0, **previous},
             "the paper as written, on models/cell.yaml: |d depth| weights, jumps cut, two largest far blobs",
         ),
         "as_configured": (cfg, {}, "chosen method on models/cell.yaml as it is"),
@@ -180,6 +182,7 @@ def variants(cfg: CellConfig) -> dict:
         "no_core_steps": (chosen, {"hand_core_edge_mm": 0.0}, "chosen, steps up from low pixels no edge for the opening"),
         "no_behind_head_limit": (chosen, {"hand_max_behind_head_m": inf}, "chosen, hands searched behind the head too"),
         "no_gate": (chosen, {"hand_gate_m": 0.0}, "chosen, without the constant-velocity gate"),
+        "no_bent_step": (chosen, {"bent_step_weight_mm_per_px": 0}, "chosen, |d depth| weights when bent over too"),
         "with_step_weight": (stepped, {}, "chosen, plus a 6 mm/px in-plane step on every edge (flat regions not free)"),
         "farthest_point": (chosen, {"hand_tip_fraction": 1e-9}, "chosen, hand point = the blob's farthest pixel"),
         "no_penalised_jumps": (chosen, {"max_jump_mm": 0, "jump_penalty_mm": 0}, "chosen, jumps above the limit cut"),

@@ -103,6 +103,23 @@ HAND_GATE_MAX_FRAMES = 5
 #: Velocity of a track = this share of the previous velocity + the rest of the last step's.
 HAND_VELOCITY_SMOOTHING = 0.5
 
+#: Bent over: a head top more than BENT_HEAD_DROP_M (m) below the worker's upright head height
+#: (the HEAD_REF_PERCENTILE percentile of the head-top heights of the last HEAD_REF_WINDOW_FRAMES
+#: frames, as agent/features.py measures the stature; at least HEAD_REF_MIN_FRAMES of them) gets
+#: its geodesics with an in-plane step of BENT_STEP_WEIGHT_MM_PER_PX mm per pixel (0 disables).
+#: Bent over the parts box (G5) the arms lie nearly flat and cross under the head: with
+#: |delta depth| weights the arms and hands are one plateau and the "farthest" pixels are a low
+#: elbow or the end of the arm that disappears under the head; the step makes the path length
+#: count, so the far end of the arm is the hand again. Only there: upright, the step costs the
+#: median (with_step_weight in the benchmark: 1.87 -> 2.16 cm). Virtual cell (7 bench sessions):
+#: hands more than 8 cm off in G5 40 -> 28 %, overall p95 9.56 -> 8.67 cm; drops of 0.03-0.05 m,
+#: steps of 5-7 mm/px, percentiles 75-97 and windows of 150-300 frames gave 8.62-8.70 cm.
+BENT_HEAD_DROP_M = 0.04
+BENT_STEP_WEIGHT_MM_PER_PX = 6
+HEAD_REF_WINDOW_FRAMES = 300
+HEAD_REF_PERCENTILE = 90.0
+HEAD_REF_MIN_FRAMES = 30
+
 #: Relabel left/right only when swapping matches the previous frame better by this much (m).
 SWAP_MARGIN_M = 0.05
 #: Tracks older than this (s) are forgotten.

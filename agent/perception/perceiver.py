@@ -2,7 +2,8 @@
 
 Steps (each a small function on arrays, kernels behind validating wrappers):
 upper body (:mod:`segment`) -> head-top blob (:mod:`blobs`) -> shoulder band and torso angle
--> geodesic field from the head (:mod:`geodesic`) -> arm side of every geodesic
+-> geodesic field from the head (:mod:`geodesic`; with an in-plane step when the worker is bent
+over, judged against his own upright head height over the last frames) -> arm side of every geodesic
 (:mod:`tree_kernels`) -> hand blobs among the farthest pixels -> left/right, kept stable over
 time. Conventions (torso-angle sign, left/right, which point) are in docs/perception.md.
 """
@@ -45,6 +46,7 @@ class PerceptionDebug:
     hand_px: dict = field(default_factory=dict)  # "left"/"right" -> (u, v) of the hand point
     hand_blob: dict = field(default_factory=dict)  # "left"/"right" -> (n,) flat indices used
     hand_region: np.ndarray | None = None  # (H, W) uint8, where hands were searched (None = everywhere)
+    bent_over: bool = False  # the geodesics had the bent-over step weight
     reason: str = ""
 
 
@@ -78,6 +80,10 @@ class Perceiver:
     hand_max_behind_head_m : float, optional (default :data:`defaults.HAND_MAX_BEHIND_HEAD_M`),
         hands are searched only up to this far behind the head top along the torso's forward
         axis; ``math.inf`` disables the limit.
+    bent_step_weight_mm_per_px : int >= 0, optional (default :data:`defaults.BENT_STEP_WEIGHT_MM_PER_PX`),
+        the step weight of the geodesics in frames where the worker is bent over (head top more
+        than :data:`defaults.BENT_HEAD_DROP_M` below his upright height, see :func:`is_bent_over`);
+        0 disables (every frame gets ``step_weight_mm_per_px``).
     hand_gate_m : float >= 0, optional (default :data:`defaults.HAND_GATE_M`), a hand farther
         than this from its constant-velocity prediction is searched again near the prediction
         (see :meth:`_gate`); 0 disables the gate.
@@ -97,6 +103,7 @@ class Perceiver:
         hand_core_edge_mm: float | None = None,
         hand_max_behind_head_m: float | None = None,
         hand_gate_m: float | None = None,
+        bent_step_weight_mm_per_px: int | None = None,
         keep_debug: bool = False,
     ):
         self.cfg = cfg
@@ -129,6 +136,11 @@ class Perceiver:
         self.hand_gate_m = float(D.HAND_GATE_M if hand_gate_m is None else hand_gate_m)
         if not (math.isfinite(self.hand_gate_m) and self.hand_gate_m >= 0.0):
             raise ValueError(f"hand_gate_m: must be finite and >= 0, got {self.hand_gate_m}")
+        self.bent_step_weight_mm_per_px = int(
+            D.BENT_STEP_WEIGHT_MM_PER_PX if bent_step_weight_mm_per_px is None else bent_step_weight_mm_per_px
+        )
+        if self.bent_step_weight_mm_per_px < 0:
+            raise ValueError(f"bent_step_weight_mm_per_px: must be >= 0, got {self.bent_step_weight_mm_per_px}")
         self.bench_top_mm = cfg.bench.top_height_m * 1000.0
         # only pixels lower than this can be the low side of a step edge of the hand core
         self._core_edge_low_mm = self.bench_top_mm + D.HAND_CORE_EDGE_LOW_M * 1000.0
@@ -154,8 +166,12 @@ class Perceiver:
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
-        """Forget the left/right tracks (a new worker, a new session)."""
+        """Forget the left/right tracks and the head heights (a new worker, a new session)."""
         self._prev_t = -math.inf
+        # the head-top heights (m) of the last frames with a worker, a ring buffer
+        self._head_z = np.full(D.HEAD_REF_WINDOW_FRAMES, math.nan)
+        self._n_head_z = 0
+        self._head_i = 0
         self._prev = {LEFT: None, RIGHT: None}
         # per arm: (point (3,), velocity (3,), t) of the last reported hand, and how many frames
         # in a row the gate has kept it against the frame's own choice
@@ -246,7 +262,17 @@ class Perceiver:
         shoulder_mm = head_m[2] * 1000.0 - self.cfg.perception.head_to_shoulder_drop_m * 1000.0
         torso, shoulders, axis, origin = self._shoulders(x_b, y_b, z_b, area_px, head_m, shoulder_mm)
 
-        # ---- geodesics from the head top (paper IV-A 2-3)
+        # ---- geodesics from the head top (paper IV-A 2-3), with the in-plane step when bent over
+        step = self.step_weight_mm_per_px
+        if self.bent_step_weight_mm_per_px > 0:
+            bent = is_bent_over(self._head_z[: self._n_head_z], head_m[2])
+            if bent:
+                step = self.bent_step_weight_mm_per_px
+            if dbg is not None:
+                dbg.bent_over = bent
+        self._head_z[self._head_i] = head_m[2]
+        self._head_i = (self._head_i + 1) % self._head_z.size
+        self._n_head_z = min(self._n_head_z + 1, self._head_z.size)
         # penalised jumps only near the torso, where the body's own depth edges are (a forearm
         # seen below a hanging upper arm); farther out a jump is to a tool, a part or the box
         jump_ok = np.zeros(h * w, np.uint8)
@@ -257,7 +283,7 @@ class Perceiver:
             body.mask,
             (src % w, src // w),
             self.jump_limit_mm,
-            self.step_weight_mm_per_px,
+            step,
             self.max_jump_mm,
             self.jump_penalty_mm,
             jump_ok.reshape(h, w),
@@ -579,3 +605,19 @@ def _touching(a_px: np.ndarray, b_px: np.ndarray, w: int) -> bool:
     du = np.abs(ua[:, None] - ub[None, :])
     dv = np.abs(va[:, None] - vb[None, :])
     return bool(np.any((du <= 1) & (dv <= 1)))
+
+
+def is_bent_over(head_z_m: np.ndarray, z_m: float) -> bool:
+    """True if a head top at height ``z_m`` (m) is that of a worker bent over.
+
+    ``head_z_m``: (n,) the worker's head-top heights (m) over the last frames, any order. His
+    upright height is their :data:`defaults.HEAD_REF_PERCENTILE` percentile (as the features
+    measure the stature); bent over = more than :data:`defaults.BENT_HEAD_DROP_M` below it. With
+    fewer than :data:`defaults.HEAD_REF_MIN_FRAMES` heights there is no reference: False.
+    """
+    n = head_z_m.shape[0]
+    if n < D.HEAD_REF_MIN_FRAMES:
+        return False
+    # the nearest-rank order statistic: np.percentile costs ~40 us per call, this ~3 us
+    k = int(round(D.HEAD_REF_PERCENTILE / 100.0 * (n - 1)))
+    return bool(z_m < float(np.partition(head_z_m, k)[k]) - D.BENT_HEAD_DROP_M)

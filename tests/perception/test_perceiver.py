@@ -209,6 +209,47 @@ def test_bad_options(cfg):
         Perceiver(cfg, hand_core_radius_m=math.nan)
     with pytest.raises(ValueError, match="hand_max_behind_head_m"):
         Perceiver(cfg, hand_max_behind_head_m=math.nan)
+    with pytest.raises(ValueError, match="bent_step_weight_mm_per_px"):
+        Perceiver(cfg, bent_step_weight_mm_per_px=-1)
+
+
+def test_bent_over_is_judged_against_the_workers_own_upright_head_height():
+    from agent.perception import defaults as D
+    from agent.perception.perceiver import is_bent_over
+
+    upright = np.full(D.HEAD_REF_MIN_FRAMES, 1.62)
+    # no reference yet: never bent over, however low the head
+    assert not is_bent_over(upright[:-1], 1.0)
+    assert not is_bent_over(upright, 1.62 - D.BENT_HEAD_DROP_M + 0.005)
+    assert is_bent_over(upright, 1.62 - D.BENT_HEAD_DROP_M - 0.005)
+    # a taller worker's head at the same height is bent over; a shorter one's is upright
+    assert is_bent_over(np.full(50, 1.80), 1.60)
+    assert not is_bent_over(np.full(50, 1.62), 1.60)
+    # the reference is a high percentile: a history with a minority of bent frames keeps it
+    hist = np.concatenate([np.full(40, 1.62), np.full(20, 1.40)])
+    assert is_bent_over(hist, 1.50)
+
+
+def test_bent_over_the_box_the_hand_is_found_at_the_end_of_the_arm(cfg):
+    # worker 0 of workcell-7, 2-cycle session, frames 280-341: upright at the work point, then
+    # bent over the parts box with the part in both hands (G5). With |d depth| weights the flat
+    # arms are one plateau and the left hand point lands on the low elbow, 12-20 cm off.
+    from agent.sim import VirtualCell, make_workers
+
+    cell = VirtualCell(cfg, make_workers(7, seed=7)[0], n_cycles=2, seed=700)
+    items = [cell.item(k) for k in range(280, 342)]
+    assert all(it.truth.label == 5 for it in items[-5:])
+    flat = Perceiver(cfg, bent_step_weight_mm_per_px=0)
+    p = Perceiver(cfg, keep_debug=True)
+    for k, it in enumerate(items):
+        post, old = p.process(it.frame), flat.process(it.frame)
+        if k == 20:
+            assert not p.debug.bent_over  # upright: the step is not used
+        if k >= len(items) - 5:
+            assert p.debug.bent_over
+            truth = it.truth.points_m[1]
+            assert np.linalg.norm(post.left_hand_m - truth) < 0.05
+            assert np.linalg.norm(old.left_hand_m - truth) > 0.10
 
 
 # Frames of workcell-7 where a hand touches a thinner object lying on the bench (the assembly at
