@@ -40,8 +40,11 @@ def _segment_model(rng, n_models, d_max, zero_transitions=False):
                         tuple([1] * n_models), tuple([d_max] * n_models), tuple(map(tuple, tr)))
 
 
-def _brute(bank, sm, x, prior, d_max):
-    """Best and summed scores of all segmentations of x, and the belief of the last frame."""
+def _brute(bank, sm, x, prior, d_max, extra=None):
+    """Best and summed scores of all segmentations of x, and the belief of the last frame.
+
+    ``extra(m, first, last, finished)``: a further score of a segment (finished: it ends at
+    ``last``; else it goes on, the last segment of a belief)."""
     m_n = bank.n_models
     lpmf, lsurv = sm.duration_tables(d_max)
     tr = np.asarray(sm.transitions)
@@ -66,14 +69,16 @@ def _brute(bank, sm, x, prior, d_max):
                 if enter == -math.inf:
                     continue
                 ll = seg_ll(m, pos, pos + d - 1)
+                done = ll + (extra(m, pos, pos + d - 1, True) if extra else 0.0)
                 if pos + d == n:  # the last segment: ended (pmf) or going on (survival)
-                    s_end = score + enter + ll + lpmf[m, d] + prior[m]
+                    going = ll + (extra(m, pos, pos + d - 1, False) if extra else 0.0)
+                    s_end = score + enter + done + lpmf[m, d] + prior[m]
                     best = max(best, s_end)
                     total = np.logaddexp(total, s_end)
-                    belief[m] = np.logaddexp(belief[m], score + enter + ll + lsurv[m, d] + prior[m])
-                    best_open = max(best_open, score + enter + ll + lsurv[m, d] + prior[m])
+                    belief[m] = np.logaddexp(belief[m], score + enter + going + lsurv[m, d] + prior[m])
+                    best_open = max(best_open, score + enter + going + lsurv[m, d] + prior[m])
                 else:
-                    rec(pos + d, m, score + enter + ll + lpmf[m, d] + prior[m])
+                    rec(pos + d, m, score + enter + done + lpmf[m, d] + prior[m])
 
     rec(0, None, 0.0)
     b = np.exp(belief - belief.max())
@@ -523,40 +528,19 @@ def test_the_gun_term_of_screwings_equals_brute_force_over_every_segmentation(se
         step_prior = np.zeros(6)
         step_prior[[0, 4, 2]] = prior
         sp.step(int(x[k]), k / 15.0, step_prior, gun_state=int(states[k]))
-    lpmf, lsurv = sm.duration_tables(d_max)
-    tr = np.asarray(sm.transitions)
     expect = sp.gun_expect
-    best, total, best_open = -math.inf, -math.inf, -math.inf
-    belief = np.full(m_n, -math.inf)
 
-    def rec(pos, prev, score):
-        nonlocal best, total, best_open
-        for d in range(1, d_max + 1):
-            if pos + d > n:
-                break
-            for m in range(m_n):
-                enter = -math.log(m_n) if prev is None else (math.log(tr[prev, m]) if tr[prev, m] > 0 else -math.inf)
-                if enter == -math.inf:
-                    continue
-                ll = bank.hmms[m].log_likelihood(x[pos:pos + d]) + prior[m]
-                end = pos + d - 1
-                g_end = _gun_term(states, pos, end, d, _GUN.lead_frac, _GUN.tail_frac, _GUN.log_ratio, True) if m == 1 else 0.0
-                if pos + d == n:
-                    g_on = (_gun_term(states, pos, end, max(d, expect), _GUN.lead_frac, _GUN.tail_frac, _GUN.log_ratio, False)
-                            if m == 1 else 0.0)
-                    s_end = score + enter + ll + g_end + lpmf[m, d]
-                    best, total = max(best, s_end), np.logaddexp(total, s_end)
-                    s_on = score + enter + ll + g_on + lsurv[m, d]
-                    belief[m] = np.logaddexp(belief[m], s_on)
-                    best_open = max(best_open, s_on)
-                else:
-                    rec(pos + d, m, score + enter + ll + g_end + lpmf[m, d])
+    def gun(m, a, b, finished):  # the screwing (class index 1) sizes a segment going on by its expected length
+        if m != 1:
+            return 0.0
+        zone_len = (b - a + 1) if finished else max(b - a + 1, expect)
+        return _gun_term(states, a, b, zone_len, _GUN.lead_frac, _GUN.tail_frac, _GUN.log_ratio, finished)
 
-    rec(0, None, 0.0)
+    best, total, best_open, belief = _brute(bank, sm, x, prior, d_max, extra=gun)
     row = (n - 1) % sp.ring
     assert sp.v[row].max() == pytest.approx(best, abs=1e-9)
     assert np.logaddexp.reduce(sp.f[row]) == pytest.approx(total, abs=1e-9)
-    np.testing.assert_allclose(sp.belief, np.exp(belief - np.logaddexp.reduce(belief)), atol=1e-9)
+    np.testing.assert_allclose(sp.belief, belief, atol=1e-9)
     assert sp.open_v.max() == pytest.approx(best_open, abs=1e-9)
 
 
