@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Every figure and the bundled model, regenerated from the code in this tree, in dependency order:
-# dataset -> perception -> Tables I/II (jackknife) -> fusion -> bundled model -> online -> speed.
+# dataset -> perception -> Tables I/II (jackknife) -> spotting configurations -> fusion -> bundled
+# model -> online -> speed.
 #
-#   bash tools/reproduce.sh            # about 40 min on 2 cores (the dataset alone is ~10 min)
+#   bash tools/reproduce.sh            # about 60 min on 2 cores (the dataset alone is ~10 min)
 #   bash tools/reproduce.sh --no-data  # keep data/workcell-7 as it is
 #
 # Each step writes its JSON under docs/benchmarks/ and its section of docs/benchmarks.md.
@@ -15,6 +16,7 @@ fi
 python3 tools/bench_sim.py
 python3 tools/bench_perception.py
 python3 tools/train_offline.py --data "$data" --jackknife
+python3 tools/train_offline.py --data "$data" --spotting-specs
 python3 tools/bench_fusion.py --data "$data"
 python3 tools/bench_recognition.py
 python3 tools/train_offline.py --data "$data" --out models/default
