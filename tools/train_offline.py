@@ -34,7 +34,7 @@ import wc7  # noqa: E402
 
 from agent.feature_stream import check_feature_set  # noqa: E402
 from agent.fusion import GradedBayesLateFusion, NaiveBayesLateFusion, PaperLateFusion  # noqa: E402
-from agent.online.evaluate import match_events  # noqa: E402
+from agent.online.evaluate import OnlineScore, match_events  # noqa: E402
 from agent.online.segmental import (SegmentalSpotter, boundary_bias, decode_symbols, fit_gun_model, fit_segment_model,  # noqa: E402
                                     NULL_HOLD, is_hold_gap, last_state_stay, null_hmm_to_manifest, spotter_from_manifest)
 from agent.recognition.hmm import fit_hmm  # noqa: E402
@@ -96,6 +96,11 @@ def _segments(sessions, X, with_null=True):
     return {s.worker_id: wc7.gesture_segments(s, X[s.worker_id], with_null) for s in sessions}
 
 
+def _worker_groups(workers, n_groups: int) -> list:
+    n_groups = min(n_groups, len(workers))
+    return [workers[i::n_groups] for i in range(n_groups)]
+
+
 def cross_val_scores(sessions, spec, seed, cache, n_groups: int = 3):
     """Out-of-fold gesture scores of every gesture segment of ``sessions`` (grouped by worker)."""
     key = ("cv", json.dumps(spec, sort_keys=True), tuple(s.worker_id for s in sessions), seed, n_groups)
@@ -104,8 +109,7 @@ def cross_val_scores(sessions, spec, seed, cache, n_groups: int = 3):
     X = _features(sessions, spec, cache)
     segs = _segments(sessions, X)
     workers = [s.worker_id for s in sessions]
-    n_groups = min(n_groups, len(workers))
-    groups = [workers[i::n_groups] for i in range(n_groups)]
+    groups = _worker_groups(workers, n_groups)
     rows = []
     for g in groups:
         # a single training worker cannot be split: its scores are then in-sample (smoke runs only)
@@ -142,13 +146,11 @@ def spotting_scores(sessions, spec, seed, cache, n_groups: int = 3) -> dict:
     segs = _segments(sessions, X)
     workers = [s.worker_id for s in sessions]
     by_id = {s.worker_id: s for s in sessions}
-    n_groups = min(n_groups, len(workers))
-    groups = [workers[i::n_groups] for i in range(n_groups)]
-    n_true = n_events = n_matched = 0
-    for g in groups:
+    score = OnlineScore()
+    for g in _worker_groups(workers, n_groups):
         train_ids = [w for w in workers if w not in g or len(workers) == 1]
         clf = fit([x for w in train_ids for x in segs[w]], spec, seed)
-        seg = segmental_spotting([by_id[w] for w in train_ids], clf, X, seed)
+        seg = segmental_spotting([by_id[w] for w in train_ids], clf, X, seed, cache)
         spotter = spotter_from_manifest(clf, seg, {}, float(sessions[0].fps))
         for w in g:
             s = by_id[w]
@@ -157,10 +159,8 @@ def spotting_scores(sessions, spec, seed, cache, n_groups: int = 3) -> dict:
             ev = decode_symbols(spotter, clf.quantize([X[w][ok]])[0], s.t[ok], gun[ok])
             events = [(e.label, e.t_start, e.t_end) for e in ev]
             truth = [(int(l), a, b) for l, a, b in s.segments if int(l) != 0]
-            n_true, n_events = n_true + len(truth), n_events + len(events)
-            n_matched += match_events(events, truth)
-    p, r = n_matched / max(n_events, 1), n_matched / max(n_true, 1)
-    return {"event_f1": 2 * p * r / (p + r) if p + r else 0.0, "n_true": n_true, "n_events": n_events, "n_matched": n_matched}
+            score.add(OnlineScore(len(truth), len(events), match_events(events, truth)))
+    return {"event_f1": score.f1, "n_true": score.n_true, "n_events": score.n_events, "n_matched": score.n_matched}
 
 
 def select_for_spotting(sessions, seed, cache) -> tuple[dict, list]:
@@ -397,7 +397,7 @@ def write_report(result: dict, out_dir: Path) -> str:
     return text
 
 
-def segmental_spotting(sessions, clf, X, seed: int = 0) -> dict:
+def segmental_spotting(sessions, clf, X, seed: int = 0, cache=None) -> dict:
     """The segmental spotter's durations (pooled and within one worker, for its online pace) and
     transitions, learned from the sessions' truth spans, and its boundary bias, measured by
     decoding the same sessions (``X``: features by worker)."""
@@ -418,7 +418,8 @@ def segmental_spotting(sessions, clf, X, seed: int = 0) -> dict:
     stay = last_state_stay(clf.bank_, clf.classes_, by_class, clf.topology) + (0.0,)
     model = dataclasses.replace(model, last_state_stay=stay)
     # the gun's states as the detector decides them, an observation of the screwings
-    gun_states = {s.worker_id: wc7.session_gun_detector(s).states_at(s.t) for s in sessions}
+    cache = {} if cache is None else cache
+    gun_states = {s.worker_id: _gun_states(s, cache) for s in sessions}
     gun = fit_gun_model([(s.segments, s.t, gun_states[s.worker_id]) for s in sessions])
     null_hmm, hold_hmm = (fit_hmm(pieces[h], SPOTTING_NULL_STATES, clf.bank_.n_symbols, topology="ergodic",
                                   n_restarts=N_RESTARTS, seed=seed).hmm for h in (False, True))
@@ -457,7 +458,7 @@ def train_model(sessions, spec: dict, seed: int, cache=None):
     extras = {
         "features": {"name": spec["feature_set"], "fps": float(sessions[0].fps)},
         "spotting": {"mean_frames": mean_frames, "null_thresholds": null_thresholds(rows),
-                     "segmental": segmental_spotting(sessions, clf, X, seed)},
+                     "segmental": segmental_spotting(sessions, clf, X, seed, cache)},
         "fusion": {"paper": paper_fusion.to_manifest(), "paper_runner_up": ru_fusion.to_manifest(),
                    "naive_bayes": nb_fusion.to_manifest(), "graded_bayes": graded_fusion.to_manifest(),
                    "use": FUSION_USE},

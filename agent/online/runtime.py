@@ -110,6 +110,7 @@ class CellAgent:
         thresholds = {int(k): float(v) for k, v in sp["null_thresholds"].items()}
         mean_frames = np.array([float(sp["mean_frames"][str(int(c))]) for c in classes])
         params = SpotterParams(**sp.get("params", {}))
+        self.motion = GunMotionDetector(cfg.imu, cfg.gun_motion)
         if spotter == "network":
             self.spotter = NetworkSpotter(clf.bank_, classes, mean_frames, thresholds, self.fps, params)
         elif spotter == "window":
@@ -121,12 +122,13 @@ class CellAgent:
             lag = int(seg.get("commit_lag_frames", 15))
             # the gun's states through a segment's end are decided the detector's lag after it,
             # and seen once the agent next feeds the detector
-            gun_wait = max(0, math.ceil((GunMotionDetector(cfg.imu, cfg.gun_motion).lag_s + IMU_PUSH_INTERVAL_S) * self.fps)
+            gun_wait = max(0, math.ceil((self.motion.lag_s + IMU_PUSH_INTERVAL_S) * self.fps)
                            + GUN_WAIT_MARGIN_FRAMES - lag)
             self.spotter = spotter_from_manifest(clf, seg, thresholds, self.fps, gun_wait)
         else:
             raise ValueError(f"spotter must be 'segmental', 'network' or 'window', got {spotter!r}")
         self.spotter_kind = spotter
+        self._spotter_sees_gun = hasattr(self.spotter, "observe_gun")
         use = fusion or ex["fusion"].get("use", "paper")
         if use not in ex["fusion"] or not isinstance(ex["fusion"][use], dict):
             raise ValueError(f"{model.path}: manifest extras.fusion has no {use!r} rule")
@@ -134,7 +136,6 @@ class CellAgent:
         self.fusion_kind = use
         self.gesture_cols = [int(np.nonzero(classes == g)[0][0]) for g in range(1, 6)]
         self.perceiver = Perceiver(cfg)
-        self.motion = GunMotionDetector(cfg.imu, cfg.gun_motion)
         self.assembly = AssemblyMachine.from_config(cfg)
         self.interlock = Interlock.from_config(cfg)
         self.board = board
@@ -223,7 +224,7 @@ class CellAgent:
         if x is not None:
             symbol = self.scorer.quantize_one(x)
             decided = self.motion.decided_until_s
-            if decided > self._gun_seen_t and hasattr(self.spotter, "observe_gun"):
+            if decided > self._gun_seen_t and self._spotter_sees_gun:
                 self.spotter.observe_gun(self.motion.states_at, decided)
                 self._gun_seen_t = decided
             step = self.spotter.step(symbol, t, self.assembly.log_prior())

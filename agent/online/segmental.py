@@ -134,12 +134,16 @@ def fit_gun_model(sessions) -> GunModel:
     training session (states: -1 unknown, 0 still, 1 moving, as the detector decided them)."""
     leads, tails = [], []
     spans = []
+    other = np.zeros(2)  # the other classes' frames: (moving, still)
     for segs, t, st in sessions:
         t, st = np.asarray(t, float), np.asarray(st)
+        screw = np.zeros(t.size, bool)
         for label, a, b in np.asarray(segs, float):
             if int(label) != G4:
                 continue
-            k = np.nonzero((t >= a) & (t <= b))[0]
+            inside = (t >= a) & (t <= b)
+            screw |= inside
+            k = np.nonzero(inside)[0]
             if k.size < 3:
                 continue
             spans.append(st[k])
@@ -147,6 +151,7 @@ def fit_gun_model(sessions) -> GunModel:
             if mov.size:
                 leads.append(mov[0] / k.size)
                 tails.append((k.size - 1 - mov[-1]) / k.size)
+        other += (np.count_nonzero(st[~screw] == 1), np.count_nonzero(st[~screw] == 0))
     if not leads:
         raise ValueError("no training screwing with the gun decided moving: cannot learn the gun model")
     lead, tail = float(np.median(leads)), float(np.median(tails))
@@ -155,14 +160,6 @@ def fit_gun_model(sessions) -> GunModel:
         a, b = _zones(st.size, lead, tail)
         for z, part in enumerate((st[:a], st[a:st.size - b], st[st.size - b:])):
             n[z] += (np.count_nonzero(part == 1), np.count_nonzero(part == 0))
-    other = np.zeros(2)
-    for segs, t, st in sessions:
-        t, st = np.asarray(t, float), np.asarray(st)
-        screw = np.zeros(t.size, bool)
-        for label, a, b in np.asarray(segs, float):
-            if int(label) == G4:
-                screw |= (t >= a) & (t <= b)
-        other += (np.count_nonzero(st[~screw] == 1), np.count_nonzero(st[~screw] == 0))
     q = np.clip((n[:, 0] + 1.0) / (n.sum(axis=1) + 2.0), GUN_RATE_CLIP, 1.0 - GUN_RATE_CLIP)
     eps = max((other[0] + 1.0) / (other.sum() + 2.0), GUN_FALSE_MOVING_MIN)
     lr = np.stack([np.log(q / eps), np.log((1.0 - q) / (1.0 - eps))], axis=1)
@@ -498,7 +495,6 @@ class SegmentalSpotter:
         # every segment of the best path that ended lag frames ago is committed, so the
         # uncommitted window lo..e is at most one segment plus the lag
         self.ring = r = d + self.lag + self.gun_wait + 8
-        self.gun = gun
         self.screw = int(np.nonzero(self.classes == G4)[0][0]) if gun is not None and G4 in self.classes else -1
         self.gun_frac = np.array([gun.lead_frac, gun.tail_frac] if gun is not None else [0.0, 0.0])
         self.gun_lr = np.asarray(gun.log_ratio, float) if gun is not None else np.zeros((3, 2))
