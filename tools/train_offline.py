@@ -36,7 +36,8 @@ from agent.feature_stream import check_feature_set  # noqa: E402
 from agent.fusion import GradedBayesLateFusion, NaiveBayesLateFusion, PaperLateFusion  # noqa: E402
 from agent.online.evaluate import OnlineScore, match_events  # noqa: E402
 from agent.online.segmental import (SegmentalSpotter, boundary_bias, decode_symbols, fit_gun_model, fit_segment_model,  # noqa: E402
-                                    NULL_HOLD, is_hold_gap, last_state_stay, null_hmm_to_manifest, spotter_from_manifest)
+                                    fit_motion_model, hand_motion_states, NULL_HOLD, is_hold_gap, last_state_stay, null_hmm_to_manifest, spotter_from_manifest)
+import agent.online.segmental as segmental_mod  # noqa: E402
 from agent.recognition.hmm import fit_hmm  # noqa: E402
 from agent.recognition.classifier import SequenceClassifier  # noqa: E402
 
@@ -155,8 +156,8 @@ def spotting_scores(sessions, spec, seed, cache, n_groups: int = 3) -> dict:
         for w in g:
             s = by_id[w]
             ok = np.all(np.isfinite(X[w]), axis=1)
-            gun = _gun_states(s, cache)
-            ev = decode_symbols(spotter, clf.quantize([X[w][ok]])[0], s.t[ok], gun[ok])
+            gun, mo = _gun_states(s, cache), _motion_states(s, cache)
+            ev = decode_symbols(spotter, clf.quantize([X[w][ok]])[0], s.t[ok], gun[ok], mo[ok])
             events = [(e.label, e.t_start, e.t_end) for e in ev]
             truth = [(int(l), a, b) for l, a, b in s.segments if int(l) != 0]
             score.add(OnlineScore(len(truth), len(events), match_events(events, truth)))
@@ -182,6 +183,15 @@ def _gun_states(session, cache) -> np.ndarray:
     key = ("gun", session.worker_id)
     if key not in cache:
         cache[key] = wc7.session_gun_detector(session).states_at(session.t)
+    return cache[key]
+
+
+def _motion_states(session, cache) -> np.ndarray:
+    key = ("motion", session.worker_id)
+    if key not in cache:
+        p = session.postures
+        cache[key] = hand_motion_states(p["left_hand_m"], p["right_hand_m"], segmental_mod.MOTION_WINDOW_FRAMES,
+                                        segmental_mod.MOTION_EDGES_M_S, float(session.fps))
     return cache[key]
 
 
@@ -421,22 +431,26 @@ def segmental_spotting(sessions, clf, X, seed: int = 0, cache=None) -> dict:
     cache = {} if cache is None else cache
     gun_states = {s.worker_id: _gun_states(s, cache) for s in sessions}
     gun = fit_gun_model([(s.segments, s.t, gun_states[s.worker_id]) for s in sessions])
+    # the hands' speed, an observation of every segment
+    motion_states = {s.worker_id: _motion_states(s, cache) for s in sessions}
+    motion = fit_motion_model([(s.segments, s.t, motion_states[s.worker_id]) for s in sessions], classes)
     null_hmm, hold_hmm = (fit_hmm(pieces[h], SPOTTING_NULL_STATES, clf.bank_.n_symbols, topology="ergodic",
                                   n_restarts=N_RESTARTS, seed=seed).hmm for h in (False, True))
     spotter = SegmentalSpotter(clf.bank_, clf.classes_, model, {}, fps, commit_lag_frames=SEGMENT_COMMIT_LAG_FRAMES,
-                               topology=clf.topology, null_hmm=null_hmm, hold_hmm=hold_hmm, gun=gun)
+                               topology=clf.topology, null_hmm=null_hmm, hold_hmm=hold_hmm, gun=gun, motion=motion)
     per_session = []
     for s in sessions:
         x = X[s.worker_id]
         ok = np.all(np.isfinite(x), axis=1)
-        ev = decode_symbols(spotter, clf.quantize([x[ok]])[0], s.t[ok], gun_states[s.worker_id][ok])
+        ev = decode_symbols(spotter, clf.quantize([x[ok]])[0], s.t[ok], gun_states[s.worker_id][ok],
+                            motion_states[s.worker_id][ok])
         per_session.append(boundary_bias(ev, s.segments))
     n = sum(b[2] for b in per_session)
     # per-session medians averaged, weighted by matched events
     start = float(sum(b[0] * b[2] for b in per_session) / max(n, 1))
     end = float(sum(b[1] * b[2] for b in per_session) / max(n, 1))
     return {**model.to_manifest(), "null_hmm": null_hmm_to_manifest(null_hmm), "hold_hmm": null_hmm_to_manifest(hold_hmm),
-            "gun": gun.to_manifest(), "commit_lag_frames": SEGMENT_COMMIT_LAG_FRAMES,
+            "gun": gun.to_manifest(), "motion": motion.to_manifest(), "commit_lag_frames": SEGMENT_COMMIT_LAG_FRAMES,
             "start_shift_s": round(float(np.clip(-start, -0.5, 0.5)), 4),
             "end_shift_s": round(float(np.clip(-end, -0.5, 0.5)), 4)}
 

@@ -23,7 +23,7 @@ from agent.fusion import GunMotionDetector, fusion_from_manifest
 from agent.fusion.motion import GunMotion
 from agent.interlock import BoardState, HandsObservation, Interlock, TakeHypothesis
 from agent.online import DEFAULT_SPOTTER
-from agent.online.segmental import spotter_from_manifest
+from agent.online.segmental import HandMotion, spotter_from_manifest
 from agent.online.spotting import GestureEvent, NetworkSpotter, SpotterParams, WindowSpotter
 from agent.perception import Perceiver
 from agent.records import NO_GESTURE, ImuBatch, Posture, SourceItem
@@ -129,6 +129,8 @@ class CellAgent:
             raise ValueError(f"spotter must be 'segmental', 'network' or 'window', got {spotter!r}")
         self.spotter_kind = spotter
         self._spotter_sees_gun = hasattr(self.spotter, "observe_gun")
+        mm = getattr(self.spotter, "motion", None)
+        self.hand_motion = HandMotion(mm.window_frames, mm.edges_m_s, self.fps) if mm is not None else None
         use = fusion or ex["fusion"].get("use", "paper")
         if use not in ex["fusion"] or not isinstance(ex["fusion"][use], dict):
             raise ValueError(f"{model.path}: manifest extras.fusion has no {use!r} rule")
@@ -219,6 +221,7 @@ class CellAgent:
         self.counters["frames"] += 1
         report.posture = posture
         x = self.features.push(posture)
+        motion_state = self.hand_motion.push(posture.left_hand_m, posture.right_hand_m) if self.hand_motion is not None else None
         belief = np.zeros(6)
         belief[0] = 1.0
         if x is not None:
@@ -227,7 +230,10 @@ class CellAgent:
             if decided > self._gun_seen_t and self._spotter_sees_gun:
                 self.spotter.observe_gun(self.motion.states_at, decided)
                 self._gun_seen_t = decided
-            step = self.spotter.step(symbol, t, self.assembly.log_prior())
+            if motion_state is None:
+                step = self.spotter.step(symbol, t, self.assembly.log_prior())
+            else:
+                step = self.spotter.step(symbol, t, self.assembly.log_prior(), motion_state=motion_state)
             belief = step.posterior
             self._pending.extend(step.events)
         report.belief = belief

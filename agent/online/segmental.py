@@ -18,6 +18,11 @@ second observation of every screwing segment (:class:`GunModel`): decisions that
 re-decode the uncommitted frames, and a segment is committed only once the gun's states through
 its end are decided, or :attr:`SegmentalSpotter.gun_wait` frames later (a dead IMU).
 
+The hands' speed is a third observation, of every segment (:class:`MotionModel`): a pause is
+still, a gesture moves, each in its own way in its lead, middle and tail. It tells where a
+join begins, with the hands moving a few centimetres from where the take left them, which the
+symbols (one frame each, quantised) do not.
+
 The worker's pace (how much faster or slower than the training average), learned online from
 the committed takes and screwings, shifts and narrows every gesture's duration distribution
 (:data:`PACE_FROM`, :meth:`SegmentModel.paced`).
@@ -81,6 +86,17 @@ PACE_STRETCH_MAX = 1.3
 #: learned at training (``within_log_std``; the pooled spread keeps the between-worker part).
 #: Decoder alone, 7 folds: event F1 0.883 -> 0.892; shifting the means only 0.886; narrowing
 #: every spread by 0.3 instead collapsed (0.80)
+#: the hands' speed: the faster hand's horizontal displacement over this many frames (a third of
+#: a second at 15 frames/s: one frame's perception noise is 1-2 cm) ...
+MOTION_WINDOW_FRAMES = 5
+#: ... in these bins (m/s): resting, fidgeting, slow (a join's pushes), moving, reaching
+MOTION_EDGES_M_S = (0.03, 0.06, 0.12, 0.25)
+#: ... scored in a lead, a middle and a tail of these fractions of every segment
+MOTION_ZONE_FRAC = (0.2, 0.2)
+#: ... with the log-ratios scaled by this (the symbols carry part of the same motion)
+MOTION_WEIGHT = 1.0
+#: ... and every state's probability in a zone at least this (a glitch costs, never forbids)
+MOTION_RATE_MIN = 0.01
 #: a zone's probability of a gun state is kept within this of 0 and 1 (a detector's dropout or
 #: a false alarm inside a screwing costs a few nats, it does not forbid the segment)
 GUN_RATE_CLIP = 0.02
@@ -124,7 +140,7 @@ class GunModel:
 
 
 def _zones(d: int, lead_frac: float, tail_frac: float) -> tuple[int, int]:
-    """Frames of the lead and the tail of a screwing ``d`` frames long (the kernel's rounding)."""
+    """Frames of the lead and the tail of a segment ``d`` frames long (the kernel's rounding)."""
     a = min(int(lead_frac * d + 0.5), d)
     return a, min(int(tail_frac * d + 0.5), d - a)
 
@@ -164,6 +180,146 @@ def fit_gun_model(sessions) -> GunModel:
     eps = max((other[0] + 1.0) / (other.sum() + 2.0), GUN_FALSE_MOVING_MIN)
     lr = np.stack([np.log(q / eps), np.log((1.0 - q) / (1.0 - eps))], axis=1)
     return GunModel(lead, tail, tuple(tuple(float(x) for x in row) for row in lr))
+
+
+@dataclass(frozen=True)
+class MotionModel:
+    """The hands' speed through every class's segments, against all frames alike.
+
+    A frame's state is the bin (``edges_m_s``) of the faster hand's horizontal speed over the
+    last ``window_frames`` frames (:func:`hand_motion_states`). ``log_ratio`` (M, 3, B), classes
+    in the segment model's order, zones lead, middle, tail (``zone_frac`` of the length), B =
+    len(edges) + 1 bins: log P(bin | that zone of that class) - log P(bin | any frame).
+    """
+
+    window_frames: int
+    edges_m_s: tuple
+    zone_frac: tuple
+    log_ratio: tuple
+
+    @property
+    def n_bins(self) -> int:
+        return len(self.edges_m_s) + 1
+
+    def to_manifest(self) -> dict:
+        return {"window_frames": int(self.window_frames), "edges_m_s": [float(x) for x in self.edges_m_s],
+                "zone_frac": [float(x) for x in self.zone_frac],
+                "log_ratio": [[[float(x) for x in row] for row in zone] for zone in self.log_ratio]}
+
+    @classmethod
+    def from_manifest(cls, d, n_classes: int) -> "MotionModel":
+        where = "spotting.segmental.motion"
+        keys = ("window_frames", "edges_m_s", "zone_frac", "log_ratio")
+        if not isinstance(d, dict) or any(k not in d for k in keys):
+            raise ValueError(f"{where}: needs {', '.join(keys)}")
+        try:
+            window = d["window_frames"]
+            edges = np.asarray(d["edges_m_s"], float)
+            frac = np.asarray(d["zone_frac"], float)
+            lr = np.asarray(d["log_ratio"], float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{where}: edges_m_s, zone_frac and log_ratio must be numbers") from None
+        if isinstance(window, bool) or not isinstance(window, int) or not 1 <= window <= 60:
+            raise ValueError(f"{where}.window_frames: must be an integer within 1..60, got {window!r}")
+        if edges.ndim != 1 or edges.size < 1 or not np.all(np.isfinite(edges)) or np.any(edges <= 0) or np.any(np.diff(edges) <= 0):
+            raise ValueError(f"{where}.edges_m_s: must be increasing speeds > 0")
+        if frac.shape != (2,) or not np.all((frac >= 0.0) & (frac < 0.5)):
+            raise ValueError(f"{where}.zone_frac: must be two fractions within [0, 0.5)")
+        if lr.shape != (n_classes, 3, edges.size + 1) or not np.all(np.isfinite(lr)):
+            raise ValueError(f"{where}.log_ratio: must be {n_classes} x 3 x {edges.size + 1} finite numbers "
+                             f"(classes x lead, middle, tail x speed bins)")
+        return cls(int(window), tuple(float(x) for x in edges), tuple(float(x) for x in frac),
+                   tuple(tuple(tuple(float(x) for x in row) for row in zone) for zone in lr))
+
+
+def hand_motion_states(left_m, right_m, window_frames: int, edges_m_s, fps: float) -> np.ndarray:
+    """(T,) speed bin of the faster hand per frame, -1 until both hands were seen and the
+    window is full. A hand not found keeps its last position (as the features do)."""
+    out = []
+    hm = HandMotion(window_frames, edges_m_s, fps)
+    for l, r in zip(np.asarray(left_m, float), np.asarray(right_m, float)):
+        out.append(hm.push(l, r))
+    return np.array(out, np.int64)
+
+
+class HandMotion:
+    """Online: ``push(left (3,), right (3,)) -> speed bin or -1`` (see :func:`hand_motion_states`)."""
+
+    def __init__(self, window_frames: int, edges_m_s, fps: float):
+        self.window = int(window_frames)
+        self.edges = np.asarray(edges_m_s, float)
+        self.fps = float(fps)
+        self.reset()
+
+    def reset(self) -> None:
+        self._last = np.full((2, 2), np.nan)
+        self._hist: deque = deque(maxlen=self.window + 1)
+
+    def push(self, left_m, right_m) -> int:
+        for i, p in enumerate((left_m, right_m)):
+            p = np.asarray(p, float)
+            if np.all(np.isfinite(p[:2])):
+                self._last[i] = p[:2]
+        if not np.all(np.isfinite(self._last)):
+            return -1
+        self._hist.append(self._last.copy())
+        if len(self._hist) <= self.window:
+            return -1
+        d = self._hist[-1] - self._hist[0]
+        speed = float(np.sqrt((d * d).sum(axis=1)).max()) * self.fps / self.window
+        return int(np.searchsorted(self.edges, speed, side="right"))
+
+
+def _frame_classes(segments, t: np.ndarray, classes) -> list:
+    """Spans (class, first frame, last frame) covering a session: its segments and the gaps
+    between them (the hold after a take, if ``classes`` has it, else null)."""
+    t = np.asarray(t, float)
+    hold = NULL_HOLD in classes
+    spans, prev_end, prev_label = [], 0, NO_GESTURE
+    for label, a, b in np.asarray(segments, float):
+        i0, i1 = int(np.searchsorted(t, a)), int(np.searchsorted(t, b, side="right")) - 1
+        if i0 > prev_end:
+            spans.append((NULL_HOLD if hold and prev_label in HOLD_AFTER else NO_GESTURE, prev_end, i0 - 1))
+        if i1 >= i0:
+            spans.append((int(label), i0, i1))
+        prev_end, prev_label = max(prev_end, i1 + 1), int(label)
+    if prev_end < t.size:
+        spans.append((NULL_HOLD if hold and prev_label in HOLD_AFTER else NO_GESTURE, prev_end, t.size - 1))
+    return spans
+
+
+def fit_motion_model(sessions, classes, window_frames: int | None = None, edges_m_s=None, zone_frac=None,
+                     weight: float | None = None) -> MotionModel:
+    """Learn :class:`MotionModel` from ``(segments (n, 3), frame times (T,), states (T,))`` per
+    training session (states from :func:`hand_motion_states` with ``window_frames`` and
+    ``edges_m_s``, -1 undecided); ``classes``: the segment model's, in its order (gaps are null,
+    or the hold after a take). Unset arguments take the ``MOTION_*`` defaults."""
+    window_frames = MOTION_WINDOW_FRAMES if window_frames is None else window_frames
+    edges_m_s = MOTION_EDGES_M_S if edges_m_s is None else edges_m_s
+    zone_frac = MOTION_ZONE_FRAC if zone_frac is None else zone_frac
+    weight = MOTION_WEIGHT if weight is None else weight
+    classes = [int(c) for c in classes]
+    nb = len(edges_m_s) + 1
+    n = np.zeros((len(classes), 3, nb))
+    allf = np.zeros(nb)
+    for segs, t, st in sessions:
+        st = np.asarray(st)
+        for label, i0, i1 in _frame_classes(segs, t, classes):
+            if label not in classes:
+                continue
+            part = st[i0:i1 + 1]
+            a, b = _zones(part.size, *zone_frac)
+            for z, x in enumerate((part[:a], part[a:part.size - b], part[part.size - b:])):
+                n[classes.index(label), z] += np.bincount(x[x >= 0], minlength=nb)[:nb]
+        allf += np.bincount(st[st >= 0], minlength=nb)[:nb]
+    if allf.sum() == 0:
+        raise ValueError("no training frame with both hands seen: cannot learn the hand-motion model")
+    q = np.maximum((n + 1.0) / (n.sum(axis=2, keepdims=True) + nb), MOTION_RATE_MIN)
+    q /= q.sum(axis=2, keepdims=True)
+    ref = (allf + 1.0) / (allf.sum() + nb)
+    lr = weight * np.log(q / ref)
+    return MotionModel(int(window_frames), tuple(float(x) for x in edges_m_s), tuple(float(x) for x in zone_frac),
+                       tuple(tuple(tuple(float(x) for x in row) for row in zone) for zone in lr))
 
 
 @dataclass(frozen=True)
@@ -417,6 +573,7 @@ class SegmentalSpotter:
         bank's null model (an ergodic one: a rest pose has no order; the bank's has the
         gestures' left-right topology), at most ``bank.n_states`` states
     gun : :class:`GunModel`, the screwgun's states as an observation of screwings, or None
+    motion : :class:`MotionModel`, the hands' speed as an observation of every segment, or None
     gun_wait_frames : a segment waits at most this many frames beyond ``commit_lag_frames`` for
         the gun's states through its end to be decided (the detector's lag and how often the
         agent feeds it); 0 without a gun model
@@ -429,7 +586,7 @@ class SegmentalSpotter:
     def __init__(self, bank, classes, segment_model: SegmentModel, thresholds, fps: float,
                  commit_lag_frames: int = 15, start_shift_s: float = 0.0, end_shift_s: float = 0.0,
                  end_in_last_state: bool = False, topology: str = "left-right", null_hmm=None, hold_hmm=None,
-                 gun: GunModel | None = None, gun_wait_frames: int = 0):
+                 gun: GunModel | None = None, gun_wait_frames: int = 0, motion: MotionModel | None = None):
         self.bank_classes = np.asarray(classes).astype(int)
         # the decoder's classes: the bank's, and the hold filler's pseudo-label after them
         self.classes = self.bank_classes if hold_hmm is None else np.append(self.bank_classes, NULL_HOLD)
@@ -500,6 +657,15 @@ class SegmentalSpotter:
         self.gun_lr = np.asarray(gun.log_ratio, float) if gun is not None else np.zeros((3, 2))
         self.gun_one = np.zeros((r, 2))  # per frame: decided moving, decided still (one-hot or 0)
         self.gun_cum = np.zeros((r, 2))
+        self.motion = motion
+        if motion is not None and len(motion.log_ratio) != m:
+            raise ValueError(f"motion: has {len(motion.log_ratio)} classes, the segment model {m}")
+        nb = motion.n_bins if motion is not None else 1
+        self.mot_frac = np.array(motion.zone_frac if motion is not None else (0.0, 0.0))
+        self.mot_lr = np.asarray(motion.log_ratio, float) if motion is not None else np.zeros((0, 3, 1))
+        self.mot_expect = np.zeros(m)
+        self.mot_one = np.zeros((r, nb))
+        self.mot_cum = np.zeros((r, nb))
         self.fwd = np.zeros((m, d, bank.n_states))
         self.fwd_log = np.full((m, d), -np.inf)
         self.seg_end = np.full((r, m, d + 1), -np.inf)
@@ -527,6 +693,8 @@ class SegmentalSpotter:
         self.fwd_log[:] = -np.inf
         self.gun_one[:] = 0.0
         self.gun_cum[:] = 0.0
+        self.mot_one[:] = 0.0
+        self.mot_cum[:] = 0.0
         self.gun_final = -1  # last frame whose gun state is final (decided or never to be)
         self.pace_ratios = deque(maxlen=PACE_WINDOW)  # log-ratios of the last committed PACE_FROM gestures to their means
         self.pace = 0.0
@@ -534,8 +702,9 @@ class SegmentalSpotter:
 
     def _set_durations(self, model: SegmentModel) -> None:
         self.log_pmf[:], self.log_surv[:] = model.duration_tables(self.max_frames)
-        # a screwing going on is expected to last its mean length (the worker's pace included)
-        self.gun_expect = float(np.exp(self.log_pmf[self.screw]) @ np.arange(self.max_frames + 1)) if self.screw >= 0 else 0.0
+        # a segment going on is expected to last its class's mean length (the worker's pace included)
+        self.mot_expect[:] = np.exp(self.log_pmf) @ np.arange(self.max_frames + 1)
+        self.gun_expect = float(self.mot_expect[self.screw]) if self.screw >= 0 else 0.0
 
     def _update_pace(self, label: int, n_frames: float) -> None:
         i = int(np.nonzero(self.classes == label)[0][0])
@@ -554,7 +723,8 @@ class SegmentalSpotter:
         decode_frame(k, self.lo, self.seg_end, self.seg_any, self.log_pmf, self.log_surv, self.log_trans,
                      self.prior[k % self.ring], self.root_in, self.v, self.v_len, self.f, self.v_in,
                      self.v_in_arg, self.f_in, self.belief, self.open_v, self.open_len,
-                     self.screw, self.gun_expect, self.gun_one, self.gun_cum, self.gun_frac, self.gun_lr)
+                     self.screw, self.gun_expect, self.gun_one, self.gun_cum, self.gun_frac, self.gun_lr,
+                     self.mot_expect, self.mot_one, self.mot_cum, self.mot_frac, self.mot_lr)
 
     def _gun_sums(self, first: int) -> None:
         """Running sums of the gun states from frame ``first`` to the last one."""
@@ -642,9 +812,11 @@ class SegmentalSpotter:
             self._update_pace(label, (t1 - t0) * self.fps)
         return [GestureEvent(label, t0, t1, score, margin, ll, int(seg.size))]
 
-    def step(self, symbol: int, t: float, log_prior6=None, gun_state: int | None = None) -> SpotterStep:
+    def step(self, symbol: int, t: float, log_prior6=None, gun_state: int | None = None,
+             motion_state: int | None = None) -> SpotterStep:
         """One frame. ``gun_state``: the gun's decided state at this frame when already known
-        (offline decoding); online the states come late through :meth:`observe_gun`."""
+        (offline decoding); online the states come late through :meth:`observe_gun`.
+        ``motion_state``: the hands' speed bin (:class:`HandMotion`; None or -1: unknown)."""
         self.e += 1
         e = self.e
         row = e % self.ring
@@ -655,6 +827,10 @@ class SegmentalSpotter:
             self.gun_one[row] = (gun_state == 1, gun_state == 0)
             self.gun_final = e
         self.gun_cum[row] = (self.gun_cum[(e - 1) % self.ring] if e > 0 else 0.0) + self.gun_one[row]
+        self.mot_one[row] = 0.0
+        if motion_state is not None and self.motion is not None and 0 <= motion_state < self.mot_one.shape[1]:
+            self.mot_one[row, int(motion_state)] = 1.0
+        self.mot_cum[row] = (self.mot_cum[(e - 1) % self.ring] if e > 0 else 0.0) + self.mot_one[row]
         self.prior[row] = 0.0 if log_prior6 is None else np.asarray(log_prior6, float)[self.labels]
         advance_segments(self.startprobs, self.transmats, self.emissionprobs, self.end_state,
                          int(symbol), e, self.fwd, self.fwd_log, self.seg_end, self.seg_any)
@@ -704,7 +880,9 @@ def spotter_from_manifest(clf, seg: dict, thresholds: dict, fps: float, gun_wait
                                       if "hold_hmm" in seg else None),
                             topology=clf.topology,
                             gun=GunModel.from_manifest(seg["gun"]) if "gun" in seg else None,
-                            gun_wait_frames=gun_wait_frames)
+                            gun_wait_frames=gun_wait_frames,
+                            motion=(MotionModel.from_manifest(seg["motion"], len(seg.get("classes", ())))
+                                    if "motion" in seg else None))
 
 
 def boundary_bias(events, segments) -> tuple[float, float, int]:
@@ -726,12 +904,14 @@ def boundary_bias(events, segments) -> tuple[float, float, int]:
     return float(np.median(d_start)), float(np.median(d_end)), len(d_start)
 
 
-def decode_symbols(spotter: "SegmentalSpotter", symbols, times, gun_states=None) -> list:
+def decode_symbols(spotter: "SegmentalSpotter", symbols, times, gun_states=None, motion_states=None) -> list:
     """Every event of a whole stream of symbols (training-side: calibration, benchmarks), with
-    the gun's decided state per frame if given (known at once, as offline)."""
+    the gun's decided state per frame if given (known at once, as offline) and the hands' speed
+    bins if given."""
     spotter.reset()
     events = []
     for k, (s, t) in enumerate(zip(symbols, times)):
         g = None if gun_states is None else int(gun_states[k])
-        events += spotter.step(int(s), float(t), gun_state=g).events
+        mo = None if motion_states is None else int(motion_states[k])
+        events += spotter.step(int(s), float(t), gun_state=g, motion_state=mo).events
     return events + spotter.flush()

@@ -20,12 +20,13 @@ one symbol and stores the log-likelihood of every segment ending at this frame, 
   "frame e is inside a segment of class m" (summed with the duration survival function: the
   segment may go on) is a proper filtered posterior, with no lag, for the interlock.
 
-The screwgun's motion is a second observation of a screwing: :func:`gun_log_ratio` adds to a
+The screwgun's motion is a second observation of a screwing: :func:`zone_log_ratio` adds to a
 segment of the screwing class its frames' decided gun states, scored against the other classes
 (which all see the gun at rest bar the detector's false alarms), zone by zone: the gun is
 fetched in the first part of a screwing, runs through the middle and is put down in the last
 part, each part a learned fraction of the segment. A frame whose state is not decided (yet, or
-ever: IMU unknown) adds nothing.
+ever: IMU unknown) adds nothing. The hands' speed is one of every class the same way (a
+pause is still, a gesture moves, each in its own zones).
 
 Because segment scores are stored, the decoder can restart from a committed boundary and
 re-decode the frames after it cheaply (no forward pass is repeated).
@@ -52,33 +53,33 @@ def _logaddexp(a, b):
 
 
 @njit(cache=True)
-def _gun_count(gun_one, gun_cum, ring, x, y, col):
-    """Decided frames of state ``col`` (0 moving, 1 still) among frames x..y."""
+def _zone_count(one, cum, ring, x, y, col):
+    """Decided frames of state ``col`` among frames x..y."""
     if x > y:
         return 0.0
-    return gun_cum[y % ring, col] - gun_cum[x % ring, col] + gun_one[x % ring, col]
+    return cum[y % ring, col] - cum[x % ring, col] + one[x % ring, col]
 
 
 @njit(cache=True)
-def gun_log_ratio(gun_one, gun_cum, s, e, finished, zone_len, gun_frac, gun_lr):
-    """Log-ratio of the gun states of frames s..e under a screwing against any other class.
+def zone_log_ratio(one, cum, s, e, finished, zone_len, frac, lr):
+    """Log-ratio of the decided states of frames s..e under one class, zone by zone.
 
-    gun_one, gun_cum (R, 2): per frame (row = frame % R) its decided state as one-hot counts
-        (moving, still; both 0 when undecided) and their running sums (any base, only
-        differences of frames >= s - 1 are read).
+    one, cum (R, C): per frame (row = frame % R) its decided state as one-hot counts over C
+        states (all 0 when undecided) and their running sums (any base, only differences of
+        frames >= s - 1 are read).
     finished: the segment ends at e (lead, middle, tail); else it goes on (lead and middle).
     zone_len: the length the lead and tail are fractions of: the segment's own when finished;
-        going on, at least the screwing's expected length (a lead sized on the frames seen so
-        far would be too short and pull the start of a screwing in progress to the gun's onset,
-        and the segment before it would be committed with that boundary).
-    gun_frac (2,): the fractions of a screwing's length that are its lead (fetching the gun)
-        and its tail (putting it down). gun_lr (3, 2): log P(state | zone of a screwing) -
-        log P(state | other class), zones lead, middle, tail, states moving, still.
+        going on, at least the class's expected length (a lead sized on the frames seen so far
+        would be too short and pull the start of a gesture in progress to where its middle
+        begins, and the segment before it would be committed with that boundary).
+    frac (2,): the fractions of the length that are the lead and the tail.
+    lr (3, C): log P(state | zone of this class) - log P(state | the reference), zones lead,
+        middle, tail.
     """
-    ring = gun_one.shape[0]
+    ring = one.shape[0]
     d = e - s + 1
-    a = int(gun_frac[0] * zone_len + 0.5)
-    b = int(gun_frac[1] * zone_len + 0.5) if finished else 0
+    a = int(frac[0] * zone_len + 0.5)
+    b = int(frac[1] * zone_len + 0.5) if finished else 0
     if a > d:
         a = d
     if b > d - a:
@@ -87,10 +88,10 @@ def gun_log_ratio(gun_one, gun_cum, s, e, finished, zone_len, gun_frac, gun_lr):
     bounds = ((s, s + a - 1), (s + a, e - b), (e - b + 1, e))
     for z in range(3):
         x, y = bounds[z]
-        for col in range(2):
-            n = _gun_count(gun_one, gun_cum, ring, x, y, col)
+        for col in range(one.shape[1]):
+            n = _zone_count(one, cum, ring, x, y, col)
             if n > 0.0:
-                out += n * gun_lr[z, col]
+                out += n * lr[z, col]
     return out
 
 
@@ -155,7 +156,8 @@ def advance_segments(startprobs, transmats, emissionprobs, end_state, symbol, e,
 @njit(cache=True)
 def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prior, root_in,
                  v, v_len, f, v_in, v_in_arg, f_in, belief, open_v, open_len,
-                 screw, gun_expect, gun_one, gun_cum, gun_frac, gun_lr):
+                 screw, gun_expect, gun_one, gun_cum, gun_frac, gun_lr,
+                 mot_expect, mot_one, mot_cum, mot_frac, mot_lr):
     """Best and summed segmentations of frames lo..e ending at e, per last class.
 
     seg_end, seg_any: from :func:`advance_segments`. log_pmf, log_surv (M, D + 1): log P(length
@@ -169,8 +171,10 @@ def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prio
         going on at e (survival, not pmf: it need not end here), and that segment's length. The
         online decoder back-tracks from there: a path forced to end now would pull the
         current segment's start earlier to make it long enough.
-    screw: the class index of the screwing, whose segments add :func:`gun_log_ratio` (-1: none);
-        gun_expect: its expected length in frames.
+    screw: the class index of the screwing, whose segments add the gun's :func:`zone_log_ratio`
+        (-1: none); gun_expect: its expected length in frames.
+    mot_lr (M, 3, B): every class's hand-motion log-ratios (M = 0: no motion model), over
+        mot_one, mot_cum (R, B), zones mot_frac (2,); mot_expect (M,): expected lengths.
     """
     n_models = seg_end.shape[1]
     ring_d = seg_end.shape[2] - 1
@@ -178,6 +182,7 @@ def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prio
     row = e % ring
     bmax = NEG_INF
     max_d = min(ring_d, e - lo + 1)
+    use_motion = mot_lr.shape[0] == n_models
     for m in range(n_models):
         best = NEG_INF
         best_len = 0
@@ -198,8 +203,11 @@ def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prio
             se = seg_end[row, m, d]
             sa = seg_any[row, m, d]
             if m == screw:
-                se += gun_log_ratio(gun_one, gun_cum, s, e, True, d, gun_frac, gun_lr)
-                sa += gun_log_ratio(gun_one, gun_cum, s, e, False, max(d, gun_expect), gun_frac, gun_lr)
+                se += zone_log_ratio(gun_one, gun_cum, s, e, True, d, gun_frac, gun_lr)
+                sa += zone_log_ratio(gun_one, gun_cum, s, e, False, max(d, gun_expect), gun_frac, gun_lr)
+            if use_motion:
+                se += zone_log_ratio(mot_one, mot_cum, s, e, True, d, mot_frac, mot_lr[m])
+                sa += zone_log_ratio(mot_one, mot_cum, s, e, False, max(d, mot_expect[m]), mot_frac, mot_lr[m])
             if se != NEG_INF and log_pmf[m, d] != NEG_INF:
                 cand = enter_v + se + log_pmf[m, d]
                 if cand > best:

@@ -655,3 +655,143 @@ def test_a_bad_gun_model_in_the_manifest_is_refused_naming_it(change, message):
         seg_mod.GunModel.from_manifest({**good, **change})
     with pytest.raises(ValueError, match="spotting.segmental.gun"):
         seg_mod.GunModel.from_manifest({"lead_frac": 0.1})
+
+
+# --------------------------------------------------------------------------- the hands' speed
+def _motion_model(rng, m_n, n_bins=3):
+    lr = rng.normal(0.0, 1.5, (m_n, 3, n_bins))
+    return seg_mod.MotionModel(5, tuple(0.05 * (1 + np.arange(n_bins - 1))), (0.25, 0.2),
+                               tuple(tuple(tuple(float(x) for x in row) for row in zone) for zone in lr))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_motion_term_of_every_class_equals_brute_force_over_every_segmentation(seed):
+    rng = np.random.default_rng(200 + seed)
+    m_n, s_n, k_n, d_max, n = 3, 3, 4, 4, 7
+    bank = _random_bank(rng, m_n, s_n, k_n, zeros=seed % 2 == 1)
+    sm = dataclasses.replace(_segment_model(rng, m_n, d_max), classes=(0, 4, 2))
+    mm = _motion_model(rng, m_n)
+    x = rng.integers(0, k_n, n)
+    motion = rng.integers(-1, 3, n)  # -1: unknown (a hand not seen yet)
+    gun = rng.integers(-1, 2, n)
+    prior = np.log(rng.dirichlet(np.ones(m_n)))
+    sp = SegmentalSpotter(bank, [0, 4, 2], sm, {}, 15.0, commit_lag_frames=1000, topology="ergodic", gun=_GUN, motion=mm)
+    for k in range(n):
+        step_prior = np.zeros(6)
+        step_prior[[0, 4, 2]] = prior
+        sp.step(int(x[k]), k / 15.0, step_prior, gun_state=int(gun[k]), motion_state=int(motion[k]))
+    expect = sp.mot_expect.copy()
+    lr = np.array(mm.log_ratio)
+
+    def extra(m, a, b, finished):
+        d = b - a + 1
+        total = 0.0
+        zone_len = d if finished else max(d, expect[m])
+        lead = min(int(math.floor(mm.zone_frac[0] * zone_len + 0.5)), d)
+        tail = min(int(math.floor(mm.zone_frac[1] * zone_len + 0.5)), d - lead) if finished else 0
+        for k in range(a, b + 1):
+            z = 0 if k < a + lead else (2 if k > b - tail else 1)
+            if motion[k] >= 0:
+                total += lr[m, z, motion[k]]
+        if m == 1:  # the screwing also sees the gun
+            total += _gun_term(gun, a, b, zone_len if not finished else d, _GUN.lead_frac, _GUN.tail_frac,
+                               _GUN.log_ratio, finished) if finished else _gun_term(
+                gun, a, b, max(d, sp.gun_expect), _GUN.lead_frac, _GUN.tail_frac, _GUN.log_ratio, finished)
+        return total
+
+    best, total, best_open, belief = _brute(bank, sm, x, prior, d_max, extra=extra)
+    row = (n - 1) % sp.ring
+    assert sp.v[row].max() == pytest.approx(best, abs=1e-9)
+    assert np.logaddexp.reduce(sp.f[row]) == pytest.approx(total, abs=1e-9)
+    np.testing.assert_allclose(sp.belief, belief, atol=1e-9)
+    assert sp.open_v.max() == pytest.approx(best_open, abs=1e-9)
+
+
+def test_hand_motion_states_are_the_faster_hands_speed_bin_over_the_window():
+    rng = np.random.default_rng(3)
+    n, w, fps = 200, 5, 15.0
+    left = np.cumsum(rng.normal(0, 0.01, (n, 3)), axis=0)
+    right = np.cumsum(rng.normal(0, 0.004, (n, 3)), axis=0)
+    left[40:45] = np.nan  # not found: the last position holds
+    right[:3] = np.nan  # not seen yet: no state
+    edges = (0.03, 0.06, 0.12)
+    st = seg_mod.hand_motion_states(left, right, w, edges, fps)
+
+    def held(x):
+        x = x.copy()
+        for i in range(1, len(x)):
+            if np.isnan(x[i, 0]):
+                x[i] = x[i - 1]
+        return x
+
+    hl, hr = held(left), held(right)
+    assert np.all(st[:3 + w] == -1)
+    for k in range(3 + w, n):
+        v = max(np.linalg.norm(hl[k, :2] - hl[k - w, :2]), np.linalg.norm(hr[k, :2] - hr[k - w, :2])) * fps / w
+        assert st[k] == int(np.searchsorted(edges, v, side="right"))
+    assert len(set(st[3 + w:].tolist())) >= 3
+    online = seg_mod.HandMotion(w, edges, fps)
+    assert [online.push(a, b) for a, b in zip(left, right)] == st.tolist()
+
+
+def test_fit_motion_model_learns_that_pauses_are_still_and_gestures_move():
+    t = np.arange(600) / 15.0
+    st = np.zeros(t.size, int)
+    segs = []
+    for a in (2.0, 12.0, 24.0):  # gestures of 3 s: fast in their first and last 0.6 s, slow between
+        segs.append((3, a, a + 3.0))
+        k0, k1 = int(round(a * 15)), int(round((a + 3.0) * 15))
+        st[k0:k1 + 1] = 1
+        st[k0:k0 + 9] = 2
+        st[k1 - 8:k1 + 1] = 2
+    st[300:310] = -1
+    mm = seg_mod.fit_motion_model([(np.array(segs), t, st)], [0, 3], 5, (0.03, 0.1), (0.2, 0.2))
+    lr = np.array(mm.log_ratio)  # classes 0, 3 x lead, middle, tail x bins
+    assert lr.shape == (2, 3, 3)
+    assert np.all(lr[0, :, 0] > 0.15) and np.all(lr[0, :, 2] < -2.0)  # the null class rests
+    assert lr[1, 0, 2] > 1.0 and lr[1, 2, 2] > 1.0 and lr[1, 1, 1] > 1.0 and lr[1, 1, 2] < 0.0
+    assert seg_mod.MotionModel.from_manifest(mm.to_manifest(), 2) == mm
+    with pytest.raises(ValueError, match="hand-motion"):
+        seg_mod.fit_motion_model([(np.array(segs), t, np.full(t.size, -1))], [0, 3])
+
+
+def test_hand_motion_tells_a_pause_from_a_gesture_that_looks_the_same():
+    """Class 1 emits the same symbol as the null class: only the hands' speed tells them apart."""
+    hmms = [DiscreteHMM(np.ones(1), np.ones((1, 1)), np.array([[0.9, 0.1]])) for _ in range(2)]
+    bank = HMMBank(hmms)
+    tr = np.array([[0.1, 0.9], [0.98, 0.02]])
+    sm = SegmentModel((0, 1), (math.log(12), math.log(20)), (0.5, 0.3), (1, 8), (40, 40), tuple(map(tuple, tr)))
+    lr = np.zeros((2, 3, 2))
+    lr[0] = [[0.4, -2.0]] * 3  # a pause rests
+    lr[1] = [[-2.0, 0.4]] * 3  # the gesture moves
+    mm = seg_mod.MotionModel(5, (0.05,), (0.2, 0.2), tuple(tuple(tuple(r) for r in z) for z in lr))
+    x = np.zeros(100, int)
+    motion = np.zeros(100, int)
+    motion[30:50] = 1
+    motion[70:85] = 1
+    sp = SegmentalSpotter(bank, [0, 1], sm, {}, 15.0, commit_lag_frames=10, topology="ergodic", motion=mm)
+    ev = [(e.label, round(e.t_start * 15 + 0.5), round(e.t_end * 15 - 0.5))
+          for e in decode_symbols(sp, x, np.arange(100) / 15.0, motion_states=motion)]
+    assert [e[0] for e in ev] == [1, 1]
+    for (_, a, b), (a0, b0) in zip(ev, ((30, 49), (70, 84))):
+        assert abs(a - a0) <= 1 and abs(b - b0) <= 1
+    sp = SegmentalSpotter(bank, [0, 1], sm, {}, 15.0, commit_lag_frames=10, topology="ergodic", motion=mm)
+    unknown = decode_symbols(sp, x, np.arange(100) / 15.0, motion_states=np.full(100, -1))
+    assert [(e.label, round(e.t_start * 15 + 0.5)) for e in unknown] != [(1, 30), (1, 70)]
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"window_frames": 0}, "window_frames"),
+    ({"window_frames": 2.5}, "window_frames"),
+    ({"edges_m_s": [0.1, 0.05]}, "increasing"),
+    ({"zone_frac": [0.6, 0.1]}, "zone_frac"),
+    ({"log_ratio": [[[0.0, 0.0, 0.0]] * 3]}, "3 x 3 x 3"),
+    ({"log_ratio": "x"}, "numbers"),
+])
+def test_a_bad_motion_model_in_the_manifest_is_refused_naming_it(change, message):
+    good = _motion_model(np.random.default_rng(0), 3).to_manifest()
+    assert seg_mod.MotionModel.from_manifest(good, 3).to_manifest() == good
+    with pytest.raises(ValueError, match=message):
+        seg_mod.MotionModel.from_manifest({**good, **change}, 3)
+    with pytest.raises(ValueError, match="spotting.segmental.motion"):
+        seg_mod.MotionModel.from_manifest({"window_frames": 5}, 3)
