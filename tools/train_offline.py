@@ -191,7 +191,7 @@ def _motion_states(session, cache) -> np.ndarray:
     if key not in cache:
         p = session.postures
         cache[key] = hand_motion_states(p["left_hand_m"], p["right_hand_m"], segmental_mod.MOTION_WINDOW_FRAMES,
-                                        segmental_mod.MOTION_EDGES_M_S, float(session.fps))
+                                        segmental_mod.MOTION_EDGES_M_S, float(session.fps), segmental_mod.MOTION_PER_HAND)
     return cache[key]
 
 

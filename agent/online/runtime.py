@@ -130,7 +130,7 @@ class CellAgent:
         self.spotter_kind = spotter
         self._spotter_sees_gun = hasattr(self.spotter, "observe_gun")
         mm = getattr(self.spotter, "motion", None)
-        self.hand_motion = HandMotion(mm.window_frames, mm.edges_m_s, self.fps) if mm is not None else None
+        self.hand_motion = HandMotion(mm.window_frames, mm.edges_m_s, self.fps, mm.per_hand) if mm is not None else None
         use = fusion or ex["fusion"].get("use", "paper")
         if use not in ex["fusion"] or not isinstance(ex["fusion"][use], dict):
             raise ValueError(f"{model.path}: manifest extras.fusion has no {use!r} rule")

@@ -91,6 +91,8 @@ PACE_STRETCH_MAX = 1.3
 MOTION_WINDOW_FRAMES = 5
 #: ... in these bins (m/s): resting, fidgeting, slow (a join's pushes), moving, reaching
 MOTION_EDGES_M_S = (0.03, 0.06, 0.12, 0.25)
+#: ... of the faster hand (False) or of each hand (True: a state per pair of bins) ...
+MOTION_PER_HAND = False
 #: ... scored in a lead, a middle and a tail of these fractions of every segment
 MOTION_ZONE_FRAC = (0.2, 0.2)
 #: ... with the log-ratios scaled by this (the symbols carry part of the same motion)
@@ -196,14 +198,15 @@ class MotionModel:
     edges_m_s: tuple
     zone_frac: tuple
     log_ratio: tuple
+    per_hand: bool = False  # a state per pair of bins (left, right) instead of the faster hand's
 
     @property
     def n_bins(self) -> int:
-        return len(self.edges_m_s) + 1
+        return motion_n_bins(self.edges_m_s, self.per_hand)
 
     def to_manifest(self) -> dict:
         return {"window_frames": int(self.window_frames), "edges_m_s": [float(x) for x in self.edges_m_s],
-                "zone_frac": [float(x) for x in self.zone_frac],
+                "zone_frac": [float(x) for x in self.zone_frac], "per_hand": bool(self.per_hand),
                 "log_ratio": [[[float(x) for x in row] for row in zone] for zone in self.log_ratio]}
 
     @classmethod
@@ -225,18 +228,28 @@ class MotionModel:
             raise ValueError(f"{where}.edges_m_s: must be increasing speeds > 0")
         if frac.shape != (2,) or not np.all((frac >= 0.0) & (frac < 0.5)):
             raise ValueError(f"{where}.zone_frac: must be two fractions within [0, 0.5)")
-        if lr.shape != (n_classes, 3, edges.size + 1) or not np.all(np.isfinite(lr)):
-            raise ValueError(f"{where}.log_ratio: must be {n_classes} x 3 x {edges.size + 1} finite numbers "
-                             f"(classes x lead, middle, tail x speed bins)")
+        per_hand = d.get("per_hand", False)
+        if not isinstance(per_hand, bool):
+            raise ValueError(f"{where}.per_hand: must be true or false, got {per_hand!r}")
+        nb = motion_n_bins(edges, per_hand)
+        if lr.shape != (n_classes, 3, nb) or not np.all(np.isfinite(lr)):
+            raise ValueError(f"{where}.log_ratio: must be {n_classes} x 3 x {nb} finite numbers "
+                             f"(classes x lead, middle, tail x speed states)")
         return cls(int(window), tuple(float(x) for x in edges), tuple(float(x) for x in frac),
-                   tuple(tuple(tuple(float(x) for x in row) for row in zone) for zone in lr))
+                   tuple(tuple(tuple(float(x) for x in row) for row in zone) for zone in lr), per_hand)
 
 
-def hand_motion_states(left_m, right_m, window_frames: int, edges_m_s, fps: float) -> np.ndarray:
-    """(T,) speed bin of the faster hand per frame, -1 until both hands were seen and the
-    window is full. A hand not found keeps its last position (as the features do)."""
+def motion_n_bins(edges_m_s, per_hand: bool) -> int:
+    n = len(edges_m_s) + 1
+    return n * n if per_hand else n
+
+
+def hand_motion_states(left_m, right_m, window_frames: int, edges_m_s, fps: float, per_hand: bool = False) -> np.ndarray:
+    """(T,) speed bin of the faster hand per frame (``per_hand``: left bin * n + right bin), -1
+    until both hands were seen and the window is full. A hand not found keeps its last position
+    (as the features do)."""
     out = []
-    hm = HandMotion(window_frames, edges_m_s, fps)
+    hm = HandMotion(window_frames, edges_m_s, fps, per_hand)
     for l, r in zip(np.asarray(left_m, float), np.asarray(right_m, float)):
         out.append(hm.push(l, r))
     return np.array(out, np.int64)
@@ -245,7 +258,8 @@ def hand_motion_states(left_m, right_m, window_frames: int, edges_m_s, fps: floa
 class HandMotion:
     """Online: ``push(left (3,), right (3,)) -> speed bin or -1`` (see :func:`hand_motion_states`)."""
 
-    def __init__(self, window_frames: int, edges_m_s, fps: float):
+    def __init__(self, window_frames: int, edges_m_s, fps: float, per_hand: bool = False):
+        self.per_hand = bool(per_hand)
         self.window = int(window_frames)
         self.edges = np.asarray(edges_m_s, float)
         self.fps = float(fps)
@@ -266,8 +280,11 @@ class HandMotion:
         if len(self._hist) <= self.window:
             return -1
         d = self._hist[-1] - self._hist[0]
-        speed = float(np.sqrt((d * d).sum(axis=1)).max()) * self.fps / self.window
-        return int(np.searchsorted(self.edges, speed, side="right"))
+        speed = np.sqrt((d * d).sum(axis=1)) * (self.fps / self.window)
+        if self.per_hand:
+            b = np.searchsorted(self.edges, speed, side="right")
+            return int(b[0] * (self.edges.size + 1) + b[1])
+        return int(np.searchsorted(self.edges, float(speed.max()), side="right"))
 
 
 def _frame_classes(segments, t: np.ndarray, classes) -> list:
@@ -289,17 +306,18 @@ def _frame_classes(segments, t: np.ndarray, classes) -> list:
 
 
 def fit_motion_model(sessions, classes, window_frames: int | None = None, edges_m_s=None, zone_frac=None,
-                     weight: float | None = None) -> MotionModel:
+                     weight: float | None = None, per_hand: bool | None = None) -> MotionModel:
     """Learn :class:`MotionModel` from ``(segments (n, 3), frame times (T,), states (T,))`` per
     training session (states from :func:`hand_motion_states` with ``window_frames`` and
     ``edges_m_s``, -1 undecided); ``classes``: the segment model's, in its order (gaps are null,
     or the hold after a take). Unset arguments take the ``MOTION_*`` defaults."""
     window_frames = MOTION_WINDOW_FRAMES if window_frames is None else window_frames
     edges_m_s = MOTION_EDGES_M_S if edges_m_s is None else edges_m_s
+    per_hand = MOTION_PER_HAND if per_hand is None else per_hand
     zone_frac = MOTION_ZONE_FRAC if zone_frac is None else zone_frac
     weight = MOTION_WEIGHT if weight is None else weight
     classes = [int(c) for c in classes]
-    nb = len(edges_m_s) + 1
+    nb = motion_n_bins(edges_m_s, per_hand)
     n = np.zeros((len(classes), 3, nb))
     allf = np.zeros(nb)
     for segs, t, st in sessions:
@@ -319,7 +337,7 @@ def fit_motion_model(sessions, classes, window_frames: int | None = None, edges_
     ref = (allf + 1.0) / (allf.sum() + nb)
     lr = weight * np.log(q / ref)
     return MotionModel(int(window_frames), tuple(float(x) for x in edges_m_s), tuple(float(x) for x in zone_frac),
-                       tuple(tuple(tuple(float(x) for x in row) for row in zone) for zone in lr))
+                       tuple(tuple(tuple(float(x) for x in row) for row in zone) for zone in lr), bool(per_hand))
 
 
 @dataclass(frozen=True)
@@ -660,12 +678,12 @@ class SegmentalSpotter:
         self.motion = motion
         if motion is not None and len(motion.log_ratio) != m:
             raise ValueError(f"motion: has {len(motion.log_ratio)} classes, the segment model {m}")
-        nb = motion.n_bins if motion is not None else 1
         self.mot_frac = np.array(motion.zone_frac if motion is not None else (0.0, 0.0))
         self.mot_lr = np.asarray(motion.log_ratio, float) if motion is not None else np.zeros((0, 3, 1))
         self.mot_expect = np.zeros(m)
-        self.mot_one = np.zeros((r, nb))
-        self.mot_cum = np.zeros((r, nb))
+        mm = m if motion is not None else 0
+        self.mot_val = np.zeros((r, mm, 3))  # per frame, each class's log-ratio per zone
+        self.mot_cum = np.zeros((r, mm, 3))
         self.fwd = np.zeros((m, d, bank.n_states))
         self.fwd_log = np.full((m, d), -np.inf)
         self.seg_end = np.full((r, m, d + 1), -np.inf)
@@ -693,7 +711,7 @@ class SegmentalSpotter:
         self.fwd_log[:] = -np.inf
         self.gun_one[:] = 0.0
         self.gun_cum[:] = 0.0
-        self.mot_one[:] = 0.0
+        self.mot_val[:] = 0.0
         self.mot_cum[:] = 0.0
         self.gun_final = -1  # last frame whose gun state is final (decided or never to be)
         self.pace_ratios = deque(maxlen=PACE_WINDOW)  # log-ratios of the last committed PACE_FROM gestures to their means
@@ -724,7 +742,7 @@ class SegmentalSpotter:
                      self.prior[k % self.ring], self.root_in, self.v, self.v_len, self.f, self.v_in,
                      self.v_in_arg, self.f_in, self.belief, self.open_v, self.open_len,
                      self.screw, self.gun_expect, self.gun_one, self.gun_cum, self.gun_frac, self.gun_lr,
-                     self.mot_expect, self.mot_one, self.mot_cum, self.mot_frac, self.mot_lr)
+                     self.mot_expect, self.mot_val, self.mot_cum, self.mot_frac)
 
     def _gun_sums(self, first: int) -> None:
         """Running sums of the gun states from frame ``first`` to the last one."""
@@ -827,10 +845,10 @@ class SegmentalSpotter:
             self.gun_one[row] = (gun_state == 1, gun_state == 0)
             self.gun_final = e
         self.gun_cum[row] = (self.gun_cum[(e - 1) % self.ring] if e > 0 else 0.0) + self.gun_one[row]
-        self.mot_one[row] = 0.0
-        if motion_state is not None and self.motion is not None and 0 <= motion_state < self.mot_one.shape[1]:
-            self.mot_one[row, int(motion_state)] = 1.0
-        self.mot_cum[row] = (self.mot_cum[(e - 1) % self.ring] if e > 0 else 0.0) + self.mot_one[row]
+        if self.motion is not None:
+            ok = motion_state is not None and 0 <= motion_state < self.mot_lr.shape[2]
+            self.mot_val[row] = self.mot_lr[:, :, int(motion_state)] if ok else 0.0
+            self.mot_cum[row] = (self.mot_cum[(e - 1) % self.ring] if e > 0 else 0.0) + self.mot_val[row]
         self.prior[row] = 0.0 if log_prior6 is None else np.asarray(log_prior6, float)[self.labels]
         advance_segments(self.startprobs, self.transmats, self.emissionprobs, self.end_state,
                          int(symbol), e, self.fwd, self.fwd_log, self.seg_end, self.seg_any)

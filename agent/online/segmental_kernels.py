@@ -96,6 +96,28 @@ def zone_log_ratio(one, cum, s, e, finished, zone_len, frac, lr):
 
 
 @njit(cache=True)
+def zone_sum(val, cum, m, s, e, finished, zone_len, frac):
+    """:func:`zone_log_ratio` with the log-ratios already looked up: ``val`` (R, M, 3) holds per
+    frame each class's log-ratio of the frame's state in each zone (0 when undecided) and
+    ``cum`` their running sums, so a zone costs O(1) whatever the number of states."""
+    ring = val.shape[0]
+    d = e - s + 1
+    a = int(frac[0] * zone_len + 0.5)
+    b = int(frac[1] * zone_len + 0.5) if finished else 0
+    if a > d:
+        a = d
+    if b > d - a:
+        b = d - a
+    out = 0.0
+    bounds = ((s, s + a - 1), (s + a, e - b), (e - b + 1, e))
+    for z in range(3):
+        x, y = bounds[z]
+        if x <= y:
+            out += cum[y % ring, m, z] - cum[x % ring, m, z] + val[x % ring, m, z]
+    return out
+
+
+@njit(cache=True)
 def advance_segments(startprobs, transmats, emissionprobs, end_state, symbol, e, fwd, fwd_log, seg_end, seg_any):
     """Advance every segment started in the last D frames by frame ``e`` (absolute index).
 
@@ -157,7 +179,7 @@ def advance_segments(startprobs, transmats, emissionprobs, end_state, symbol, e,
 def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prior, root_in,
                  v, v_len, f, v_in, v_in_arg, f_in, belief, open_v, open_len,
                  screw, gun_expect, gun_one, gun_cum, gun_frac, gun_lr,
-                 mot_expect, mot_one, mot_cum, mot_frac, mot_lr):
+                 mot_expect, mot_val, mot_cum, mot_frac):
     """Best and summed segmentations of frames lo..e ending at e, per last class.
 
     seg_end, seg_any: from :func:`advance_segments`. log_pmf, log_surv (M, D + 1): log P(length
@@ -173,8 +195,9 @@ def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prio
         current segment's start earlier to make it long enough.
     screw: the class index of the screwing, whose segments add the gun's :func:`zone_log_ratio`
         (-1: none); gun_expect: its expected length in frames.
-    mot_lr (M, 3, B): every class's hand-motion log-ratios (M = 0: no motion model), over
-        mot_one, mot_cum (R, B), zones mot_frac (2,); mot_expect (M,): expected lengths.
+    mot_val, mot_cum (R, M, 3): every class's hand-motion log-ratios per frame and zone and their
+        running sums (see :func:`zone_sum`; M = 0: no motion model), zones mot_frac (2,);
+        mot_expect (M,): expected lengths.
     """
     n_models = seg_end.shape[1]
     ring_d = seg_end.shape[2] - 1
@@ -182,7 +205,7 @@ def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prio
     row = e % ring
     bmax = NEG_INF
     max_d = min(ring_d, e - lo + 1)
-    use_motion = mot_lr.shape[0] == n_models
+    use_motion = mot_val.shape[1] == n_models
     for m in range(n_models):
         best = NEG_INF
         best_len = 0
@@ -206,8 +229,8 @@ def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prio
                 se += zone_log_ratio(gun_one, gun_cum, s, e, True, d, gun_frac, gun_lr)
                 sa += zone_log_ratio(gun_one, gun_cum, s, e, False, max(d, gun_expect), gun_frac, gun_lr)
             if use_motion:
-                se += zone_log_ratio(mot_one, mot_cum, s, e, True, d, mot_frac, mot_lr[m])
-                sa += zone_log_ratio(mot_one, mot_cum, s, e, False, max(d, mot_expect[m]), mot_frac, mot_lr[m])
+                se += zone_sum(mot_val, mot_cum, m, s, e, True, d, mot_frac)
+                sa += zone_sum(mot_val, mot_cum, m, s, e, False, max(d, mot_expect[m]), mot_frac)
             if se != NEG_INF and log_pmf[m, d] != NEG_INF:
                 cand = enter_v + se + log_pmf[m, d]
                 if cand > best:
