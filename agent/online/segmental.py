@@ -86,13 +86,17 @@ PACE_STRETCH_MAX = 1.3
 #: learned at training (``within_log_std``; the pooled spread keeps the between-worker part).
 #: Decoder alone, 7 folds: event F1 0.883 -> 0.892; shifting the means only 0.886; narrowing
 #: every spread by 0.3 instead collapsed (0.80)
-#: the hands' speed: the faster hand's horizontal displacement over this many frames (a third of
-#: a second at 15 frames/s: one frame's perception noise is 1-2 cm) ...
+#: the hands' speed: each hand's horizontal displacement over this many frames (a third of a
+#: second at 15 frames/s: one frame's perception noise is 1-2 cm) ...
 MOTION_WINDOW_FRAMES = 5
-#: ... in these bins (m/s): resting, fidgeting, slow (a join's pushes), moving, reaching
-MOTION_EDGES_M_S = (0.03, 0.06, 0.12, 0.25)
-#: ... of the faster hand (False) or of each hand (True: a state per pair of bins) ...
-MOTION_PER_HAND = False
+#: ... in these bins (m/s): resting, slow (a fidget, a join's pushes), moving, reaching ...
+MOTION_EDGES_M_S = (0.03, 0.08, 0.2)
+#: ... a state per pair of bins (left, right: which hand moves tells a fidget or a take from a
+#: join's start) or, False, the faster hand's bin ...
+MOTION_PER_HAND = True
+#: ... dated to the window's middle (a trailing window dates a move's onset late by half its
+#: length; the spotter re-decodes the frames since) ...
+MOTION_DELAY_FRAMES = 2
 #: ... scored in a lead, a middle and a tail of these fractions of every segment
 MOTION_ZONE_FRAC = (0.2, 0.2)
 #: ... with the log-ratios scaled by this (the symbols carry part of the same motion)
@@ -199,6 +203,9 @@ class MotionModel:
     zone_frac: tuple
     log_ratio: tuple
     per_hand: bool = False  # a state per pair of bins (left, right) instead of the faster hand's
+    #: the state pushed at frame e is the motion around frame e - delay_frames (the window's
+    #: middle: a trailing window dates a move's onset late by half its length)
+    delay_frames: int = 0
 
     @property
     def n_bins(self) -> int:
@@ -207,6 +214,7 @@ class MotionModel:
     def to_manifest(self) -> dict:
         return {"window_frames": int(self.window_frames), "edges_m_s": [float(x) for x in self.edges_m_s],
                 "zone_frac": [float(x) for x in self.zone_frac], "per_hand": bool(self.per_hand),
+                "delay_frames": int(self.delay_frames),
                 "log_ratio": [[[float(x) for x in row] for row in zone] for zone in self.log_ratio]}
 
     @classmethod
@@ -231,12 +239,15 @@ class MotionModel:
         per_hand = d.get("per_hand", False)
         if not isinstance(per_hand, bool):
             raise ValueError(f"{where}.per_hand: must be true or false, got {per_hand!r}")
+        delay = d.get("delay_frames", 0)
+        if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= window:
+            raise ValueError(f"{where}.delay_frames: must be an integer within 0..window_frames, got {delay!r}")
         nb = motion_n_bins(edges, per_hand)
         if lr.shape != (n_classes, 3, nb) or not np.all(np.isfinite(lr)):
             raise ValueError(f"{where}.log_ratio: must be {n_classes} x 3 x {nb} finite numbers "
                              f"(classes x lead, middle, tail x speed states)")
         return cls(int(window), tuple(float(x) for x in edges), tuple(float(x) for x in frac),
-                   tuple(tuple(tuple(float(x) for x in row) for row in zone) for zone in lr), per_hand)
+                   tuple(tuple(tuple(float(x) for x in row) for row in zone) for zone in lr), per_hand, int(delay))
 
 
 def motion_n_bins(edges_m_s, per_hand: bool) -> int:
@@ -306,7 +317,7 @@ def _frame_classes(segments, t: np.ndarray, classes) -> list:
 
 
 def fit_motion_model(sessions, classes, window_frames: int | None = None, edges_m_s=None, zone_frac=None,
-                     weight: float | None = None, per_hand: bool | None = None) -> MotionModel:
+                     weight: float | None = None, per_hand: bool | None = None, delay: int | None = None) -> MotionModel:
     """Learn :class:`MotionModel` from ``(segments (n, 3), frame times (T,), states (T,))`` per
     training session (states from :func:`hand_motion_states` with ``window_frames`` and
     ``edges_m_s``, -1 undecided); ``classes``: the segment model's, in its order (gaps are null,
@@ -316,12 +327,15 @@ def fit_motion_model(sessions, classes, window_frames: int | None = None, edges_
     per_hand = MOTION_PER_HAND if per_hand is None else per_hand
     zone_frac = MOTION_ZONE_FRAC if zone_frac is None else zone_frac
     weight = MOTION_WEIGHT if weight is None else weight
+    delay = MOTION_DELAY_FRAMES if delay is None else delay
     classes = [int(c) for c in classes]
     nb = motion_n_bins(edges_m_s, per_hand)
     n = np.zeros((len(classes), 3, nb))
     allf = np.zeros(nb)
     for segs, t, st in sessions:
         st = np.asarray(st)
+        # the state pushed at frame k is frame k - delay's
+        st = np.concatenate([st[delay:], np.full(min(delay, st.size), -1, st.dtype)])
         for label, i0, i1 in _frame_classes(segs, t, classes):
             if label not in classes:
                 continue
@@ -337,7 +351,8 @@ def fit_motion_model(sessions, classes, window_frames: int | None = None, edges_
     ref = (allf + 1.0) / (allf.sum() + nb)
     lr = weight * np.log(q / ref)
     return MotionModel(int(window_frames), tuple(float(x) for x in edges_m_s), tuple(float(x) for x in zone_frac),
-                       tuple(tuple(tuple(float(x) for x in row) for row in zone) for zone in lr), bool(per_hand))
+                       tuple(tuple(tuple(float(x) for x in row) for row in zone) for zone in lr), bool(per_hand),
+                       int(delay))
 
 
 @dataclass(frozen=True)
@@ -681,6 +696,7 @@ class SegmentalSpotter:
         self.mot_frac = np.array(motion.zone_frac if motion is not None else (0.0, 0.0))
         self.mot_lr = np.asarray(motion.log_ratio, float) if motion is not None else np.zeros((0, 3, 1))
         self.mot_expect = np.zeros(m)
+        self.mot_delay = motion.delay_frames if motion is not None else 0
         mm = m if motion is not None else 0
         self.mot_val = np.zeros((r, mm, 3))  # per frame, each class's log-ratio per zone
         self.mot_cum = np.zeros((r, mm, 3))
@@ -845,14 +861,24 @@ class SegmentalSpotter:
             self.gun_one[row] = (gun_state == 1, gun_state == 0)
             self.gun_final = e
         self.gun_cum[row] = (self.gun_cum[(e - 1) % self.ring] if e > 0 else 0.0) + self.gun_one[row]
+        redo = e
         if self.motion is not None:
-            ok = motion_state is not None and 0 <= motion_state < self.mot_lr.shape[2]
-            self.mot_val[row] = self.mot_lr[:, :, int(motion_state)] if ok else 0.0
-            self.mot_cum[row] = (self.mot_cum[(e - 1) % self.ring] if e > 0 else 0.0) + self.mot_val[row]
+            r = self.ring
+            self.mot_val[row] = 0.0
+            self.mot_cum[row] = self.mot_cum[(e - 1) % r] if e > 0 else 0.0
+            # the state pushed now is the motion around frame e - delay (the window is centred
+            # there): written in, and the frames since re-decoded
+            k = e - self.mot_delay
+            if motion_state is not None and 0 <= motion_state < self.mot_lr.shape[2] and k >= max(0, e - r + 2):
+                self.mot_val[k % r] = self.mot_lr[:, :, int(motion_state)]
+                for j in range(k, e + 1):
+                    self.mot_cum[j % r] = (self.mot_cum[(j - 1) % r] if j > 0 else 0.0) + self.mot_val[j % r]
+                redo = max(k, self.lo)
         self.prior[row] = 0.0 if log_prior6 is None else np.asarray(log_prior6, float)[self.labels]
         advance_segments(self.startprobs, self.transmats, self.emissionprobs, self.end_state,
                          int(symbol), e, self.fwd, self.fwd_log, self.seg_end, self.seg_any)
-        self._decode(e)
+        for k in range(redo, e + 1):
+            self._decode(k)
         events = []
         path = self._best_path(e)
         committed = False

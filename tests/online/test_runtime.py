@@ -229,3 +229,27 @@ def test_the_spotter_sees_the_guns_states_and_goes_on_without_them(cfg, model, i
     _feed(dead, clock2, [SourceItem(it.frame, ImuBatch.empty(), it.truth) for it in items], vb2)
     assert dead.spotter.gun_final == -1 and not dead.spotter.gun_one.any()
     assert dead._pending or dead.gestures, "segments are committed without the gun's states"
+
+
+def test_the_spotter_sees_the_hands_speed_dated_to_the_windows_middle(cfg, model, items):
+    """The bundled model observes the hands' speed in its spotter: the agent computes it from
+    the postures it perceives and hands every frame's state over."""
+    agent, clock, vb, _ = _agent(cfg, model)
+    sp = agent.spotter
+    assert sp.motion is not None and agent.hand_motion is not None, "the bundled model must carry the motion model"
+    states = []
+    real_step = sp.step
+
+    def step(symbol, t, log_prior6=None, gun_state=None, motion_state=None):
+        states.append(motion_state)
+        return real_step(symbol, t, log_prior6, gun_state=gun_state, motion_state=motion_state)
+
+    sp.step = step
+    _feed(agent, clock, items, vb)
+    known = [s for s in states if s is not None and s >= 0]
+    assert len(known) >= 0.9 * len(states) and len(set(known)) >= 3  # the hands rest and move
+    # the last frames' states have not come yet (the window is centred on them); the earlier ones are in
+    r = sp.ring
+    e = sp.e
+    assert not sp.mot_val[[(e - j) % r for j in range(sp.motion.delay_frames)]].any()
+    assert sp.mot_val[(e - sp.motion.delay_frames) % r].any() or states[-1] in (None, -1)

@@ -658,28 +658,31 @@ def test_a_bad_gun_model_in_the_manifest_is_refused_naming_it(change, message):
 
 
 # --------------------------------------------------------------------------- the hands' speed
-def _motion_model(rng, m_n, n_bins=3):
+def _motion_model(rng, m_n, n_bins=3, delay=0):
     lr = rng.normal(0.0, 1.5, (m_n, 3, n_bins))
     return seg_mod.MotionModel(5, tuple(0.05 * (1 + np.arange(n_bins - 1))), (0.25, 0.2),
-                               tuple(tuple(tuple(float(x) for x in row) for row in zone) for zone in lr))
+                               tuple(tuple(tuple(float(x) for x in row) for row in zone) for zone in lr), delay_frames=delay)
 
 
-@pytest.mark.parametrize("seed", range(4))
-def test_the_motion_term_of_every_class_equals_brute_force_over_every_segmentation(seed):
+@pytest.mark.parametrize("seed, delay", [(0, 0), (1, 0), (2, 2), (3, 2), (4, 1)])
+def test_the_motion_term_of_every_class_equals_brute_force_over_every_segmentation(seed, delay):
+    """With a delay, the state pushed at frame k is frame k - delay's: the last ``delay`` frames
+    are still unknown, and every earlier one was re-decoded once its state came."""
     rng = np.random.default_rng(200 + seed)
     m_n, s_n, k_n, d_max, n = 3, 3, 4, 4, 7
     bank = _random_bank(rng, m_n, s_n, k_n, zeros=seed % 2 == 1)
     sm = dataclasses.replace(_segment_model(rng, m_n, d_max), classes=(0, 4, 2))
-    mm = _motion_model(rng, m_n)
+    mm = _motion_model(rng, m_n, delay=delay)
     x = rng.integers(0, k_n, n)
-    motion = rng.integers(-1, 3, n)  # -1: unknown (a hand not seen yet)
+    pushed = rng.integers(-1, 3, n)  # -1: unknown (a hand not seen yet)
+    motion = np.concatenate([pushed[delay:], np.full(delay, -1)])  # per frame
     gun = rng.integers(-1, 2, n)
     prior = np.log(rng.dirichlet(np.ones(m_n)))
     sp = SegmentalSpotter(bank, [0, 4, 2], sm, {}, 15.0, commit_lag_frames=1000, topology="ergodic", gun=_GUN, motion=mm)
     for k in range(n):
         step_prior = np.zeros(6)
         step_prior[[0, 4, 2]] = prior
-        sp.step(int(x[k]), k / 15.0, step_prior, gun_state=int(gun[k]), motion_state=int(motion[k]))
+        sp.step(int(x[k]), k / 15.0, step_prior, gun_state=int(gun[k]), motion_state=int(pushed[k]))
     expect = sp.mot_expect.copy()
     lr = np.array(mm.log_ratio)
 
@@ -732,6 +735,13 @@ def test_hand_motion_states_are_the_faster_hands_speed_bin_over_the_window():
     assert len(set(st[3 + w:].tolist())) >= 3
     online = seg_mod.HandMotion(w, edges, fps)
     assert [online.push(a, b) for a, b in zip(left, right)] == st.tolist()
+    # per hand: a state per pair of bins, left bin * 4 + right bin
+    ph = seg_mod.hand_motion_states(left, right, w, edges, fps, per_hand=True)
+    assert np.all(ph[:3 + w] == -1)
+    for k in range(3 + w, n):
+        bl, br = (int(np.searchsorted(edges, np.linalg.norm(h[k, :2] - h[k - w, :2]) * fps / w, side="right")) for h in (hl, hr))
+        assert ph[k] == bl * 4 + br
+    assert len({int(x) // 4 for x in ph[3 + w:]}) >= 2 and len({int(x) % 4 for x in ph[3 + w:]}) >= 2
 
 
 def test_fit_motion_model_learns_that_pauses_are_still_and_gestures_move():
@@ -745,7 +755,7 @@ def test_fit_motion_model_learns_that_pauses_are_still_and_gestures_move():
         st[k0:k0 + 9] = 2
         st[k1 - 8:k1 + 1] = 2
     st[300:310] = -1
-    mm = seg_mod.fit_motion_model([(np.array(segs), t, st)], [0, 3], 5, (0.03, 0.1), (0.2, 0.2))
+    mm = seg_mod.fit_motion_model([(np.array(segs), t, st)], [0, 3], 5, (0.03, 0.1), (0.2, 0.2), delay=0, per_hand=False)
     lr = np.array(mm.log_ratio)  # classes 0, 3 x lead, middle, tail x bins
     assert lr.shape == (2, 3, 3)
     assert np.all(lr[0, :, 0] > 0.15) and np.all(lr[0, :, 2] < -2.0)  # the null class rests
@@ -787,6 +797,10 @@ def test_hand_motion_tells_a_pause_from_a_gesture_that_looks_the_same():
     ({"zone_frac": [0.6, 0.1]}, "zone_frac"),
     ({"log_ratio": [[[0.0, 0.0, 0.0]] * 3]}, "3 x 3 x 3"),
     ({"log_ratio": "x"}, "numbers"),
+    ({"per_hand": "yes"}, "per_hand"),
+    ({"per_hand": True}, "3 x 9"),  # a state per pair of bins: 9 of them
+    ({"delay_frames": 6}, "delay_frames"),
+    ({"delay_frames": -1}, "delay_frames"),
 ])
 def test_a_bad_motion_model_in_the_manifest_is_refused_naming_it(change, message):
     good = _motion_model(np.random.default_rng(0), 3).to_manifest()
