@@ -61,6 +61,19 @@ def _zone_count(one, cum, ring, x, y, col):
 
 
 @njit(cache=True)
+def _zone_bounds(s, e, finished, zone_len, frac):
+    """First and last frame of the lead, middle and tail of frames s..e (see zone_log_ratio)."""
+    d = e - s + 1
+    a = int(frac[0] * zone_len + 0.5)
+    b = int(frac[1] * zone_len + 0.5) if finished else 0
+    if a > d:
+        a = d
+    if b > d - a:
+        b = d - a
+    return ((s, s + a - 1), (s + a, e - b), (e - b + 1, e))
+
+
+@njit(cache=True)
 def zone_log_ratio(one, cum, s, e, finished, zone_len, frac, lr):
     """Log-ratio of the decided states of frames s..e under one class, zone by zone.
 
@@ -77,15 +90,8 @@ def zone_log_ratio(one, cum, s, e, finished, zone_len, frac, lr):
         middle, tail.
     """
     ring = one.shape[0]
-    d = e - s + 1
-    a = int(frac[0] * zone_len + 0.5)
-    b = int(frac[1] * zone_len + 0.5) if finished else 0
-    if a > d:
-        a = d
-    if b > d - a:
-        b = d - a
     out = 0.0
-    bounds = ((s, s + a - 1), (s + a, e - b), (e - b + 1, e))
+    bounds = _zone_bounds(s, e, finished, zone_len, frac)
     for z in range(3):
         x, y = bounds[z]
         for col in range(one.shape[1]):
@@ -101,15 +107,8 @@ def zone_sum(val, cum, m, s, e, finished, zone_len, frac):
     frame each class's log-ratio of the frame's state in each zone (0 when undecided) and
     ``cum`` their running sums, so a zone costs O(1) whatever the number of states."""
     ring = val.shape[0]
-    d = e - s + 1
-    a = int(frac[0] * zone_len + 0.5)
-    b = int(frac[1] * zone_len + 0.5) if finished else 0
-    if a > d:
-        a = d
-    if b > d - a:
-        b = d - a
     out = 0.0
-    bounds = ((s, s + a - 1), (s + a, e - b), (e - b + 1, e))
+    bounds = _zone_bounds(s, e, finished, zone_len, frac)
     for z in range(3):
         x, y = bounds[z]
         if x <= y:

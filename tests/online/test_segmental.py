@@ -85,6 +85,14 @@ def _brute(bank, sm, x, prior, d_max, extra=None):
     return best, total, best_open, b / b.sum()
 
 
+def _assert_equal_to_brute(sp, n, best, total, best_open, belief):
+    row = (n - 1) % sp.ring
+    assert sp.v[row].max() == pytest.approx(best, abs=1e-9)
+    assert np.logaddexp.reduce(sp.f[row]) == pytest.approx(total, abs=1e-9)
+    np.testing.assert_allclose(sp.belief, belief, atol=1e-9)
+    assert sp.open_v.max() == pytest.approx(best_open, abs=1e-9)
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_kernels_equal_brute_force_over_every_segmentation(seed):
     rng = np.random.default_rng(seed)
@@ -100,11 +108,7 @@ def test_kernels_equal_brute_force_over_every_segmentation(seed):
         step_prior[:m_n] = prior
         sp.step(int(x[k]), k / 15.0, step_prior)
     best, total, best_open, belief = _brute(bank, sm, x, prior, d_max)
-    row = (n - 1) % sp.ring
-    assert sp.v[row].max() == pytest.approx(best, abs=1e-9)
-    assert np.logaddexp.reduce(sp.f[row]) == pytest.approx(total, abs=1e-9)
-    np.testing.assert_allclose(sp.belief, belief, atol=1e-9)
-    assert sp.open_v.max() == pytest.approx(best_open, abs=1e-9)
+    _assert_equal_to_brute(sp, n, best, total, best_open, belief)
 
 
 def _clean_bank(n_states=2):
@@ -537,11 +541,7 @@ def test_the_gun_term_of_screwings_equals_brute_force_over_every_segmentation(se
         return _gun_term(states, a, b, zone_len, _GUN.lead_frac, _GUN.tail_frac, _GUN.log_ratio, finished)
 
     best, total, best_open, belief = _brute(bank, sm, x, prior, d_max, extra=gun)
-    row = (n - 1) % sp.ring
-    assert sp.v[row].max() == pytest.approx(best, abs=1e-9)
-    assert np.logaddexp.reduce(sp.f[row]) == pytest.approx(total, abs=1e-9)
-    np.testing.assert_allclose(sp.belief, belief, atol=1e-9)
-    assert sp.open_v.max() == pytest.approx(best_open, abs=1e-9)
+    _assert_equal_to_brute(sp, n, best, total, best_open, belief)
 
 
 def _screw_bank():
@@ -703,11 +703,7 @@ def test_the_motion_term_of_every_class_equals_brute_force_over_every_segmentati
         return total
 
     best, total, best_open, belief = _brute(bank, sm, x, prior, d_max, extra=extra)
-    row = (n - 1) % sp.ring
-    assert sp.v[row].max() == pytest.approx(best, abs=1e-9)
-    assert np.logaddexp.reduce(sp.f[row]) == pytest.approx(total, abs=1e-9)
-    np.testing.assert_allclose(sp.belief, belief, atol=1e-9)
-    assert sp.open_v.max() == pytest.approx(best_open, abs=1e-9)
+    _assert_equal_to_brute(sp, n, best, total, best_open, belief)
 
 
 def test_hand_motion_states_are_the_faster_hands_speed_bin_over_the_window():
