@@ -49,6 +49,14 @@ def config_h(name: str) -> int:
 
 CLOSED_US = config_h("CLAW_CLOSED_PULSE_US")
 OPEN_US = config_h("CLAW_OPEN_PULSE_US")
+#: the harness measures a pulse as whole microseconds of simulated cycles (floored) and reports a
+#: width only when it changed by 2 us or more, so a reported width is the claw's within 1 us (the
+#: first closed pulse after a watchdog reset came out 999 once)
+WIDTH_TOL_US = 1
+
+
+def near(width_us: int, target_us: int) -> bool:
+    return abs(width_us - target_us) <= WIDTH_TOL_US
 HOLD_MS = config_h("CLAW_HOLD_MS")
 RIGHT_PIN, LEFT_PIN = config_h("RIGHT_CLAW_PIN"), config_h("LEFT_CLAW_PIN")
 CFG = BoardConfig()
@@ -95,7 +103,7 @@ def test_handshake_banner_and_versions(start_harness):
     assert link.hello.heartbeat_timeout_ms == config_h("HEARTBEAT_TIMEOUT_MS")
     # Boots closed: the first pulses on both pins are the closed width.
     h.wait_for(lambda l: l.startswith(f"SERVO {LEFT_PIN} "), 2.0)
-    assert widths(h, RIGHT_PIN)[0] == CLOSED_US and widths(h, LEFT_PIN)[0] == CLOSED_US
+    assert near(widths(h, RIGHT_PIN)[0], CLOSED_US) and near(widths(h, LEFT_PIN)[0], CLOSED_US)
 
 
 def test_other_protocol_version_gets_no_session(start_harness):
@@ -154,17 +162,17 @@ def test_open_right_reaches_open_width_then_closes_after_hold(start_harness):
     assert link.claw_state("right") == "open"
     run_for(link, HOLD_MS / 1000.0 + 0.3)
     ev = h.servo_events(RIGHT_PIN)
-    opened = [e for e in ev if e.width_us == OPEN_US]
+    opened = [e for e in ev if near(e.width_us, OPEN_US)]
     assert opened, [e.width_us for e in ev]
     # Rising edge of the first open pulse, on the shared monotonic clock.
     reach_s = opened[0].mono_s - OPEN_US / 1e6 - t_send
     assert reach_s <= 0.030, f"open width reached {reach_s * 1000:.1f} ms after the command"
-    closed_again = [e for e in ev if e.width_us == CLOSED_US and e.sim_us > opened[0].sim_us]
+    closed_again = [e for e in ev if near(e.width_us, CLOSED_US) and e.sim_us > opened[0].sim_us]
     assert closed_again
     # Rising edges; each change shows at the next 20 ms period start, hence the period of slack.
     hold_ms = ((closed_again[0].sim_us - CLOSED_US) - (opened[0].sim_us - OPEN_US)) / 1000.0
     assert HOLD_MS - 21 <= hold_ms <= HOLD_MS + 41, hold_ms
-    assert all(w == CLOSED_US for w in widths(h, LEFT_PIN)), "the left claw never moved"
+    assert all(near(w, CLOSED_US) for w in widths(h, LEFT_PIN)), "the left claw never moved"
     assert link.claw_state("right") == "closed"
 
 
@@ -179,8 +187,8 @@ def test_heartbeat_stop_closes_both_and_latches_until_rearmed(start_harness):
     time.sleep(0.6)  # the host hangs: no poll, no heartbeat
     for pin in (RIGHT_PIN, LEFT_PIN):
         ev = h.servo_events(pin)
-        i_open = max(i for i, e in enumerate(ev) if e.width_us == OPEN_US)
-        closed = [e for e in ev[i_open + 1 :] if e.width_us == CLOSED_US]
+        i_open = max(i for i, e in enumerate(ev) if near(e.width_us, OPEN_US))
+        closed = [e for e in ev[i_open + 1 :] if near(e.width_us, CLOSED_US)]
         assert closed, f"pin {pin} still open"
         # Falling edge of the first closed pulse minus its width = when the board acted, at worst.
         assert closed[0].mono_s - CLOSED_US / 1e6 - last_hb <= 0.350
@@ -212,7 +220,7 @@ def test_open_while_disarmed_is_nacked_and_nothing_moves(start_harness):
         raw.receive(0.1)
     finally:
         raw.close()
-    assert set(widths(h, RIGHT_PIN)) == {CLOSED_US}
+    assert all(near(w, CLOSED_US) for w in widths(h, RIGHT_PIN))
 
 
 def test_garbage_corrupt_and_replayed_frames_move_nothing(start_harness):
@@ -255,8 +263,8 @@ def test_garbage_corrupt_and_replayed_frames_move_nothing(start_harness):
         raw.receive(0.1)
     finally:
         raw.close()
-    assert set(widths(h, RIGHT_PIN)) == {CLOSED_US}
-    assert all(e.width_us == CLOSED_US for e in h.servo_events(LEFT_PIN)[n_events_left:])
+    assert all(near(w, CLOSED_US) for w in widths(h, RIGHT_PIN))
+    assert all(near(e.width_us, CLOSED_US) for e in h.servo_events(LEFT_PIN)[n_events_left:])
     # Peak SRAM under the flood: static data plus the deepest stack, within the 50 % budget.
     h.close()
     static_b, stack_b = h.sram()
@@ -319,7 +327,7 @@ def test_hung_loop_is_reset_by_the_watchdog_and_the_banner_says_so(start_harness
     link.wait_ready(3.0)  # re-arming clears the latched alarm
     run_for(link, 0.15)
     assert link.status.alarms == 0
-    assert widths(h, RIGHT_PIN)[-1] == CLOSED_US
+    assert near(widths(h, RIGHT_PIN)[-1], CLOSED_US)
 
 
 def _script(rng: random.Random, deadline_ms: int) -> list[bytes]:
@@ -390,6 +398,7 @@ def test_virtual_board_replies_like_the_firmware(start_harness):
                 assert vb.claw_state("right") == "open"
                 time.sleep(0.06)
         assert n_compared >= 30
-        assert set(widths(h, RIGHT_PIN)) <= {CLOSED_US, OPEN_US} and OPEN_US in widths(h, RIGHT_PIN)
+        assert all(near(w, CLOSED_US) or near(w, OPEN_US) for w in widths(h, RIGHT_PIN))
+        assert any(near(w, OPEN_US) for w in widths(h, RIGHT_PIN))
     finally:
         sim.close()
