@@ -37,7 +37,6 @@ from agent.fusion import GradedBayesLateFusion, NaiveBayesLateFusion, PaperLateF
 from agent.online.evaluate import OnlineScore, match_events  # noqa: E402
 from agent.online.segmental import (SegmentalSpotter, boundary_bias, decode_symbols, fit_gun_model, fit_segment_model,  # noqa: E402
                                     fit_motion_model, hand_motion_states, NULL_HOLD, is_hold_gap, last_state_stay, null_hmm_to_manifest, spotter_from_manifest)
-import agent.online.segmental as segmental_mod  # noqa: E402
 from agent.recognition.hmm import fit_hmm  # noqa: E402
 from agent.recognition.classifier import SequenceClassifier  # noqa: E402
 
@@ -190,8 +189,7 @@ def _motion_states(session, cache) -> np.ndarray:
     key = ("motion", session.worker_id)
     if key not in cache:
         p = session.postures
-        cache[key] = hand_motion_states(p["left_hand_m"], p["right_hand_m"], segmental_mod.MOTION_WINDOW_FRAMES,
-                                        segmental_mod.MOTION_EDGES_M_S, float(session.fps), segmental_mod.MOTION_PER_HAND)
+        cache[key] = hand_motion_states(p["left_hand_m"], p["right_hand_m"], float(session.fps))
     return cache[key]
 
 

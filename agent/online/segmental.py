@@ -193,9 +193,10 @@ class MotionModel:
     """The hands' speed through every class's segments, against all frames alike.
 
     A frame's state is the bin (``edges_m_s``) of the faster hand's horizontal speed over the
-    last ``window_frames`` frames (:func:`hand_motion_states`). ``log_ratio`` (M, 3, B), classes
-    in the segment model's order, zones lead, middle, tail (``zone_frac`` of the length), B =
-    len(edges) + 1 bins: log P(bin | that zone of that class) - log P(bin | any frame).
+    last ``window_frames`` frames, or with ``per_hand`` the pair of both hands' bins
+    (:func:`hand_motion_states`, :attr:`n_bins` states). ``log_ratio`` (M, 3, n_bins), classes
+    in the segment model's order, zones lead, middle, tail (``zone_frac`` of the length):
+    log P(state | that zone of that class) - log P(state | any frame).
     """
 
     window_frames: int
@@ -255,10 +256,15 @@ def motion_n_bins(edges_m_s, per_hand: bool) -> int:
     return n * n if per_hand else n
 
 
-def hand_motion_states(left_m, right_m, window_frames: int, edges_m_s, fps: float, per_hand: bool = False) -> np.ndarray:
+def hand_motion_states(left_m, right_m, fps: float, window_frames: int | None = None, edges_m_s=None,
+                       per_hand: bool | None = None) -> np.ndarray:
     """(T,) speed bin of the faster hand per frame (``per_hand``: left bin * n + right bin), -1
     until both hands were seen and the window is full. A hand not found keeps its last position
-    (as the features do)."""
+    (as the features do). Unset arguments take the ``MOTION_*`` defaults, as
+    :func:`fit_motion_model` does."""
+    window_frames = MOTION_WINDOW_FRAMES if window_frames is None else window_frames
+    edges_m_s = MOTION_EDGES_M_S if edges_m_s is None else edges_m_s
+    per_hand = MOTION_PER_HAND if per_hand is None else per_hand
     out = []
     hm = HandMotion(window_frames, edges_m_s, fps, per_hand)
     for l, r in zip(np.asarray(left_m, float), np.asarray(right_m, float)):
@@ -307,12 +313,12 @@ def _frame_classes(segments, t: np.ndarray, classes) -> list:
     for label, a, b in np.asarray(segments, float):
         i0, i1 = int(np.searchsorted(t, a)), int(np.searchsorted(t, b, side="right")) - 1
         if i0 > prev_end:
-            spans.append((NULL_HOLD if hold and prev_label in HOLD_AFTER else NO_GESTURE, prev_end, i0 - 1))
+            spans.append((_gap_label(prev_label, hold), prev_end, i0 - 1))
         if i1 >= i0:
             spans.append((int(label), i0, i1))
         prev_end, prev_label = max(prev_end, i1 + 1), int(label)
     if prev_end < t.size:
-        spans.append((NULL_HOLD if hold and prev_label in HOLD_AFTER else NO_GESTURE, prev_end, t.size - 1))
+        spans.append((_gap_label(prev_label, hold), prev_end, t.size - 1))
     return spans
 
 
@@ -501,6 +507,12 @@ def last_state_stay(bank, classes, sequences_by_class, topology: str) -> tuple:
     return tuple(out)
 
 
+def _gap_label(prev_label: int, hold: bool) -> int:
+    """The filler class of a gap after a gesture of ``prev_label``: the hold after a take (if
+    the spotter has one), else null."""
+    return NULL_HOLD if hold and prev_label in HOLD_AFTER else NO_GESTURE
+
+
 def _class_pieces(segments: np.ndarray, t_end: float, fps: float, hold: bool = False):
     """(label, n_frames) of one session's segments with the null gaps between them; with
     ``hold`` the gaps after a take are :data:`NULL_HOLD`."""
@@ -510,8 +522,7 @@ def _class_pieces(segments: np.ndarray, t_end: float, fps: float, hold: bool = F
 
     def gap_pieces(gap):
         n = int(math.ceil(gap / piece))
-        label = NULL_HOLD if hold and prev_label in HOLD_AFTER else NO_GESTURE
-        return [(label, gap / n)] * n
+        return [(_gap_label(prev_label, hold), gap / n)] * n
 
     for label, a, b in segments:
         gap = (a - prev_end) * fps
@@ -689,7 +700,8 @@ class SegmentalSpotter:
         self.gun_frac = np.array([gun.lead_frac, gun.tail_frac] if gun is not None else [0.0, 0.0])
         self.gun_lr = np.asarray(gun.log_ratio, float) if gun is not None else np.zeros((3, 2))
         self.gun_one = np.zeros((r, 2))  # per frame: decided moving, decided still (one-hot or 0)
-        self.gun_cum = np.zeros((r, 2))
+        self.gun_val = np.zeros((r, 1, 3))  # ... its log-ratio in each zone of a screwing
+        self.gun_cum = np.zeros((r, 1, 3))
         self.motion = motion
         if motion is not None and len(motion.log_ratio) != m:
             raise ValueError(f"motion: has {len(motion.log_ratio)} classes, the segment model {m}")
@@ -726,6 +738,7 @@ class SegmentalSpotter:
         self.current = NO_GESTURE
         self.fwd_log[:] = -np.inf
         self.gun_one[:] = 0.0
+        self.gun_val[:] = 0.0
         self.gun_cum[:] = 0.0
         self.mot_val[:] = 0.0
         self.mot_cum[:] = 0.0
@@ -757,16 +770,14 @@ class SegmentalSpotter:
         decode_frame(k, self.lo, self.seg_end, self.seg_any, self.log_pmf, self.log_surv, self.log_trans,
                      self.prior[k % self.ring], self.root_in, self.v, self.v_len, self.f, self.v_in,
                      self.v_in_arg, self.f_in, self.belief, self.open_v, self.open_len,
-                     self.screw, self.gun_expect, self.gun_one, self.gun_cum, self.gun_frac, self.gun_lr,
+                     self.screw, self.gun_expect, self.gun_val, self.gun_cum, self.gun_frac,
                      self.mot_expect, self.mot_val, self.mot_cum, self.mot_frac)
 
-    def _gun_sums(self, first: int) -> None:
-        """Running sums of the gun states from frame ``first`` to the last one."""
+    def _sums(self, val: np.ndarray, cum: np.ndarray, first: int) -> None:
+        """Running sums of an observation's per-frame zone values from frame ``first`` to the last one."""
         r = self.ring
-        base = self.gun_cum[(first - 1) % r] if first > 0 else np.zeros(2)
         for k in range(first, self.e + 1):
-            base = base + self.gun_one[k % r]
-            self.gun_cum[k % r] = base
+            cum[k % r] = (cum[(k - 1) % r] if k > 0 else 0.0) + val[k % r]
 
     def observe_gun(self, states_at, decided_until_t: float) -> None:
         """Take the gun states decided since the last call (the IMU detector decides late).
@@ -794,8 +805,9 @@ class SegmentalSpotter:
         rows = frames[:n] % r
         self.gun_one[rows, 0] = states == 1
         self.gun_one[rows, 1] = states == 0
+        self.gun_val[rows, 0] = self.gun_one[rows] @ self.gun_lr.T
         changed = first + int(np.argmax(known))
-        self._gun_sums(changed)
+        self._sums(self.gun_val, self.gun_cum, changed)
         for k in range(max(changed, self.lo), self.e + 1):
             self._decode(k)
 
@@ -860,20 +872,19 @@ class SegmentalSpotter:
         if gun_state is not None and self.screw >= 0:
             self.gun_one[row] = (gun_state == 1, gun_state == 0)
             self.gun_final = e
-        self.gun_cum[row] = (self.gun_cum[(e - 1) % self.ring] if e > 0 else 0.0) + self.gun_one[row]
+        self.gun_val[row, 0] = self.gun_one[row] @ self.gun_lr.T
+        self._sums(self.gun_val, self.gun_cum, e)
         redo = e
         if self.motion is not None:
-            r = self.ring
-            self.mot_val[row] = 0.0
-            self.mot_cum[row] = self.mot_cum[(e - 1) % r] if e > 0 else 0.0
             # the state pushed now is the motion around frame e - delay (the window is centred
             # there): written in, and the frames since re-decoded
+            self.mot_val[row] = 0.0
             k = e - self.mot_delay
-            if motion_state is not None and 0 <= motion_state < self.mot_lr.shape[2] and k >= max(0, e - r + 2):
-                self.mot_val[k % r] = self.mot_lr[:, :, int(motion_state)]
-                for j in range(k, e + 1):
-                    self.mot_cum[j % r] = (self.mot_cum[(j - 1) % r] if j > 0 else 0.0) + self.mot_val[j % r]
-                redo = max(k, self.lo)
+            if motion_state is not None and 0 <= motion_state < self.mot_lr.shape[2] and k >= max(0, e - self.ring + 2):
+                self.mot_val[k % self.ring] = self.mot_lr[:, :, int(motion_state)]
+                redo = k
+            self._sums(self.mot_val, self.mot_cum, redo)
+            redo = max(redo, self.lo)
         self.prior[row] = 0.0 if log_prior6 is None else np.asarray(log_prior6, float)[self.labels]
         advance_segments(self.startprobs, self.transmats, self.emissionprobs, self.end_state,
                          int(symbol), e, self.fwd, self.fwd_log, self.seg_end, self.seg_any)

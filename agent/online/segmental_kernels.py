@@ -20,7 +20,7 @@ one symbol and stores the log-likelihood of every segment ending at this frame, 
   "frame e is inside a segment of class m" (summed with the duration survival function: the
   segment may go on) is a proper filtered posterior, with no lag, for the interlock.
 
-The screwgun's motion is a second observation of a screwing: :func:`zone_log_ratio` adds to a
+The screwgun's motion is a second observation of a screwing: :func:`zone_sum` adds to a
 segment of the screwing class its frames' decided gun states, scored against the other classes
 (which all see the gun at rest bar the detector's false alarms), zone by zone: the gun is
 fetched in the first part of a screwing, runs through the middle and is put down in the last
@@ -53,16 +53,8 @@ def _logaddexp(a, b):
 
 
 @njit(cache=True)
-def _zone_count(one, cum, ring, x, y, col):
-    """Decided frames of state ``col`` among frames x..y."""
-    if x > y:
-        return 0.0
-    return cum[y % ring, col] - cum[x % ring, col] + one[x % ring, col]
-
-
-@njit(cache=True)
 def _zone_bounds(s, e, finished, zone_len, frac):
-    """First and last frame of the lead, middle and tail of frames s..e (see zone_log_ratio)."""
+    """First and last frame of the lead, middle and tail of frames s..e (see zone_sum)."""
     d = e - s + 1
     a = int(frac[0] * zone_len + 0.5)
     b = int(frac[1] * zone_len + 0.5) if finished else 0
@@ -74,38 +66,20 @@ def _zone_bounds(s, e, finished, zone_len, frac):
 
 
 @njit(cache=True)
-def zone_log_ratio(one, cum, s, e, finished, zone_len, frac, lr):
-    """Log-ratio of the decided states of frames s..e under one class, zone by zone.
+def zone_sum(val, cum, m, s, e, finished, zone_len, frac):
+    """Log-ratio of the decided states of frames s..e under class ``m``, zone by zone.
 
-    one, cum (R, C): per frame (row = frame % R) its decided state as one-hot counts over C
-        states (all 0 when undecided) and their running sums (any base, only differences of
-        frames >= s - 1 are read).
+    val, cum (R, M, 3): per frame (row = frame % R) each class's log P(state | zone of that
+        class) - log P(state | the reference) of the frame's state, zones lead, middle, tail
+        (0 when undecided), and their running sums (any base, only differences of frames >= s
+        are read): a zone costs O(1) whatever the number of states.
     finished: the segment ends at e (lead, middle, tail); else it goes on (lead and middle).
     zone_len: the length the lead and tail are fractions of: the segment's own when finished;
         going on, at least the class's expected length (a lead sized on the frames seen so far
         would be too short and pull the start of a gesture in progress to where its middle
         begins, and the segment before it would be committed with that boundary).
     frac (2,): the fractions of the length that are the lead and the tail.
-    lr (3, C): log P(state | zone of this class) - log P(state | the reference), zones lead,
-        middle, tail.
     """
-    ring = one.shape[0]
-    out = 0.0
-    bounds = _zone_bounds(s, e, finished, zone_len, frac)
-    for z in range(3):
-        x, y = bounds[z]
-        for col in range(one.shape[1]):
-            n = _zone_count(one, cum, ring, x, y, col)
-            if n > 0.0:
-                out += n * lr[z, col]
-    return out
-
-
-@njit(cache=True)
-def zone_sum(val, cum, m, s, e, finished, zone_len, frac):
-    """:func:`zone_log_ratio` with the log-ratios already looked up: ``val`` (R, M, 3) holds per
-    frame each class's log-ratio of the frame's state in each zone (0 when undecided) and
-    ``cum`` their running sums, so a zone costs O(1) whatever the number of states."""
     ring = val.shape[0]
     out = 0.0
     bounds = _zone_bounds(s, e, finished, zone_len, frac)
@@ -177,7 +151,7 @@ def advance_segments(startprobs, transmats, emissionprobs, end_state, symbol, e,
 @njit(cache=True)
 def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prior, root_in,
                  v, v_len, f, v_in, v_in_arg, f_in, belief, open_v, open_len,
-                 screw, gun_expect, gun_one, gun_cum, gun_frac, gun_lr,
+                 screw, gun_expect, gun_val, gun_cum, gun_frac,
                  mot_expect, mot_val, mot_cum, mot_frac):
     """Best and summed segmentations of frames lo..e ending at e, per last class.
 
@@ -192,8 +166,9 @@ def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prio
         going on at e (survival, not pmf: it need not end here), and that segment's length. The
         online decoder back-tracks from there: a path forced to end now would pull the
         current segment's start earlier to make it long enough.
-    screw: the class index of the screwing, whose segments add the gun's :func:`zone_log_ratio`
-        (-1: none); gun_expect: its expected length in frames.
+    screw: the class index of the screwing, whose segments add the gun's :func:`zone_sum` over
+        gun_val, gun_cum (R, 1, 3), zones gun_frac (2,) (-1: none); gun_expect: its expected
+        length in frames.
     mot_val, mot_cum (R, M, 3): every class's hand-motion log-ratios per frame and zone and their
         running sums (see :func:`zone_sum`; M = 0: no motion model), zones mot_frac (2,);
         mot_expect (M,): expected lengths.
@@ -225,8 +200,8 @@ def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prio
             se = seg_end[row, m, d]
             sa = seg_any[row, m, d]
             if m == screw:
-                se += zone_log_ratio(gun_one, gun_cum, s, e, True, d, gun_frac, gun_lr)
-                sa += zone_log_ratio(gun_one, gun_cum, s, e, False, max(d, gun_expect), gun_frac, gun_lr)
+                se += zone_sum(gun_val, gun_cum, 0, s, e, True, d, gun_frac)
+                sa += zone_sum(gun_val, gun_cum, 0, s, e, False, max(d, gun_expect), gun_frac)
             if use_motion:
                 se += zone_sum(mot_val, mot_cum, m, s, e, True, d, mot_frac)
                 sa += zone_sum(mot_val, mot_cum, m, s, e, False, max(d, mot_expect[m]), mot_frac)

@@ -714,7 +714,7 @@ def test_hand_motion_states_are_the_faster_hands_speed_bin_over_the_window():
     left[40:45] = np.nan  # not found: the last position holds
     right[:3] = np.nan  # not seen yet: no state
     edges = (0.03, 0.06, 0.12)
-    st = seg_mod.hand_motion_states(left, right, w, edges, fps)
+    st = seg_mod.hand_motion_states(left, right, fps, w, edges, per_hand=False)
 
     def held(x):
         x = x.copy()
@@ -732,7 +732,7 @@ def test_hand_motion_states_are_the_faster_hands_speed_bin_over_the_window():
     online = seg_mod.HandMotion(w, edges, fps)
     assert [online.push(a, b) for a, b in zip(left, right)] == st.tolist()
     # per hand: a state per pair of bins, left bin * 4 + right bin
-    ph = seg_mod.hand_motion_states(left, right, w, edges, fps, per_hand=True)
+    ph = seg_mod.hand_motion_states(left, right, fps, w, edges, per_hand=True)
     assert np.all(ph[:3 + w] == -1)
     for k in range(3 + w, n):
         bl, br = (int(np.searchsorted(edges, np.linalg.norm(h[k, :2] - h[k - w, :2]) * fps / w, side="right")) for h in (hl, hr))
