@@ -161,7 +161,8 @@ def variants(cfg: CellConfig) -> dict:
     chosen, _ = chosen_config(cfg)
     stepped = dataclasses.replace(chosen, perception=dataclasses.replace(chosen.perception, step_weight_mm_per_px=6))
     inf = math.inf
-    previous = {"hand_core_radius_m": 0.0, "hand_core_edge_mm": 0.0, "hand_max_behind_head_m": inf, "hand_gate_m": 0.0}
+    previous = {"hand_core_radius_m": 0.0, "hand_core_edge_mm": 0.0, "hand_max_behind_head_m": inf, "hand_gate_m": 0.0,
+                "hand_min_geodesic_share": 0.0}
     return {
         "chosen": (
             chosen,
@@ -177,12 +178,17 @@ def variants(cfg: CellConfig) -> dict:
             "the paper as written, on models/cell.yaml: |d depth| weights, jumps cut, two largest far blobs",
         ),
         "as_configured": (cfg, {}, "chosen method on models/cell.yaml as it is"),
-        "previous": (chosen, previous, "chosen without the three below (the method before the hand search region)"),
+        "previous": (chosen, previous, "chosen without the hand search region, the gate and the short-arm rule (the method before them)"),
         "no_hand_core": (chosen, {"hand_core_radius_m": 0.0}, "chosen, hands searched in the whole body (no opening)"),
         "no_core_steps": (chosen, {"hand_core_edge_mm": 0.0}, "chosen, steps up from low pixels no edge for the opening"),
         "no_behind_head_limit": (chosen, {"hand_max_behind_head_m": inf}, "chosen, hands searched behind the head too"),
         "no_gate": (chosen, {"hand_gate_m": 0.0}, "chosen, without the constant-velocity gate"),
         "no_bent_step": (chosen, {"bent_step_weight_mm_per_px": 0}, "chosen, |d depth| weights when bent over too"),
+        "no_short_arm_rule": (
+            chosen,
+            {"hand_min_geodesic_share": 0.0},
+            "chosen, a hand geodesically much nearer the head than the other is reported anyway",
+        ),
         "with_step_weight": (stepped, {}, "chosen, plus a 6 mm/px in-plane step on every edge (flat regions not free)"),
         "farthest_point": (chosen, {"hand_tip_fraction": 1e-9}, "chosen, hand point = the blob's farthest pixel"),
         "no_penalised_jumps": (chosen, {"max_jump_mm": 0, "jump_penalty_mm": 0}, "chosen, jumps above the limit cut"),

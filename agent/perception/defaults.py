@@ -120,6 +120,21 @@ HEAD_REF_WINDOW_FRAMES = 300
 HEAD_REF_PERCENTILE = 90.0
 HEAD_REF_MIN_FRAMES = 30
 
+#: A hand whose blob is geodesically nearer the head top than this share of the other hand's
+#: (mean distances of the blobs) is no arm's end and is reported not found (0 disables; see
+#: perceiver.shorter_arm); the gate may still find it again near its track's prediction.
+#: Bent over the box with the part in both hands (G5), the right forearm crosses under the head
+#: and is reached from the head's edge as if it were the left arm; the right arm's farthest
+#: pixels are then its start on the shoulder, 20-60 cm from the hand. Virtual cell (7 bench
+#: sessions): hands less than 6 cm off have a share of 0.76 or more (0.84 at the 1st
+#: percentile), those more than 20 cm off a median of 0.55. At 0.75 the rule fires on 216 hands
+#: (181 in G5); the gate finds 79 again (26 right, 53 still wrong); of the 137 left not found,
+#: 136 were more than 8 cm off. Overall p95 8.68 -> 7.85 cm, missed 0.08 -> 1.11 %; 0.65 / 0.70
+#: / 0.80 / 0.85 gave 8.09 / 7.94 / 7.84 / 7.76 cm with 0.7 / 0.9 / 1.2 / 1.6 % missed (0.85
+#: drops correct hands in G2 and G3). Searching a dropped hand again among the other arm's far
+#: pixels found 80 of 114 but unsettled the tracks (p95 7.9-10 cm by setting): not kept.
+HAND_MIN_GEODESIC_SHARE = 0.75
+
 #: Relabel left/right only when swapping matches the previous frame better by this much (m).
 SWAP_MARGIN_M = 0.05
 #: Tracks older than this (s) are forgotten.

@@ -47,6 +47,7 @@ class PerceptionDebug:
     hand_blob: dict = field(default_factory=dict)  # "left"/"right" -> (n,) flat indices used
     hand_region: np.ndarray | None = None  # (H, W) uint8, where hands were searched (None = everywhere)
     bent_over: bool = False  # the geodesics had the bent-over step weight
+    short_arm: int = 0  # the arm (1 left, 2 right) whose hand was dropped by shorter_arm, 0 none
     reason: str = ""
 
 
@@ -84,6 +85,9 @@ class Perceiver:
         the step weight of the geodesics in frames where the worker is bent over (head top more
         than :data:`defaults.BENT_HEAD_DROP_M` below his upright height, see :func:`is_bent_over`);
         0 disables (every frame gets ``step_weight_mm_per_px``).
+    hand_min_geodesic_share : float in [0, 1), optional (default :data:`defaults.HAND_MIN_GEODESIC_SHARE`),
+        a hand geodesically nearer the head than this share of the other hand's distance is
+        reported not found (see :func:`shorter_arm`); 0 disables.
     hand_gate_m : float >= 0, optional (default :data:`defaults.HAND_GATE_M`), a hand farther
         than this from its constant-velocity prediction is searched again near the prediction
         (see :meth:`_gate`); 0 disables the gate.
@@ -104,6 +108,7 @@ class Perceiver:
         hand_max_behind_head_m: float | None = None,
         hand_gate_m: float | None = None,
         bent_step_weight_mm_per_px: int | None = None,
+        hand_min_geodesic_share: float | None = None,
         keep_debug: bool = False,
     ):
         self.cfg = cfg
@@ -136,6 +141,11 @@ class Perceiver:
         self.hand_gate_m = float(D.HAND_GATE_M if hand_gate_m is None else hand_gate_m)
         if not (math.isfinite(self.hand_gate_m) and self.hand_gate_m >= 0.0):
             raise ValueError(f"hand_gate_m: must be finite and >= 0, got {self.hand_gate_m}")
+        self.hand_min_geodesic_share = float(
+            D.HAND_MIN_GEODESIC_SHARE if hand_min_geodesic_share is None else hand_min_geodesic_share
+        )
+        if not 0.0 <= self.hand_min_geodesic_share < 1.0:
+            raise ValueError(f"hand_min_geodesic_share: must be within [0, 1), got {self.hand_min_geodesic_share}")
         self.bent_step_weight_mm_per_px = int(
             D.BENT_STEP_WEIGHT_MM_PER_PX if bent_step_weight_mm_per_px is None else bent_step_weight_mm_per_px
         )
@@ -317,8 +327,13 @@ class Perceiver:
         # the reached pixels of the search region, in settling order (for _hands and _gate)
         order = fld.order if allowed is None else fld.order[allowed[fld.order] != 0]
         hands, merged, far = self._hands(fld, side, depth, body, order)
+        short = self._short_arm(hands, fld)
+        if short:
+            hands = {s: hd for s, hd in hands.items() if s != short}
+            merged = False
         if dbg is not None:
             dbg.far_px = far
+            dbg.short_arm = short
             dbg.hand_region = None if allowed is None else allowed.reshape(h, w)
         if self.hand_gate_m > 0.0:
             hands, regated = self._gate(hands, t, side, depth, body, order)
@@ -504,6 +519,15 @@ class Perceiver:
                 hands[LEFT], hands[RIGHT] = make(b, LEFT), make(a, RIGHT)
         return hands, merged, far
 
+    def _short_arm(self, hands: dict, fld: GeodesicField) -> int:
+        """The arm whose hand is no arm's end (see :func:`shorter_arm`), 0 if none or disabled."""
+        if self.hand_min_geodesic_share <= 0.0 or LEFT not in hands or RIGHT not in hands:
+            return 0
+        dist = fld.dist.ravel()
+        g_left = float(dist[hands[LEFT].blob].mean())
+        g_right = float(dist[hands[RIGHT].blob].mean())
+        return shorter_arm(g_left, g_right, self.hand_min_geodesic_share)
+
     def _gate(self, hands: dict, t: float, side, depth, body: UpperBody, order):
         """Reject a hand that jumps away from where its arm's hand was heading.
 
@@ -605,6 +629,23 @@ def _touching(a_px: np.ndarray, b_px: np.ndarray, w: int) -> bool:
     du = np.abs(ua[:, None] - ub[None, :])
     dv = np.abs(va[:, None] - vb[None, :])
     return bool(np.any((du <= 1) & (dv <= 1)))
+
+
+def shorter_arm(g_left: float, g_right: float, share: float) -> int:
+    """``LEFT`` or ``RIGHT`` if that hand's geodesic distance from the head is less than ``share``
+    times the other's, else 0.
+
+    Both arms are about as long, and a hand is at an arm's end, so both hands are about as far
+    from the head top along the body. Bent over the parts box (G5) the right arm crosses under the
+    head: its forearm is reached straight from the head's edge and is taken for the left arm, and
+    the right arm's "farthest" pixels are its start on the shoulder, geodesically much nearer than
+    the left hand. Such a hand is invented, so it is reported not found (docs/perception.md).
+    """
+    if g_left < share * g_right:
+        return LEFT
+    if g_right < share * g_left:
+        return RIGHT
+    return 0
 
 
 def is_bent_over(head_z_m: np.ndarray, z_m: float) -> bool:

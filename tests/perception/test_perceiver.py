@@ -252,6 +252,51 @@ def test_bent_over_the_box_the_hand_is_found_at_the_end_of_the_arm(cfg):
             assert np.linalg.norm(old.left_hand_m - truth) > 0.10
 
 
+def test_shorter_arm_is_the_hand_much_nearer_the_head():
+    from agent.perception.perceiver import LEFT, RIGHT, shorter_arm
+
+    assert shorter_arm(400.0, 600.0, 0.75) == LEFT
+    assert shorter_arm(600.0, 400.0, 0.75) == RIGHT
+    # arms about as long (one hand resting, the other at a claw): neither is dropped
+    assert shorter_arm(460.0, 600.0, 0.75) == 0
+    assert shorter_arm(600.0, 451.0, 0.75) == 0
+    assert shorter_arm(0.0, 0.0, 0.75) == 0
+    assert shorter_arm(1.0, 1000.0, 0.0) == 0  # share 0: disabled
+    with pytest.raises(ValueError, match="hand_min_geodesic_share"):
+        Perceiver(load_config(), hand_min_geodesic_share=1.0)
+    with pytest.raises(ValueError, match="hand_min_geodesic_share"):
+        Perceiver(load_config(), hand_min_geodesic_share=math.nan)
+
+
+def test_a_right_arm_crossing_under_the_head_gives_no_invented_hand(cfg):
+    # worker 0 of workcell-7, 2-cycle session, frames 280-371: G5 bent over the parts box on the
+    # left, the right forearm crossing under the head (frames 336-350). Without the rule the right
+    # hand is reported on the right shoulder, ~0.6 m from the true one.
+    from agent.sim import VirtualCell, make_workers
+
+    cell = VirtualCell(cfg, make_workers(7, seed=7)[0], n_cycles=2, seed=700)
+    p = Perceiver(cfg, keep_debug=True)
+    anyway = Perceiver(cfg, hand_min_geodesic_share=0.0)
+    dropped, far_off = [], []
+    for k in range(280, 372):
+        it = cell.item(k)
+        post, old = p.process(it.frame), anyway.process(it.frame)
+        truth = it.truth.points_m
+        # the left hand, at the arm's end, is never the one dropped
+        assert post.left_found and np.linalg.norm(post.left_hand_m - truth[1]) < 0.25
+        assert post.right_found == bool(np.all(np.isfinite(post.right_hand_m)))
+        if not post.right_found and old.right_found:
+            # reported not found only where the rule dropped it, in the crossing
+            dropped.append(k)
+            assert p.debug.short_arm == 2
+            assert it.truth.label == 5 and it.truth.visible[2]
+            far_off.append(np.linalg.norm(old.right_hand_m - truth[2]))
+        if it.truth.label != 5:
+            assert post.right_found  # outside the crossing, both hands are reported
+    assert len(dropped) >= 5
+    assert min(far_off) > 0.3
+
+
 # Frames of workcell-7 where a hand touches a thinner object lying on the bench (the assembly at
 # the work point, 5.6 cm across) and the farthest pixels of the arm used to be the object's far end
 # (docs/perception.md, "Hand core"): (worker, frame of its 2-cycle session, hand row in the truth).
