@@ -1,15 +1,29 @@
-"""The ``gesture-agent`` command."""
+"""The ``gesture-agent`` command.
+
+Exit codes: 0 done (a signal included: claws closed, log flushed); 1 input the agent cannot use
+(one line on stderr naming it) or a run that stopped early (its reason and frame count);
+2 a command line argparse refuses; 3 an internal error, which is a bug to report.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
+import signal
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from agent.errors import InputError
 from agent.online import DEFAULT_SPOTTER, SPOTTERS
+
+EXIT_OK, EXIT_INPUT, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
+
+
+class StoppedEarly(Exception):
+    """A replay or run that ended before its source did; the message says why and how far."""
 
 
 def _resolution(text: str | None):
@@ -75,23 +89,47 @@ def cmd_sim(args) -> int:
 
 
 def _load_config_or_exit(path):
-    from agent.config import ConfigError, load_config
+    from agent.config import load_config
 
-    try:
-        return load_config(path)
-    except ConfigError as exc:
-        raise SystemExit(f"gesture-agent: config error: {exc}") from None
+    return load_config(path)
 
 
 def _load_model_or_exit(path):
     from agent import models_dir
-    from agent.recognition.model_files import ModelFileError, load_model
+    from agent.recognition.model_files import load_model
 
     path = Path(path) if path else models_dir() / "default"
-    try:
-        return load_model(path)
-    except ModelFileError as exc:
-        raise SystemExit(f"gesture-agent: model error: {exc}") from None
+    return load_model(path)
+
+
+def _open_recording(path):
+    from agent.recording import RecordingReader
+
+    rec = RecordingReader(path)
+    for line in _recording_problems(rec):
+        print(f"gesture-agent: warning: {line}", file=sys.stderr)
+    return rec
+
+
+def _recording_problems(rec) -> list[str]:
+    """One line per damage the reader found (it reads the frames before a damaged chunk)."""
+    problems = getattr(rec, "problems", None)
+    if problems is None:
+        problems = [f"{rec.path.name}: damaged; {len(rec)} frames readable"] if getattr(rec, "truncated", False) else []
+    return [str(p) for p in problems]
+
+
+def _check_complete(res, source, what: str) -> None:
+    """Raise :class:`StoppedEarly` when the loop or the source lost frames."""
+    total = len(source) if hasattr(source, "__len__") else None
+    if res.stopped_by_signal:
+        return
+    if res.stop_reason:
+        of = f" of {total}" if total is not None else ""
+        raise StoppedEarly(f"{what} stopped early after {res.n_frames}{of} frames: {res.stop_reason}")
+    problems = _recording_problems(source) if hasattr(source, "path") else []
+    if problems:
+        raise StoppedEarly(f"{what} read only part of the recording ({res.n_frames} frames): {problems[0]}")
 
 
 def _summary(out: dict, log) -> None:
@@ -115,15 +153,22 @@ def _summary(out: dict, log) -> None:
 
 def cmd_demo(args) -> int:
     """The virtual cell, the virtual board and the bundled model: the whole agent, no hardware."""
-    from agent.online.demo import run_demo
+    from agent.online.demo import geometry_differences, run_demo, virtual_scene
 
     cfg = _load_config_or_exit(args.config)
     model = _load_model_or_exit(args.model)
+    if args.cycles < 1 or args.cycles > 1000:
+        raise InputError(f"--cycles: must be within [1, 1000], got {args.cycles}")
+    scene = virtual_scene(cfg)
     print(f"gesture-agent demo: virtual cell, virtual board, model {model.path.name} "
           f"({model.provenance.dataset_id}); {'as fast as possible' if args.fast else 'real time'}, "
           f"{'forever' if args.forever else f'{args.cycles} cycle(s)'} - Ctrl-C stops")
+    differ = geometry_differences(cfg, scene)
+    if differ:
+        print(f"note: the config's {', '.join(differ)} differ from the virtual cell's; the agent runs on the config, "
+              f"the cell keeps its own geometry and judges every claw open by it")
     out = run_demo(cfg, model, cycles=args.cycles, fast=args.fast, forever=args.forever, log_path=args.log,
-                   spotter=args.spotter, status=not args.quiet)
+                   spotter=args.spotter, status=not args.quiet, scene=scene)
     _summary(out, args.log)
     return 0
 
@@ -137,19 +182,19 @@ def cmd_replay(args) -> int:
     from agent.online.evaluate import score_run
     from agent.online.loop import run
     from agent.online.runtime import CellAgent, EventLog
-    from agent.recording import RecordingError, RecordingReader
-
     cfg = _load_config_or_exit(args.config)
     model = _load_model_or_exit(args.model)
-    try:
-        rec = RecordingReader(args.recording)
-    except RecordingError as exc:
-        raise SystemExit(f"gesture-agent: recording error: {exc}") from None
+    rec = _open_recording(args.recording)
     cfg = cfg.with_camera(rec.camera_config)
     board = VirtualBoard()
     link = BoardLink(board.serial(), cfg.board)
-    agent = CellAgent(cfg, model, link, spotter=args.spotter, log=EventLog(args.log))
-    res = run(agent, rec, realtime=not args.fast, status=not args.quiet, keep_truth=True)
+    log = EventLog(args.log)
+    try:
+        agent = CellAgent(cfg, model, link, spotter=args.spotter, log=log)
+        res = run(agent, rec, realtime=not args.fast, status=not args.quiet, keep_truth=True)
+    finally:
+        log.close()
+        link.close()
     segs = rec.segments
     if segs is not None and res.truths:
         ft = np.array([t for t, _ in res.truths])
@@ -163,43 +208,41 @@ def cmd_replay(args) -> int:
 
         score = OnlineScore()
     _summary({"result": res, "score": score, "agent": agent}, args.log)
+    _check_complete(res, rec, "replay")
     return 0
 
 
 def cmd_run(args) -> int:
     """The real cell: a board on a serial port, frames from a depth camera or a recording."""
     from agent.board.link import BoardLink
+    from agent.online.evaluate import OnlineScore
     from agent.online.loop import run
     from agent.online.runtime import CellAgent, EventLog
-    from agent.recording import RecordingError, RecordingReader
 
     cfg = _load_config_or_exit(args.config)
     model = _load_model_or_exit(args.model)
     port = args.port or cfg.board.port
     if not port:
-        raise SystemExit("gesture-agent: config error: board.port: empty (give --port or set it in the config)")
+        raise InputError("board.port: empty (give --port or set it in the config)")
     if args.recording:
-        try:
-            source = RecordingReader(args.recording)
-        except RecordingError as exc:
-            raise SystemExit(f"gesture-agent: recording error: {exc}") from None
+        source = _open_recording(args.recording)
         cfg = cfg.with_camera(source.camera_config)
         realtime = True
     else:
-        from agent.camera import CameraError, DepthCamera
+        from agent.camera import DepthCamera
 
-        try:
-            source = DepthCamera(cfg.camera, args.camera)
-        except CameraError as exc:
-            raise SystemExit(f"gesture-agent: camera error: {exc}") from None
+        source = DepthCamera(cfg.camera, args.camera)
         realtime = False
     link = BoardLink(port, cfg.board)
-    agent = CellAgent(cfg, model, link, spotter=args.spotter, log=EventLog(args.log), imu_from_source=False)
-    res = run(agent, source, realtime=realtime, status=not args.quiet)
-    from agent.online.evaluate import OnlineScore
-
+    log = EventLog(args.log)
+    try:
+        agent = CellAgent(cfg, model, link, spotter=args.spotter, log=log, imu_from_source=False)
+        res = run(agent, source, realtime=realtime, status=not args.quiet)
+    finally:
+        log.close()
+        link.close()
     _summary({"result": res, "score": OnlineScore(), "agent": agent}, args.log)
-    link.close()
+    _check_complete(res, source, "run")
     return 0
 
 
@@ -266,46 +309,53 @@ def cmd_calibrate(args) -> int:
     from agent.perception.calibrate import CalibrationError, calibrated_config
 
     cfg = _load_config_or_exit(args.config)
+    if not 1 <= args.frames <= 10_000:
+        raise InputError(f"--frames: must be within [1, 10000], got {args.frames}")
     if args.recording:
-        from agent.recording import RecordingError, RecordingReader
-
-        try:
-            rec = RecordingReader(args.recording)
-        except RecordingError as exc:
-            raise SystemExit(f"gesture-agent: recording error: {exc}") from None
+        rec = _open_recording(args.recording)
+        if len(rec) == 0:
+            raise CalibrationError(f"{rec.path.name}: no frames to calibrate on")
         frames = [rec[k].frame.depth_mm for k in range(min(len(rec), args.frames))]
     else:
         from agent.sim import VirtualCell, make_workers
 
         cell = VirtualCell(cfg, make_workers(1)[0], n_cycles=1, seed=0)
         frames = [cell.empty_frame(k) for k in range(args.frames)]
-    try:
-        data = calibrated_config(cfg, frames)
-    except (CalibrationError, ValueError) as exc:
-        raise SystemExit(f"gesture-agent: calibration failed: {exc}") from None
+    data = calibrated_config(cfg, frames)
+    from agent.config import config_from_dict
+
+    config_from_dict(data)  # what calibrate writes must load: a fit outside the envelope is refused
     out = Path(args.out)
     out.write_text("# written by gesture-agent calibrate\n" + yaml.safe_dump(data, sort_keys=False))
     print(f"bench top {data['bench']['top_height_m']:.3f} m, camera tilt {data['camera']['tilt_deg']:.2f} deg -> {out}")
     return 0
 
 
-def _agent_options(p, demo: bool = False) -> None:
-    p.add_argument("--model", default=None, help="model directory (default: models/default)")
-    p.add_argument("--log", default=None, help="append one JSON object per event to this file")
-    p.add_argument("--spotter", choices=SPOTTERS, default=DEFAULT_SPOTTER,
+def _agent_options(p, demo: bool = False, top: bool = False) -> None:
+    """Options of the agent's commands. Given before the command (``top``) they are the defaults;
+    given after it, they win: ``gesture-agent run --config cell.yaml`` and
+    ``gesture-agent --config cell.yaml run`` mean the same."""
+
+    def default(value):
+        return value if top else argparse.SUPPRESS
+
+    p.add_argument("--config", default=default(None), help="cell config YAML (default: the bundled models/cell.yaml)")
+    p.add_argument("--model", default=default(None), help="model directory (default: models/default)")
+    p.add_argument("--log", default=default(None), help="append one JSON object per event to this file")
+    p.add_argument("--spotter", choices=SPOTTERS, default=default(DEFAULT_SPOTTER),
                    help="continuous recognition method (segmental: semi-Markov decoding with gesture durations)")
-    p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument("--quiet", action="store_true", default=default(False), help="no live status line")
     if demo:
-        p.add_argument("--cycles", type=int, default=2, help="assembly cycles of the virtual worker")
-        p.add_argument("--fast", action="store_true", help="as fast as the machine goes, not the camera's pace")
-        p.add_argument("--forever", action="store_true", help="keep going until Ctrl-C")
+        p.add_argument("--cycles", type=int, default=default(2), help="assembly cycles of the virtual worker")
+        p.add_argument("--fast", action="store_true", default=default(False),
+                       help="as fast as the machine goes, not the camera's pace")
+        p.add_argument("--forever", action="store_true", default=default(False), help="keep going until Ctrl-C")
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="gesture-agent", description="Technical-gesture recognition for a collaborative "
                                  "work cell. Without a command: the demo on the built-in virtual cell.")
-    ap.add_argument("--config", default=None, help="cell config YAML (default: the bundled models/cell.yaml)")
-    _agent_options(ap, demo=True)
+    _agent_options(ap, demo=True, top=True)
     sub = ap.add_subparsers(dest="command")
 
     run = sub.add_parser("run", help="the real cell: board on a serial port, depth camera or recording")
@@ -317,11 +367,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     rp = sub.add_parser("replay", help="a recording through the agent (virtual board), scored against its truth")
     rp.add_argument("recording")
-    rp.add_argument("--fast", action="store_true")
+    rp.add_argument("--fast", action="store_true", default=argparse.SUPPRESS, help="as fast as the machine goes")
     _agent_options(rp)
     rp.set_defaults(func=cmd_replay)
 
     sim = sub.add_parser("sim", help="render a virtual-cell session (and record it with --out)")
+    sim.add_argument("--config", default=argparse.SUPPRESS, help="cell config YAML")
     sim.add_argument("--worker", type=int, default=1, help="virtual worker 1..7")
     sim.add_argument("--cycles", type=int, default=1)
     sim.add_argument("--seed", type=int, default=7)
@@ -330,12 +381,14 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(func=cmd_sim)
 
     check = sub.add_parser("check", help="validate config, model and board; exit 1 if any is wrong")
-    check.add_argument("--model", default=None, help="model directory (default: models/default)")
+    check.add_argument("--config", default=argparse.SUPPRESS, help="cell config YAML")
+    check.add_argument("--model", default=argparse.SUPPRESS, help="model directory (default: models/default)")
     check.add_argument("--port", default=None, help="serial port of the board (default: board.port of the config)")
     check.add_argument("--timeout", type=float, default=4.0, help="seconds to wait for the board")
     check.set_defaults(func=cmd_check)
 
     cal = sub.add_parser("calibrate", help="fit the bench plane to frames of the empty cell; write the config")
+    cal.add_argument("--config", default=argparse.SUPPRESS, help="cell config YAML to start from")
     cal.add_argument("--recording", default=None, help="frames of the empty cell (default: the virtual cell's)")
     cal.add_argument("--frames", type=int, default=30)
     cal.add_argument("--out", required=True, help="where to write the calibrated config")
@@ -343,14 +396,60 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text[:300] if text else type(exc).__name__
+
+
 def main(argv=None) -> int:
-    ap = build_parser()
-    args = ap.parse_args(argv)
-    func = getattr(args, "func", cmd_demo)
+    # SIGTERM acts as Ctrl-C from the first instant: during start-up it unwinds through the
+    # commands' cleanup; once frames flow, the loop turns both into a clean stop
     try:
+        signal.signal(signal.SIGTERM, _raise_interrupt)
+    except ValueError:  # not the main thread (tests calling main directly)
+        pass
+    try:
+        ap = build_parser()
+        args = ap.parse_args(argv)
+        func = getattr(args, "func", cmd_demo)
         return func(args)
     except KeyboardInterrupt:
-        return 0
+        print("gesture-agent: stopped by a signal; claws closed", file=sys.stderr)
+        return EXIT_OK
+    except StoppedEarly as exc:
+        print(f"gesture-agent: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_INPUT
+    except InputError as exc:
+        print(f"gesture-agent: {_error_kind(exc)}: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_INPUT
+    except OSError as exc:  # a file or device named on the command line
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"gesture-agent: {where}{exc.strerror or _one_line(exc)}", file=sys.stderr)
+        return EXIT_INPUT
+    except Exception as exc:
+        if _camera_error(exc):
+            print(f"gesture-agent: camera error: {_one_line(exc)}", file=sys.stderr)
+            return EXIT_INPUT
+        if os.environ.get("GESTURE_AGENT_DEBUG"):
+            raise
+        print(f"gesture-agent: internal error: {type(exc).__name__}: {_one_line(exc)} "
+              f"(a bug: please report it; GESTURE_AGENT_DEBUG=1 shows the traceback)", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+def _error_kind(exc: InputError) -> str:
+    names = {"ConfigError": "config error", "RecordingError": "recording error", "ModelFileError": "model error",
+             "CalibrationError": "calibration failed", "YamlLimitError": "input error"}
+    return names.get(type(exc).__name__, "input error")
+
+
+def _camera_error(exc: Exception) -> bool:
+    mod = sys.modules.get("agent.camera")
+    return mod is not None and isinstance(exc, getattr(mod, "CameraError", ()))
 
 
 if __name__ == "__main__":

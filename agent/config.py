@@ -17,15 +17,30 @@ from typing import Any
 
 import yaml
 
+from agent.errors import InputError
+from agent.safety import envelope_problem
+
+from agent.safe_yaml import YamlLimitError, short
+
 FORMAT_VERSION = 1
+#: no quantity of a cell is this large in its own units; a value beyond is a typo or an attack
+MAGNITUDE_MAX = 1e6
+#: depth cameras deliver from 16x16 (time-of-flight modules) to 4096x4096 pixels
+CAMERA_PIXELS_MIN, CAMERA_PIXELS_MAX = 16, 4096
+CAMERA_FPS_MAX = 240.0
 
 
-class ConfigError(ValueError):
+class ConfigError(InputError):
     """A cell config that cannot be used; the message names the file and the key."""
 
 
 def _positive(v: float) -> str | None:
     return None if v > 0 else f"must be > 0, got {v!r}"
+
+
+def _pixels(v: int) -> str | None:
+    ok = CAMERA_PIXELS_MIN <= v <= CAMERA_PIXELS_MAX
+    return None if ok else f"must be within [{CAMERA_PIXELS_MIN}, {CAMERA_PIXELS_MAX}] pixels, got {v!r}"
 
 
 def _probability(v: float) -> str | None:
@@ -56,8 +71,8 @@ def _f(default=dataclasses.MISSING, check=None, doc: str = ""):
 
 @dataclass(frozen=True)
 class CameraConfig:
-    width: int = _f(check=_positive)
-    height: int = _f(check=_positive)
+    width: int = _f(check=_pixels)
+    height: int = _f(check=_pixels)
     fx: float = _f(check=_positive)
     fy: float = _f(check=_positive)
     cx: float = _f()
@@ -65,9 +80,19 @@ class CameraConfig:
     position_m: tuple[float, float, float] = _f()
     tilt_deg: float = _f(0.0, _range(-10.0, 10.0))
     yaw_deg: float = _f(0.0, _range(-180.0, 180.0))
-    fps: float = _f(15.0, _positive)
+    fps: float = _f(15.0, _range(1.0, CAMERA_FPS_MAX))
     min_range_m: float = _f(0.5, _positive)
     max_range_m: float = _f(4.5, _positive)
+
+    def __post_init__(self) -> None:
+        # every reader of a camera (config, recording metadata, SDK) goes through these
+        if not (-0.5 <= self.cx <= self.width - 0.5 and -0.5 <= self.cy <= self.height - 0.5):
+            raise ValueError(f"cx, cy: the principal point must lie inside the {self.width}x{self.height} image, "
+                             f"got ({self.cx!r}, {self.cy!r})")
+        if not self.min_range_m < self.max_range_m:
+            raise ValueError(f"min_range_m: must be below max_range_m ({self.max_range_m!r}), got {self.min_range_m!r}")
+        if not self.max_range_m * 1000 < 65535:
+            raise ValueError(f"max_range_m: depth must fit uint16 millimetres (< 65.535 m), got {self.max_range_m!r}")
 
     def at_resolution(self, width: int, height: int) -> "CameraConfig":
         """The same camera delivering (width, height) frames (intrinsics scaled)."""
@@ -314,23 +339,29 @@ def _convert(tp, value, key: str):
     if origin is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, (list, tuple)) or len(value) != len(args):
-            raise ConfigError(f"{key}: must be a list of {len(args)} numbers, got {value!r}")
+            raise ConfigError(f"{key}: must be a list of {len(args)} numbers, got {short(value)}")
         return tuple(_convert(a, v, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{key}: must be true or false, got {value!r}")
+            raise ConfigError(f"{key}: must be true or false, got {short(value)}")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key}: must be an integer, got {value!r}")
+            raise ConfigError(f"{key}: must be an integer, got {short(value)}")
+        if abs(value) > MAGNITUDE_MAX * 1000:
+            raise ConfigError(f"{key}: must be within [-{MAGNITUDE_MAX * 1000:g}, {MAGNITUDE_MAX * 1000:g}], got {short(value)}")
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"{key}: must be a finite number, got {value!r}")
+            raise ConfigError(f"{key}: must be a finite number, got {short(value)}")
+        if abs(value) > MAGNITUDE_MAX:
+            raise ConfigError(f"{key}: must be within [-{MAGNITUDE_MAX:g}, {MAGNITUDE_MAX:g}], got {short(value)}")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{key}: must be a string, got {value!r}")
+            raise ConfigError(f"{key}: must be a string, got {short(value)}")
+        if len(value) > 4096:
+            raise ConfigError(f"{key}: must be at most 4096 characters, got {len(value)}")
         return value
     raise TypeError(f"unsupported config type {tp!r} at {key}")  # a bug in the schema
 
@@ -341,9 +372,9 @@ def _build(cls, data, prefix: str):
         raise ConfigError(f"{where}: must be a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - names)
+    unknown = sorted((k for k in data if k not in names), key=str)
     if unknown:
-        raise ConfigError(f"{_join(prefix, unknown[0])}: unknown key")
+        raise ConfigError(f"{_join(prefix, short(unknown[0], 40) if not isinstance(unknown[0], str) else unknown[0][:40])}: unknown key")
     kwargs = {}
     for f in dataclasses.fields(cls):
         key = _join(prefix, f.name)
@@ -376,26 +407,33 @@ def config_from_dict(data: Any) -> CellConfig:
             f"format_version: unsupported version {cfg.format_version} (this agent reads {FORMAT_VERSION})"
         )
     cam = cfg.camera
-    if cam.min_range_m >= cam.max_range_m:
-        raise ConfigError("camera.min_range_m: must be below camera.max_range_m")
-    if not cam.max_range_m * 1000 < 65535:
-        raise ConfigError("camera.max_range_m: depth must fit uint16 millimetres")
     if cam.position_m[2] <= cfg.bench.top_height_m:
         raise ConfigError("camera.position_m: the camera must be above the bench top")
+    problem = envelope_problem(cfg)
+    if problem:
+        raise ConfigError(problem)
     return cfg
+
+
+#: a cell config is a few kilobytes
+CONFIG_MAX_BYTES = 1024 * 1024
 
 
 def load_config(path: str | Path | None = None) -> CellConfig:
     """Load and validate a cell config (default: the bundled ``models/cell.yaml``)."""
     from agent import default_config_path
+    from agent.safe_yaml import load as load_yaml
 
     path = Path(path) if path is not None else default_config_path()
     try:
-        text = path.read_text(encoding="utf-8")
+        with open(path, "rb") as f:
+            raw = f.read(CONFIG_MAX_BYTES + 1)
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read ({exc.strerror or exc})") from None
     try:
-        data = yaml.safe_load(text)
+        data = load_yaml(raw, max_bytes=CONFIG_MAX_BYTES)
+    except YamlLimitError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""

@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from agent.records import NO_GESTURE
+from agent.safety import POSITION_MARGIN_MIN_M, TAKE_CONFIDENCE_MIN, interlock_problem
 
 #: The conditions, in the order they are reported.
 CONDITIONS = (
@@ -230,14 +231,16 @@ class InterlockTunables:
     Parameters
     ----------
     min_take_confidence : float
-        Lowest confidence of a G1/G2 hypothesis that may open a claw, in (0, 1]. Default 0.5.
+        Lowest confidence of a G1/G2 hypothesis that may open a claw, in
+        [:data:`agent.safety.TAKE_CONFIDENCE_MIN`, 1]. Default 0.5.
     """
 
     min_take_confidence: float = 0.5
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.min_take_confidence) and 0 < self.min_take_confidence <= 1):
-            raise ValueError(f"min_take_confidence: must be within (0, 1], got {self.min_take_confidence!r}")
+        v = self.min_take_confidence
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and TAKE_CONFIDENCE_MIN <= v <= 1):
+            raise ValueError(f"min_take_confidence: must be within [{TAKE_CONFIDENCE_MIN}, 1] (safety envelope), got {v!r}")
 
 
 class Interlock:
@@ -262,22 +265,30 @@ class Interlock:
         interlock_radius_m: float,
         max_frame_age_s: float,
         tunables: InterlockTunables | None = None,
-        position_margin_m: float = 0.0,
+        position_margin_m: float = POSITION_MARGIN_MIN_M,
     ) -> None:
         self.claw_m = {"right": _point("right_claw_m", right_claw_m), "left": _point("left_claw_m", left_claw_m)}
         for claw, p in self.claw_m.items():
             if not np.all(np.isfinite(p)):
                 raise ValueError(f"{claw}_claw_m: must be finite, got {p.tolist()}")
-        for name, v in (("interlock_radius_m", interlock_radius_m), ("max_frame_age_s", max_frame_age_s)):
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name}: must be a finite number > 0, got {v!r}")
+        self.tunables = tunables if tunables is not None else InterlockTunables()
+        # the envelope is enforced here too, so no caller builds an interlock wider than it
+        for name, v in (("interlock_radius_m", interlock_radius_m), ("max_frame_age_s", max_frame_age_s),
+                        ("position_margin_m", position_margin_m)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"{name}: must be a finite number, got {v!r}")
+        problem = interlock_problem(float(interlock_radius_m), float(position_margin_m), float(max_frame_age_s),
+                                    self.tunables.min_take_confidence)
+        if problem:
+            raise ValueError(problem)
+        separation = math.dist(self.claw_m["right"].tolist(), self.claw_m["left"].tolist())
+        if not separation > 2 * interlock_radius_m:
+            raise ValueError(f"left_claw_m: the claw points must be more than 2 x interlock_radius_m apart, "
+                             f"got {separation:.3f} m")
         self.interlock_radius_m = float(interlock_radius_m)
-        if not (math.isfinite(position_margin_m) and 0 <= position_margin_m < interlock_radius_m):
-            raise ValueError(f"position_margin_m: must be within [0, interlock_radius_m), got {position_margin_m!r}")
         #: perception is not exact: the perceived hand must be this much inside the radius
         self.open_radius_m = self.interlock_radius_m - float(position_margin_m)
         self.max_frame_age_s = float(max_frame_age_s)
-        self.tunables = tunables if tunables is not None else InterlockTunables()
 
     @classmethod
     def from_config(cls, cfg, tunables: InterlockTunables | None = None) -> "Interlock":

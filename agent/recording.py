@@ -21,6 +21,7 @@ import numpy as np
 import yaml
 
 from agent.config import CameraConfig, ConfigError, _build
+from agent.errors import InputError
 from agent.geometry import Camera
 from agent.records import DepthFrame, FrameTruth, ImuBatch, SourceItem
 
@@ -35,7 +36,7 @@ TRUTH_KEYS = ("label", "segment", "points_m", "pixels", "visible", "torso_angle_
               "hand_at_right_claw", "hand_at_left_claw")
 
 
-class RecordingError(ValueError):
+class RecordingError(InputError):
     """A recording that cannot be read; the message says what is wrong."""
 
 

@@ -84,9 +84,12 @@ def run_fold(args) -> dict:
 
 def margin_check(sessions, cfg) -> dict:
     """How the interlock's position margin stands against perception: frames of every session
-    where the perceived hand is inside the open radius while the true hand is outside the
-    interlock radius (each one a wrong open if the rest agreed), at the configured margin and
+    where the perceived hand is inside the open radius while the true hand is not under the
+    claw by the scene's own geometry (each one a wrong open if the rest agreed), at the configured margin and
     at half of it."""
+    from agent.sim.scene import HAND_AT_CLAW_RADIUS_M
+
+    r_true = HAND_AT_CLAW_RADIUS_M  # the scene's own "hand under the claw", not the config's
     r = cfg.interlock.interlock_radius_m
     margin = cfg.interlock.position_margin_m
     # the perceived distances of the frames whose true hand is outside the interlock radius
@@ -95,7 +98,7 @@ def margin_check(sessions, cfg) -> dict:
         for claw, i, key in ((cfg.robot.right_claw_m, 2, "right_hand_m"), (cfg.robot.left_claw_m, 1, "left_hand_m")):
             d_true = np.linalg.norm(s.truth["points_m"][:, i] - np.asarray(claw), axis=1)
             d_seen = np.linalg.norm(s.postures[key] - np.asarray(claw), axis=1)
-            seen.append(np.nan_to_num(d_seen, nan=np.inf)[d_true > r])
+            seen.append(np.nan_to_num(d_seen, nan=np.inf)[d_true > r_true])
     seen = np.concatenate(seen)
     return {"position_margin_m": margin,
             "frames_inside_truly_outside": int(np.sum(seen <= r - margin)),

@@ -8,6 +8,8 @@ interlock, claw commands acknowledged by the board.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from agent.board.link import BoardLink
@@ -82,12 +84,31 @@ def _cells(cfg: CellConfig, cycles: int, forever: bool, seed: int):
             return
 
 
+def virtual_scene(cfg: CellConfig) -> CellConfig:
+    """The virtual cell the demo renders: the bundled cell's geometry, with the noise and session
+    settings of ``cfg``'s ``virtual_cell`` section. The agent runs on ``cfg`` itself, so a config
+    whose geometry differs from the scene (claw points, radius, camera) is judged against the
+    scene's truth, never against itself."""
+    from agent.config import load_config
+
+    return dataclasses.replace(load_config(), virtual_cell=cfg.virtual_cell)
+
+
+def geometry_differences(cfg: CellConfig, scene: CellConfig) -> list[str]:
+    """The config sections that describe the cell's geometry and differ from the scene's."""
+    keys = ("camera", "bench", "robot", "box", "gun_rest_m", "workspace")
+    return [k for k in keys if getattr(cfg, k) != getattr(scene, k)]
+
+
 def run_demo(cfg: CellConfig, model, cycles: int = 2, fast: bool = False, forever: bool = False,
-             log_path=None, spotter: str = DEFAULT_SPOTTER, seed: int = 1, status: bool = True) -> dict:
+             log_path=None, spotter: str = DEFAULT_SPOTTER, seed: int = 1, status: bool = True,
+             scene: CellConfig | None = None) -> dict:
+    """The agent on ``cfg`` against the virtual cell ``scene`` (default: :func:`virtual_scene`)."""
+    scene = virtual_scene(cfg) if scene is None else scene
     clock = SimClock()
     board = VirtualBoard(clock=clock)
     link = BoardLink(board.serial(), cfg.board, clock=clock)
-    source = BoardFedCell(_cells(cfg, cycles, forever, seed), board, clock)
+    source = BoardFedCell(_cells(scene, cycles, forever, seed), board, clock)
     agent = CellAgent(cfg, model, link, spotter=spotter, log=EventLog(log_path), imu_from_source=False)
     res = run(agent, source, realtime=not fast, status=status)
     segs = np.array(source.segments, float).reshape(-1, 3)

@@ -1,11 +1,15 @@
 """Drive a CellAgent from a FrameSource: pacing, live status, faults, clean shutdown.
 
 The loop owns what can go wrong around the agent: a source that raises or stalls (degraded:
-claws closed, recovery when frames return), SIGINT/SIGTERM (claws closed, log flushed, exit 0).
+claws closed, recovery when frames return), SIGINT/SIGTERM (claws closed, log flushed, exit 0),
+a recording whose clock jumps (reported and skipped: pacing never waits longer than
+:data:`MAX_PACING_WAIT_S`). A source that cannot go on (a damaged recording, a camera that
+keeps failing) ends the run with :attr:`LoopResult.stop_reason` set, never silently.
 """
 
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import time
@@ -16,6 +20,13 @@ from agent.online.runtime import CellAgent
 
 #: no frame for this long = the source has stalled: claws are closed and the state is degraded
 STALL_S = 0.5
+#: real-time pacing waits at most this long for a frame: a longer gap in a recording's clock is
+#: a jump (an edited or damaged file), reported once and skipped
+MAX_PACING_WAIT_S = 1.0
+#: pacing sleeps in slices this long so that a signal stops the loop at once
+SLEEP_SLICE_S = 0.05
+#: a live source failing this many times in a row ends the run
+MAX_SOURCE_ERRORS = 50
 
 
 @dataclass
@@ -25,6 +36,8 @@ class LoopResult:
     degraded_episodes: int = 0
     source_errors: list = field(default_factory=list)
     stopped_by_signal: bool = False
+    stop_reason: str = ""  # why the run ended before its source did ("" = it did not)
+    time_jumps: int = 0  # gaps in the source's clock that pacing skipped
     truths: list = field(default_factory=list)  # (t, FrameTruth) when the source has truth
 
     @property
@@ -66,7 +79,13 @@ def status_line(agent: CellAgent, report, fps: float) -> str:
 
 def run(agent: CellAgent, source, realtime: bool = False, status: bool = False, keep_truth: bool = False,
         max_frames: int | None = None) -> LoopResult:
+    """Feed ``source``'s items to ``agent`` until the source ends, fails for good or a signal.
+
+    A source with a length (a recording) is finite: an error reading it ends the run, since
+    reading on would skip what it could not read. A live source is retried, claws closed.
+    """
     res = LoopResult()
+    finite = hasattr(source, "__len__")
     it = iter(source)
     fps_nominal = agent.fps
     t_wall0 = time.perf_counter()
@@ -84,14 +103,19 @@ def run(agent: CellAgent, source, realtime: bool = False, status: bool = False, 
             except StopIteration:
                 break
             except Exception as exc:  # the source failed: close the claws and try again
-                res.source_errors.append(f"{type(exc).__name__}: {exc}")
+                res.source_errors.append(f"{type(exc).__name__}: {_first_line(exc)}")
                 if not degraded:
                     degraded = True
                     res.degraded_episodes += 1
                     _close_claws(agent, "frame source failed")
-                if len(res.source_errors) > 50:
+                agent.log.write({"kind": "source_error", "error": res.source_errors[-1]})
+                if finite:
+                    res.stop_reason = f"the source failed: {res.source_errors[-1]}"
                     break
-                time.sleep(0.05)
+                if len(res.source_errors) > MAX_SOURCE_ERRORS:
+                    res.stop_reason = f"the source failed {len(res.source_errors)} times: {res.source_errors[-1]}"
+                    break
+                time.sleep(SLEEP_SLICE_S)
                 continue
             now = time.perf_counter()
             if now - last_frame_wall > STALL_S and res.n_frames:
@@ -101,11 +125,9 @@ def run(agent: CellAgent, source, realtime: bool = False, status: bool = False, 
             degraded = False
             last_frame_wall = now
             if realtime:
-                if t_src0 is None:
-                    t_src0 = item.frame.t - (now - t_wall0)
-                wait = (item.frame.t - t_src0) - (time.perf_counter() - t_wall0)
-                if wait > 0:
-                    time.sleep(wait)
+                t_src0 = _pace(agent, res, stop, item.frame.t, t_src0, t_wall0)
+                if stop.flag:
+                    break
             report = agent.process(item)
             res.n_frames += 1
             if keep_truth and item.truth is not None:
@@ -124,6 +146,33 @@ def run(agent: CellAgent, source, realtime: bool = False, status: bool = False, 
     if status:
         sys.stdout.write("\n")
     return res
+
+
+def _pace(agent: CellAgent, res: LoopResult, stop: "_Stop", t_frame: float, t_src0, t_wall0: float):
+    """Wait until the frame's time on the wall clock; returns the (possibly re-anchored) origin."""
+    now = time.perf_counter() - t_wall0
+    if not math.isfinite(t_frame):
+        return t_src0  # the agent drops it; nothing to wait for
+    if t_src0 is None:
+        return t_frame - now
+    wait = (t_frame - t_src0) - now
+    if wait > MAX_PACING_WAIT_S or wait < -MAX_PACING_WAIT_S:
+        # a jump in the source's clock: play on from here instead of waiting (or racing) for it
+        res.time_jumps += 1
+        agent.log.write({"kind": "time_jump", "t": round(float(t_frame), 4), "gap_s": round(float(wait), 3)})
+        return t_frame - now
+    end = time.perf_counter() + max(wait, 0.0)
+    while not stop.flag:
+        left = end - time.perf_counter()
+        if left <= 0:
+            break
+        time.sleep(min(left, SLEEP_SLICE_S))
+    return t_src0
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).splitlines()
+    return text[0][:300] if text else ""
 
 
 def _close_claws(agent: CellAgent, why: str) -> None:

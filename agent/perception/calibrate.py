@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from agent.config import CellConfig, config_from_dict
+from agent.errors import InputError
 from agent.geometry import Camera
 
 #: RANSAC: point-to-plane distance (m) that counts as an inlier; ~2 disparity steps at 2 m.
@@ -27,7 +28,7 @@ MIN_INLIER_SHARE = 0.5
 MAX_ROLL_SLOPE = math.tan(math.radians(1.0))
 
 
-class CalibrationError(ValueError):
+class CalibrationError(InputError):
     """The frames do not show an empty bench the plane can be fitted to; the message says why."""
 
 

@@ -28,6 +28,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from agent.errors import InputError
+
 from .classifier import SequenceClassifier
 from .hmm import ROW_SUM_ATOL, DiscreteHMM, topology_masks
 
@@ -44,7 +46,7 @@ _ARRAY_KEYS = ("scaler_mean", "scaler_scale", "cluster_centers", "startprob", "t
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")
 
 
-class ModelFileError(ValueError):
+class ModelFileError(InputError):
     """A model directory that cannot be used; the message is one line naming the problem."""
 
 

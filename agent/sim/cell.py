@@ -14,7 +14,7 @@ from agent.sim.body import N_PART_IDS, PART_IDS, Skeleton, solve_skeleton, torso
 from agent.sim.depth_kernels import NORMAL_TABLE, apply_depth_noise
 from agent.sim.imu import gun_pose, synthesize_imu
 from agent.sim.render_kernels import part_statistics, render_plane, render_primitives
-from agent.sim.scene import (ASSEMBLY_RADIUS_M, PART_RADIUS_M, Prims, add_gun, add_robot_arm, add_worker,
+from agent.sim.scene import (ASSEMBLY_RADIUS_M, HAND_AT_CLAW_RADIUS_M, PART_RADIUS_M, Prims, add_gun, add_robot_arm, add_worker,
                              claw_offset, static_scene)
 from agent.sim.script import SessionScript
 from agent.sim.workers import WorkerProfile
@@ -154,7 +154,7 @@ class VirtualCell:
         inside = (uv[:, 0] >= 0) & (uv[:, 0] < cam.width) & (uv[:, 1] >= 0) & (uv[:, 1] < cam.height)
         visible &= inside
         label, seg = self.script.label_at(t)
-        r = self.cfg.interlock.interlock_radius_m
+        r = HAND_AT_CLAW_RADIUS_M
         return FrameTruth(
             label=label,
             segment=seg,

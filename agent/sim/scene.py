@@ -15,6 +15,10 @@ from agent.sim.workers import WorkerProfile
 GUN_HALF_M = np.array([0.10, 0.026, 0.036])  # body: along the barrel, across, up
 PART_RADIUS_M = 0.02
 ASSEMBLY_RADIUS_M = 0.028
+#: The scene's own answer to "is the hand under the claw": the true hand within this of the
+#: claw's take point. The truth never reads the interlock's radius from the config under test,
+#: so a config that widens or moves the interlock is scored as wrong opens.
+HAND_AT_CLAW_RADIUS_M = 0.12
 
 
 class Prims:
