@@ -8,10 +8,12 @@ Exit codes: 0 done (a signal included: claws closed, log flushed); 1 input the a
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import signal
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -173,28 +175,60 @@ def cmd_demo(args) -> int:
     return 0
 
 
+class _Clocked:
+    """A recording whose frame times drive a :class:`agent.online.demo.SimClock`."""
+
+    def __init__(self, rec, clock):
+        self.rec, self.clock = rec, clock
+        self.path = rec.path
+
+    def __len__(self) -> int:
+        return len(self.rec)
+
+    def __iter__(self):
+        for item in self.rec:
+            t = float(item.frame.t)
+            if t == t and abs(t) < 1e12 and t > self.clock.t:  # the clock only moves forward
+                self.clock.t = t
+            yield item
+
+    def __getattr__(self, name):
+        return getattr(self.rec, name)
+
+
 def cmd_replay(args) -> int:
     """A recording through the agent (claws on the virtual board), scored if it has truth."""
     import numpy as np
 
     from agent.board.link import BoardLink
     from agent.board.virtual_board import VirtualBoard
+    from agent.online.demo import SimClock
     from agent.online.evaluate import score_run
     from agent.online.loop import run
     from agent.online.runtime import CellAgent, EventLog
+
     cfg = _load_config_or_exit(args.config)
     model = _load_model_or_exit(args.model)
     rec = _open_recording(args.recording)
-    cfg = cfg.with_camera(rec.camera_config)
-    board = VirtualBoard()
-    link = BoardLink(board.serial(), cfg.board)
-    log = EventLog(args.log)
     try:
-        agent = CellAgent(cfg, model, link, spotter=args.spotter, log=log)
-        res = run(agent, rec, realtime=not args.fast, status=not args.quiet, keep_truth=True)
+        cfg = cfg.with_camera(rec.camera_config)
+        # the virtual board runs on the recording's clock: a fast replay is the same as a paced one
+        clock = SimClock()
+        board = VirtualBoard(clock=clock)
+        log = EventLog(args.log)
+        try:
+            agent = CellAgent(cfg, model, None, spotter=args.spotter, log=log)
+            link = BoardLink(board.serial(), cfg.board, clock=clock)
+            agent.board = link
+            try:
+                res = run(agent, _Clocked(rec, clock), realtime=not args.fast, status=not args.quiet,
+                          keep_truth=True)
+            finally:
+                link.close()
+        finally:
+            log.close()
     finally:
-        log.close()
-        link.close()
+        rec.close()
     segs = rec.segments
     if segs is not None and res.truths:
         ft = np.array([t for t, _ in res.truths])
@@ -241,6 +275,8 @@ def cmd_run(args) -> int:
     finally:
         log.close()
         link.close()
+        if hasattr(source, "close"):
+            source.close()
     _summary({"result": res, "score": OnlineScore(), "agent": agent}, args.log)
     _check_complete(res, source, "run")
     return 0
@@ -257,7 +293,7 @@ def cmd_check(args) -> int:
         cfg = load_config(args.config)
         print(f"config ok: {cfg.name} ({args.config or 'models/cell.yaml'})")
     except ConfigError as exc:
-        print(f"config error: {exc}")
+        print(f"config error: {_one_line(exc)}", file=sys.stderr)
         ok = False
     from agent.recognition.model_files import ModelFileError, check_model_dir
 
@@ -265,7 +301,7 @@ def cmd_check(args) -> int:
     try:
         print(f"model ok: {check_model_dir(model)}")
     except ModelFileError as exc:
-        print(f"model error: {exc}")
+        print(f"model error: {_one_line(exc)}", file=sys.stderr)
         ok = False
     port = args.port or (cfg.board.port if cfg is not None else "")
     if port:
@@ -281,7 +317,7 @@ def _check_board(port: str, cfg, timeout_s: float) -> bool:
     try:
         link = BoardLink(port, cfg.board if cfg is not None else None, auto_arm=False)
     except Exception as exc:
-        print(f"board error: {port}: {exc}")
+        print(f"board error: {port}: {_one_line(exc)}", file=sys.stderr)
         return False
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline and not link.healthy and link.fault is None:
@@ -289,10 +325,10 @@ def _check_board(port: str, cfg, timeout_s: float) -> bool:
         time.sleep(0.01)
     try:
         if link.fault is not None:
-            print(f"board error: {port}: {link.fault}")
+            print(f"board error: {port}: {_one_line(link.fault)}", file=sys.stderr)
             return False
         if not link.healthy:
-            print(f"board error: {port}: no answer within {timeout_s:.1f} s (state {link.state})")
+            print(f"board error: {port}: no answer within {timeout_s:.1f} s (state {link.state})", file=sys.stderr)
             return False
         h = link.hello
         print(f"board ok: {port}: firmware {getattr(h, 'firmware_version', '?')}, protocol {getattr(h, 'protocol_version', '?')}, "
@@ -315,7 +351,10 @@ def cmd_calibrate(args) -> int:
         rec = _open_recording(args.recording)
         if len(rec) == 0:
             raise CalibrationError(f"{rec.path.name}: no frames to calibrate on")
-        frames = [rec[k].frame.depth_mm for k in range(min(len(rec), args.frames))]
+        try:
+            frames = [rec[k].frame.depth_mm for k in range(min(len(rec), args.frames))]
+        finally:
+            rec.close()
     else:
         from agent.sim import VirtualCell, make_workers
 
@@ -412,11 +451,15 @@ def main(argv=None) -> int:
         signal.signal(signal.SIGTERM, _raise_interrupt)
     except ValueError:  # not the main thread (tests calling main directly)
         pass
+    if not logging.getLogger().handlers:
+        logging.basicConfig(format="gesture-agent: %(name)s: %(message)s", level=logging.WARNING)
     try:
-        ap = build_parser()
-        args = ap.parse_args(argv)
-        func = getattr(args, "func", cmd_demo)
-        return func(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning
+            ap = build_parser()
+            args = ap.parse_args(argv)
+            func = getattr(args, "func", cmd_demo)
+            return func(args)
     except KeyboardInterrupt:
         print("gesture-agent: stopped by a signal; claws closed", file=sys.stderr)
         return EXIT_OK
@@ -439,6 +482,11 @@ def main(argv=None) -> int:
         print(f"gesture-agent: internal error: {type(exc).__name__}: {_one_line(exc)} "
               f"(a bug: please report it; GESTURE_AGENT_DEBUG=1 shows the traceback)", file=sys.stderr)
         return EXIT_INTERNAL
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    # a warning about the user's input is one line like the errors, not Python's two
+    print(f"gesture-agent: warning: {' '.join(str(message).split())[:300]}", file=sys.stderr)
 
 
 def _error_kind(exc: InputError) -> str:

@@ -32,62 +32,66 @@ def short(value, limit: int = 60) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-class _Loader(yaml.SafeLoader):
-    def __init__(self, stream):
-        super().__init__(stream)
-        self._depth = 0
-
-    def compose_node(self, parent, index):
-        self._depth += 1
-        try:
-            if self._depth > MAX_DEPTH:
-                mark = self.peek_event().start_mark
-                raise YamlLimitError(f"line {mark.line + 1}: nested more than {MAX_DEPTH} levels deep")
-            return super().compose_node(parent, index)
-        finally:
-            self._depth -= 1
-
-    def construct_mapping(self, node, deep=False):
-        if isinstance(node, yaml.MappingNode):
-            seen = {}
-            for key_node, _ in node.value:
-                if isinstance(key_node, yaml.ScalarNode):
-                    key = key_node.value
-                    if key in seen:
-                        raise YamlLimitError(f"line {key_node.start_mark.line + 1}: duplicate key {short(key)} "
-                                             f"(first at line {seen[key] + 1})")
-                    seen[key] = key_node.start_mark.line
-        return super().construct_mapping(node, deep=deep)
+#: libyaml's parser when PyYAML was built with it (about 10x faster), the pure-Python one otherwise
+_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
-def _children(node) -> list:
-    if isinstance(node, yaml.SequenceNode):
-        return list(node.value)
-    if isinstance(node, yaml.MappingNode):
-        return [n for pair in node.value for n in pair]
-    return []
+def _line(event) -> int:
+    mark = getattr(event, "start_mark", None)
+    return mark.line + 1 if mark is not None else 0
 
 
-def _expanded_size(root) -> int:
-    """Nodes of the document with every alias expanded; a recursive alias counts as too many."""
-    done: dict[int, int] = {}
-    active: set[int] = set()
-    stack = [(root, False)]
-    while stack:  # post-order without recursion: a node's size once its children's are known
-        node, children_done = stack.pop()
-        key = id(node)
-        if children_done:
-            active.discard(key)
-            done[key] = min(1 + sum(done[id(c)] for c in _children(node)), MAX_NODES + 1)
-            continue
-        if key in done:
-            continue
-        if key in active:  # a node that contains itself expands without end
-            return MAX_NODES + 1
-        active.add(key)
-        stack.append((node, True))
-        stack.extend((c, False) for c in _children(node) if id(c) not in done)
-    return done[id(root)]
+def _check_events(text: str) -> None:
+    """One pass over the parser's events: depth, duplicate keys and the expanded size.
+
+    The composer is never run on a document that fails here, so an alias bomb is refused
+    before anything is expanded and deep nesting before anything recurses.
+    """
+    # per open collection: [expanded size, anchor, keys seen (mappings) or None, next is a key]
+    stack: list[list] = []
+    anchors: dict[str, int] = {}
+    open_anchors: set[str] = set()
+    total = 0
+
+    def add(size: int, event, key_text: str | None) -> None:
+        nonlocal total
+        if not stack:
+            total += size
+            return
+        top = stack[-1]
+        if top[2] is not None:
+            if top[3] and key_text is not None:
+                if key_text in top[2]:
+                    raise YamlLimitError(f"line {_line(event)}: duplicate key {short(key_text)}")
+                top[2].add(key_text)
+            top[3] = not top[3]
+        top[0] += size
+        if top[0] > MAX_NODES:
+            raise YamlLimitError(f"more than {MAX_NODES} values once its aliases are expanded")
+
+    for ev in yaml.parse(text, Loader=_LOADER):
+        if isinstance(ev, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+            if len(stack) >= MAX_DEPTH:
+                raise YamlLimitError(f"line {_line(ev)}: nested more than {MAX_DEPTH} levels deep")
+            if ev.anchor:
+                open_anchors.add(ev.anchor)
+            stack.append([1, ev.anchor, set() if isinstance(ev, yaml.MappingStartEvent) else None, True])
+        elif isinstance(ev, (yaml.SequenceEndEvent, yaml.MappingEndEvent)):
+            size, anchor, _, _ = stack.pop()
+            if anchor:
+                anchors[anchor] = size
+                open_anchors.discard(anchor)
+            add(size, ev, None)
+        elif isinstance(ev, yaml.ScalarEvent):
+            if ev.anchor:
+                anchors[ev.anchor] = 1
+            add(1, ev, ev.value)
+        elif isinstance(ev, yaml.AliasEvent):
+            if ev.anchor in open_anchors:
+                raise YamlLimitError(f"line {_line(ev)}: alias *{short(ev.anchor, 30)} refers to a node that contains it")
+            add(anchors.get(ev.anchor, 1), ev, None)
+        if total > MAX_NODES:
+            raise YamlLimitError(f"more than {MAX_NODES} values once its aliases are expanded")
 
 
 def load(data: bytes | str, max_bytes: int = MAX_BYTES):
@@ -106,15 +110,8 @@ def load(data: bytes | str, max_bytes: int = MAX_BYTES):
         raise YamlLimitError(f"{len(data)} characters, more than the {max_bytes} this reader accepts")
     if "\x00" in data:
         raise YamlLimitError("not text (it holds NUL characters)")
-    loader = _Loader(data)
     try:
-        root = loader.get_single_node()
-        if root is None:
-            return None
-        if _expanded_size(root) > MAX_NODES:
-            raise YamlLimitError(f"more than {MAX_NODES} values once its aliases are expanded")
-        return loader.construct_document(root)
+        _check_events(data)
     except RecursionError:
         raise YamlLimitError(f"nested more than {MAX_DEPTH} levels deep") from None
-    finally:
-        loader.dispose()
+    return yaml.load(data, Loader=_LOADER)

@@ -11,12 +11,16 @@ from __future__ import annotations
 
 import math
 
-#: A hand under a claw is within about a hand's length of the take point; a radius beyond this
-#: would accept a hand still reaching, or resting beside the claw.
-INTERLOCK_RADIUS_MAX_M = 0.15
-#: The perceived hand must lie this much inside the radius at least: perception's error at
-#: the claws (docs/perception.md) is several centimetres.
-POSITION_MARGIN_MIN_M = 0.01
+#: What "the hand is under the claw" means: within about a hand's length of the take point.
+#: The virtual cell's truth uses it too, so evaluation and the envelope share one definition.
+HAND_UNDER_CLAW_M = 0.12
+#: The interlock may accept a hand no farther than that; a wider radius would open for a hand
+#: still reaching, or resting beside the claw.
+INTERLOCK_RADIUS_MAX_M = HAND_UNDER_CLAW_M
+#: The perceived hand must lie this much inside the radius at least: perception's error at the
+#: claws is several centimetres, and below this margin the virtual cell's sessions show frames
+#: where a hand is perceived inside while truly outside (bench_online's margin check).
+POSITION_MARGIN_MIN_M = 0.015
 #: A hand moves up to about 1 m/s when reaching: a perception result older than this could be
 #: 20 cm from where the hand is now.
 FRAME_AGE_MAX_S = 0.2

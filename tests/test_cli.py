@@ -30,13 +30,13 @@ def test_check_fails_on_a_bad_model_dir(tmp_path):
     (tmp_path / "manifest.yaml").write_text("format: nope\n")
     r = _run("check", "--model", str(tmp_path))
     assert r.returncode == 1
-    assert any(line.startswith("model error:") for line in r.stdout.splitlines())
+    assert any(line.startswith("model error:") for line in r.stderr.splitlines())
 
 
 def test_check_fails_on_an_absent_board():
     r = _run("check", "--port", "/dev/does-not-exist", "--timeout", "0.5")
     assert r.returncode == 1
-    assert any(line.startswith("board error:") for line in r.stdout.splitlines())
+    assert any(line.startswith("board error:") for line in r.stderr.splitlines())
 
 
 def test_calibrate_writes_a_config_that_loads(tmp_path):

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from agent.config import CellConfig
+from agent.safety import HAND_UNDER_CLAW_M
 from agent.sim.body import PART_IDS, Skeleton, hand_radii, head_radii, rot_z
 from agent.sim.render_kernels import BOX, CAPSULE, ELLIPSOID, PRIM_WIDTH
 from agent.sim.workers import WorkerProfile
@@ -18,7 +19,7 @@ ASSEMBLY_RADIUS_M = 0.028
 #: The scene's own answer to "is the hand under the claw": the true hand within this of the
 #: claw's take point. The truth never reads the interlock's radius from the config under test,
 #: so a config that widens or moves the interlock is scored as wrong opens.
-HAND_AT_CLAW_RADIUS_M = 0.12
+HAND_AT_CLAW_RADIUS_M = HAND_UNDER_CLAW_M
 
 
 class Prims:
