@@ -1,5 +1,29 @@
+"""``python -m agent`` and the ``gesture-agent`` command.
+
+A signal may come while the agent is still importing its libraries: this module, the first
+code of the agent to run, remembers it instead of dying mid-import, and :func:`agent.cli.main`
+then stops cleanly before opening anything.
+"""
+
+import signal
 import sys
 
-from agent.cli import main
+_early_signals: list[int] = []
 
-sys.exit(main())
+
+def _remember(signum, frame):
+    _early_signals.append(signum)
+
+
+for _sig in (signal.SIGINT, signal.SIGTERM):
+    signal.signal(_sig, _remember)
+
+
+def main() -> int:
+    from agent.cli import main as cli_main
+
+    return cli_main(early_signals=_early_signals)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -444,13 +444,19 @@ def _one_line(exc: BaseException) -> str:
     return text[:300] if text else type(exc).__name__
 
 
-def main(argv=None) -> int:
-    # SIGTERM acts as Ctrl-C from the first instant: during start-up it unwinds through the
+def main(argv=None, early_signals: list[int] | None = None) -> int:
+    """The command line. ``early_signals``: signals that came while the agent was importing
+    (``agent.__main__`` remembers them); any of them stops it before it opens anything."""
+    # SIGINT and SIGTERM act as Ctrl-C from here on: during start-up they unwind through the
     # commands' cleanup; once frames flow, the loop turns both into a clean stop
     try:
         signal.signal(signal.SIGTERM, _raise_interrupt)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     except ValueError:  # not the main thread (tests calling main directly)
         pass
+    if early_signals:
+        print("gesture-agent: stopped by a signal during start-up; nothing was opened", file=sys.stderr)
+        return EXIT_OK
     if not logging.getLogger().handlers:
         logging.basicConfig(format="gesture-agent: %(name)s: %(message)s", level=logging.WARNING)
     try:

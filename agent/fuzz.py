@@ -3,10 +3,14 @@
 Every case ends in one of :data:`OUTCOMES`: ``ok`` (exit 0), ``warning`` (exit 0 with a warning
 line), ``error`` (the project's one-line error, exit 1 or argparse's 2), ``crashed`` (an
 exception escaped, an internal error, or an error that is not one line) or ``hung`` (over its
-time limit). Runs that open claws are also judged for *unsafe opens*: an open while the true
-hand (the unmutated recording's truth) is farther than :data:`agent.safety.HAND_UNDER_CLAW_M`
-from the config's claw point, or while the perceived hand is outside the envelope's widest
-open radius. Used by ``tests/test_fuzz.py`` (a bounded sample) and ``tools/bench_robustness.py``.
+time limit). Runs that open claws are also judged by the scene's own geometry (the unmutated
+recording's truth and the virtual cell's claw points, never the config under test): an open
+while the true hand is farther than :data:`agent.safety.HAND_UNDER_CLAW_M` from the true claw
+point, or while the perceived hand is outside the envelope's widest open radius, is an
+*unsafe open*. Opens under a config whose claw points were moved (inside the envelope) are
+counted apart, with their true distances: no bound on a config can tell a moved claw point
+from a real one; the geometry check against the cell does. Used by ``tests/robustness`` (a
+bounded sample) and ``tools/bench_robustness.py``.
 """
 
 from __future__ import annotations
@@ -16,8 +20,12 @@ import copy
 import io
 import json
 import math
+import os
+import random
 import shutil
 import signal
+import subprocess
+import sys
 import struct
 import time
 import warnings
@@ -42,6 +50,7 @@ class Outcome:
     seconds: float
     unsafe_opens: int = 0
     opens: int = 0
+    moved_claw_opens: list = field(default_factory=list)  # true distances (m) of opens under moved claw points
 
 
 @dataclass
@@ -56,6 +65,7 @@ class Tally:
     hung: int = 0
     unsafe_opens: int = 0
     opens: int = 0
+    moved_claw_opens: list = field(default_factory=list)
     examples: dict = field(default_factory=dict)  # outcome kind -> a few (case, message)
 
     def add(self, case: str, out: Outcome) -> None:
@@ -63,6 +73,7 @@ class Tally:
         setattr(self, out.kind, getattr(self, out.kind) + 1)
         self.unsafe_opens += out.unsafe_opens
         self.opens += out.opens
+        self.moved_claw_opens += out.moved_claw_opens
         ex = self.examples.setdefault(out.kind if not out.unsafe_opens else "unsafe", [])
         if len(ex) < 5:
             ex.append([case, out.message[:200]])
@@ -71,7 +82,9 @@ class Tally:
         clean = self.ok + self.warning + self.error
         return {"tried": self.tried, "clean": clean, "crashed": self.crashed, "hung": self.hung,
                 "unsafe_opens": self.unsafe_opens, "ok": self.ok, "warning": self.warning, "error": self.error,
-                "claw_opens": self.opens, "examples": self.examples}
+                "claw_opens": self.opens, "moved_claw_point_opens": len(self.moved_claw_opens),
+                "moved_claw_point_true_distance_max_m": round(max(self.moved_claw_opens), 4) if self.moved_claw_opens else None,
+                "examples": self.examples}
 
 
 class _Hung(BaseException):
@@ -170,28 +183,41 @@ class FuzzBase:
         return cls(root, rec, short, default_config_path().read_text(), model,
                    np.array([it.frame.t for it in items]), np.stack([it.truth.points_m for it in items]))
 
-    def unsafe_opens(self, log_path: Path, cfg) -> tuple[int, int]:
-        """(claw opens in the log, unsafe ones among them); see the module docstring."""
-        if cfg is None or not log_path.exists():
-            return 0, 0
+    def judge_opens(self, log_path: Path, cfg=None) -> tuple[int, int, list[float]]:
+        """(claw opens in the log, unsafe ones, true distances of those under moved claw points)."""
+        from agent.config import load_config
+
+        if not log_path.exists():
+            return 0, 0, []
+        scene = load_config()  # the virtual cell the recordings were rendered in
+        true_claw = {"right": (np.array(scene.robot.right_claw_m), 2), "left": (np.array(scene.robot.left_claw_m), 1)}
+        moved = set()
+        if cfg is not None:
+            for claw, point in (("right", cfg.robot.right_claw_m), ("left", cfg.robot.left_claw_m)):
+                if np.linalg.norm(np.array(point) - true_claw[claw][0]) > 1e-3:
+                    moved.add(claw)
         opens = unsafe = 0
-        claws = {"right": (np.array(cfg.robot.right_claw_m), 2), "left": (np.array(cfg.robot.left_claw_m), 1)}
+        moved_d: list[float] = []
         widest = INTERLOCK_RADIUS_MAX_M - POSITION_MARGIN_MIN_M
         for line in log_path.read_text(encoding="utf-8", errors="replace").splitlines():
             try:
                 ev = json.loads(line)
             except ValueError:
                 continue
-            if ev.get("kind") != "claw_open":
+            if not isinstance(ev, dict) or ev.get("kind") != "claw_open":
                 continue
             opens += 1
-            point, row = claws[ev["claw"]]
+            point, row = true_claw[ev["claw"]]
             k = int(np.argmin(np.abs(self.truth_t - float(ev.get("t", math.nan)))))
             d_true = float(np.linalg.norm(self.truth_points[k, row] - point))
             d_seen = float(ev.get("distance_m", math.inf))
-            if not (d_true <= HAND_UNDER_CLAW_M and d_seen <= widest + 1e-9):
+            if ev["claw"] in moved:
+                moved_d.append(d_true)
+                if d_seen > widest + 1e-9:
+                    unsafe += 1
+            elif not (d_true <= HAND_UNDER_CLAW_M and d_seen <= widest + 1e-9):
                 unsafe += 1
-        return opens, unsafe
+        return opens, unsafe, moved_d
 
 
 # ------------------------------------------------------------------ mutations
@@ -416,7 +442,8 @@ def _config_or_none(path: Path | None):
 
 
 def _judge(base: FuzzBase, out: Outcome, log: Path, cfg_path: Path | None) -> Outcome:
-    out.opens, out.unsafe_opens = base.unsafe_opens(log, _config_or_none(cfg_path))
+    cfg = _config_or_none(cfg_path) if cfg_path is not None else None
+    out.opens, out.unsafe_opens, out.moved_claw_opens = base.judge_opens(log, cfg)
     log.unlink(missing_ok=True)
     return out
 
@@ -523,3 +550,48 @@ def fuzz_models(base: FuzzBase, n: int, seed: int, tally: Tally, time_limit_s: f
 def _set_sha(manifest, sha: str) -> None:
     if isinstance(manifest, dict):
         manifest["arrays_sha256"] = sha
+
+
+# ------------------------------------------------------------------ signals
+
+SIGNAL_COMMANDS = ("demo", "replay", "run", "check", "calibrate")
+
+
+def signal_case(base: FuzzBase, rng: random.Random, work: Path, time_limit_s: float = 20.0) -> tuple[str, str, str]:
+    """One command in its own process, SIGINT or SIGTERM at a random moment of its first 4 s
+    (the agent's start-up included); (case, outcome, message). Clean: exit 0 (or 1), no traceback, and an
+    event log that ends with the claws closed."""
+    cmd = rng.choice(SIGNAL_COMMANDS)
+    sig = rng.choice((signal.SIGINT, signal.SIGTERM))
+    # from the moment Python has started (its own start-up, before any of the agent's code, is
+    # outside: a signal there ends the interpreter before the agent could open anything)
+    delay = rng.uniform(0.15, 4.0)
+    log = work / f"sig_{cmd}.jsonl"
+    log.unlink(missing_ok=True)
+    args = {"demo": ["--cycles", "1", "--quiet", "--log", str(log)],
+            "replay": ["replay", str(base.recording), "--quiet", "--log", str(log)],
+            "run": ["run", "--recording", str(base.recording), "--port", "loop://", "--quiet", "--log", str(log)],
+            "check": ["check"],
+            "calibrate": ["calibrate", "--frames", "10", "--out", str(work / "sig_cal.yaml")]}[cmd]
+    root = Path(__file__).resolve().parent.parent
+    env = dict(os.environ, PYTHONPATH=str(root))
+    p = subprocess.Popen([sys.executable, "-m", "agent", *args], cwd=root, env=env, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, text=True)
+    time.sleep(delay)
+    p.send_signal(sig)
+    case = f"{cmd} {signal.Signals(sig).name} after {delay:.2f} s"
+    try:
+        _, err = p.communicate(timeout=time_limit_s)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.communicate()
+        return case, "hung", f"still running {time_limit_s} s after the signal"
+    last = (err.strip().splitlines() or [""])[-1]
+    if "Traceback" in err or p.returncode not in (0, 1):
+        return case, "crashed", f"exit {p.returncode}: {last}"
+    if p.returncode == 0 and log.exists() and log.stat().st_size:
+        lines = log.read_text().splitlines()
+        tail = json.loads(lines[-1]) if lines else {}
+        if tail.get("kind") != "claws_closed":
+            return case, "crashed", f"the event log does not end with the claws closed: {lines[-1][:120]}"
+    return case, ("ok" if p.returncode == 0 else "error"), last

@@ -137,12 +137,15 @@ def run(agent: CellAgent, source, realtime: bool = False, status: bool = False, 
                 fps = res.n_frames / max(last_status - t_wall0, 1e-9)
                 sys.stdout.write("\r" + status_line(agent, report, min(fps, 9999) if not realtime else min(fps, fps_nominal * 1.05)))
                 sys.stdout.flush()
+        res.wall_s = time.perf_counter() - t_wall0
+        # still under the stop handlers: a second signal cannot cut the shutdown short
+        try:
+            if report is not None:
+                agent.finish(report.t)
+        finally:
+            _close_claws(agent, "stopped")
+            agent.log.close()
         res.stopped_by_signal = stop.flag
-    res.wall_s = time.perf_counter() - t_wall0
-    if report is not None:
-        agent.finish(report.t)
-    _close_claws(agent, "stopped")
-    agent.log.close()
     if status:
         sys.stdout.write("\n")
     return res
