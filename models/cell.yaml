@@ -31,17 +31,20 @@ bench:
   y_range_m: [0.0, 0.80]
 
 robot:
-  # Points under each claw where a hand takes the part.
+  # Points under each claw where a hand takes the part. Safety envelope (agent/safety.py): inside
+  # the workspace, 0.05-0.60 m above the bench top, more than 2 x interlock_radius_m apart and
+  # more than interlock_radius_m from gun_rest_m.
   right_claw_m: [0.34, 0.46, 1.12]
   left_claw_m: [-0.34, 0.46, 1.12]
   base_xy_m: [0.0, 1.20]
   reload_s: 2.5        # time the robot needs to put a new part in an emptied claw
 
 box:
-  centre_m: [-0.62, 0.22, 0.92]   # the middle of the box's floor
+  centre_m: [-0.62, 0.22, 0.92]   # the middle of the box's floor; on the bench (within 0.05 m of its top)
   size_m: [0.30, 0.34, 0.14]
 
-gun_rest_m: [0.27, 0.27, 0.92]   # where the screwgun lies: right of the work point, clear of the resting hand
+gun_rest_m: [0.27, 0.27, 0.92]   # where the screwgun lies: right of the work point, clear of the resting hand;
+                                 # on the bench (within 0.05 m of its top)
 
 workspace:
   # The worker's region of the cell: perception ignores everything outside it. The robot's body
@@ -73,11 +76,13 @@ gun_motion:
   segment_min_moving_s: 0.3      # a gesture "moved the gun" with at least this much motion
 
 interlock:
-  interlock_radius_m: 0.12     # a hand farther than this from the claw point never opens it
-  max_frame_age_s: 0.15        # perception / gesture results older than this deny
-  min_take_confidence: 0.5     # lowest G1/G2 confidence that may open a claw
-  position_margin_m: 0.015     # the perceived hand must be this far inside the radius (perception error;
-                               # workcell-7: 0 frames put a hand inside that truly was not; at 0.01, 3)
+  # Each value has a hard bound in code (agent/safety.py, docs/safety.md): a config may make the
+  # interlock stricter, never wider; one outside is refused by check, run, replay and the demo.
+  interlock_radius_m: 0.12     # a hand farther than this from the claw point never opens it (<= 0.12)
+  max_frame_age_s: 0.15        # perception / gesture results older than this deny (<= 0.2)
+  min_take_confidence: 0.5     # lowest G1/G2 confidence that may open a claw (>= 0.5)
+  position_margin_m: 0.015     # the perceived hand must be this far inside the radius: perception's
+                               # error at the claws (>= 0.015)
 
 assembly:
   cycle_timeout_s: 60.0        # no progress for this long abandons the cycle
@@ -86,7 +91,7 @@ assembly:
 board:
   port: ""                 # serial device of the Arduino, e.g. /dev/ttyACM0 (empty: virtual board)
   baudrate: 115200
-  heartbeat_period_s: 0.1  # the firmware closes both claws 300 ms after the last heartbeat
+  heartbeat_period_s: 0.1  # the firmware closes both claws 300 ms after the last heartbeat (<= 0.1: two may be lost)
   ack_timeout_s: 0.05      # a claw command unanswered this long is dropped, never resent late
   banner_timeout_s: 2.5    # wait this long for the banner after opening (the Uno's bootloader)
   link_timeout_s: 0.4      # nothing heard for this long: the link is unhealthy and resynchronises
