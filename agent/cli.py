@@ -175,6 +175,16 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def _shutdown_link(link) -> None:
+    """Close both claws (best effort: the firmware closes them anyway once heartbeats stop), then the port."""
+    try:
+        link.close_all()
+        link.poll()
+    except Exception:  # noqa: BLE001 - a port that is already gone closes nothing
+        pass
+    link.close()
+
+
 class _Clocked:
     """A recording whose frame times drive a :class:`agent.online.demo.SimClock`."""
 
@@ -224,7 +234,7 @@ def cmd_replay(args) -> int:
                 res = run(agent, _Clocked(rec, clock), realtime=not args.fast, status=not args.quiet,
                           keep_truth=True)
             finally:
-                link.close()
+                _shutdown_link(link)
         finally:
             log.close()
     finally:
@@ -274,7 +284,7 @@ def cmd_run(args) -> int:
         res = run(agent, source, realtime=realtime, status=not args.quiet)
     finally:
         log.close()
-        link.close()
+        _shutdown_link(link)
         if hasattr(source, "close"):
             source.close()
     _summary({"result": res, "score": OnlineScore(), "agent": agent}, args.log)
