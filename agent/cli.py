@@ -167,8 +167,9 @@ def cmd_demo(args) -> int:
           f"{'forever' if args.forever else f'{args.cycles} cycle(s)'} - Ctrl-C stops")
     differ = geometry_differences(cfg, scene)
     if differ:
-        print(f"note: the config's {', '.join(differ)} differ from the virtual cell's; the agent runs on the config, "
-              f"the cell keeps its own geometry and judges every claw open by it")
+        print(f"note: the config's {', '.join(differ)} section{'s differ' if len(differ) > 1 else ' differs'} from the "
+              f"virtual cell's; the agent runs on the config, the cell keeps its own geometry and judges every claw "
+              f"open by it")
     out = run_demo(cfg, model, cycles=args.cycles, fast=args.fast, forever=args.forever, log_path=args.log,
                    spotter=args.spotter, status=not args.quiet, scene=scene)
     _summary(out, args.log)
