@@ -2,7 +2,7 @@
  * harness.c - hardware-in-the-loop harness: the real firmware ELF on a simulated
  * ATmega328P (Debian's libsimavr), in real time.
  *
- *   harness FIRMWARE.elf [--start-delay-ms N] [--no-mpu]
+ *   harness FIRMWARE.elf [--start-delay-ms N] [--no-mpu] [--report-rx]
  *
  * - UART0 is bridged to a fresh pseudo-terminal whose name is printed first
  *   ("PTY /dev/pts/N"), so tests can run in parallel.  The CPU is held in reset until a
@@ -19,6 +19,9 @@
  *   PTY <path>
  *   READY <mono_us>                             the CPU started
  *   SERVO <pin> <width_us> <sim_us> <mono_us>   a pulse width changed; times of its falling edge
+ *   RX <n> <sim_us> <mono_us>                   (--report-rx) n host bytes read from the pty, at
+ *                                               simulated time sim_us; they go to the UART's input
+ *                                               at once and reach the CPU at the baud rate
  *   RESET <cause> <sim_us> <mono_us>            cause = watchdog | external
  *   OK <command>                                a command from stdin was applied
  *   SRAM static <bytes> stack <bytes> free <bytes>   on quit: static data, deepest stack, gap
@@ -99,6 +102,7 @@ static uint8_t tx_buf[4096]; /* AVR -> host bytes not yet written to the pty */
 static size_t tx_len;
 static int uart_room = 1;
 static avr_irq_t *uart_in;
+static int report_rx; /* --report-rx: timing of host bytes, for the fail-safe measurement */
 
 static void on_uart_out(struct avr_irq_t *irq, uint32_t value, void *param)
 {
@@ -129,8 +133,11 @@ static void service_uart(void)
     if (rx_head == rx_tail) {
         rx_head = rx_tail = 0;
         ssize_t n = read(pty_master, rx_buf, sizeof(rx_buf));
-        if (n > 0)
+        if (n > 0) {
             rx_tail = (size_t)n;
+            if (report_rx)
+                say("RX %zd %llu %llu", n, (unsigned long long)sim_us(), (unsigned long long)mono_us());
+        }
     }
     while (uart_room && rx_head < rx_tail)
         avr_raise_irq(uart_in, rx_buf[rx_head++]);
@@ -414,6 +421,8 @@ int main(int argc, char **argv)
             start_delay_ms = atoi(argv[++i]);
         else if (strcmp(argv[i], "--no-mpu") == 0)
             mpu.present = 0;
+        else if (strcmp(argv[i], "--report-rx") == 0)
+            report_rx = 1;
         else
             elf = argv[i];
     }
@@ -422,7 +431,7 @@ int main(int argc, char **argv)
     dup2(2, 1);
     signal(SIGPIPE, SIG_IGN);
     if (!elf) {
-        say("ERR usage: harness FIRMWARE.elf [--start-delay-ms N] [--no-mpu]");
+        say("ERR usage: harness FIRMWARE.elf [--start-delay-ms N] [--no-mpu] [--report-rx]");
         return 2;
     }
 
