@@ -31,6 +31,8 @@ void setup()
 void loop()
 {
     link_poll(&board);
+    /* A lapse the core found while taking bytes reaches the servos before the IMU step. */
+    claws_apply(board.claw);
 
     uint32_t now_ms = millis();
     if ((int32_t)(now_ms - next_imu_ms) >= 0) {
@@ -38,16 +40,19 @@ void loop()
         /* After a stall, restart the schedule instead of bursting to catch up. */
         if ((int32_t)(now_ms - next_imu_ms) >= 0)
             next_imu_ms = now_ms + IMU_PERIOD_MS;
-        /* An absent or stuck sensor may have been re-plugged (and so be asleep): probe it. */
+        /* An absent or stuck sensor may have been re-plugged (and so be asleep): probe it.
+         * A probe takes this period's place, so that one iteration holds at most one I2C
+         * transfer that runs into the timeout (the fail-safe budget, FAILSAFE_LOOP_MS). */
         if ((board.imu_health == IMU_ABSENT || board.imu_health == IMU_STUCK) &&
             (uint32_t)(now_ms - last_imu_init_ms) >= IMU_RETRY_MS) {
             last_imu_init_ms = now_ms;
             imu_init();
+        } else {
+            int16_t raw[6];
+            uint32_t now_us = micros();
+            int ok = imu_read(raw);
+            board_imu_result(&board, millis(), now_us, ok, raw);
         }
-        int16_t raw[6];
-        uint32_t now_us = micros();
-        int ok = imu_read(raw);
-        board_imu_result(&board, millis(), now_us, ok, raw);
     }
 
     board_tick(&board, millis());

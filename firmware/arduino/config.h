@@ -16,7 +16,6 @@
 
 /* Host link. */
 #define SERIAL_BAUD 115200
-#define HEARTBEAT_TIMEOUT_MS 300 /* no valid heartbeat for this long: claws close, LINK_LOST latches */
 
 /* Claws: two hobby servos on Timer1 (OC1A = pin 9, OC1B = pin 10), 50 Hz. */
 #define RIGHT_CLAW_PIN 9
@@ -40,5 +39,42 @@
 
 /* Watchdog: longer than any loop iteration (the worst is an I2C timeout, 3 ms). */
 #define WATCHDOG_TIMEOUT_MS 250
+
+/*
+ * Heartbeat fail-safe.  HEARTBEAT_TIMEOUT_MS is the guarantee (and what HELLO reports):
+ * both claws are closed - the first closed-width pulse has ended on both servo pins -
+ * within this long of the host's write of its last valid heartbeat.  The core acts on a
+ * shorter lapse, HEARTBEAT_LAPSE_MS, because between the write and that pulse there is
+ * more than the lapse itself; each latency below is a worst case, in whole ms:
+ */
+#define HEARTBEAT_TIMEOUT_MS 300
+/* The 6-byte HEARTBEAT frame on the wire, 0.52 ms at 115200 baud. */
+#define FAILSAFE_FRAME_MS 1
+/* One loop iteration, counted twice: the heartbeat's bytes wait up to one in the receive
+ * buffer before link_poll() stamps them, and a due lapse waits up to one for the next
+ * board_tick().  Its worst is an IMU transfer that ends on the I2C timeout after a wait
+ * that did not (2 x IMU_I2C_TIMEOUT_US), plus one reply of PROTO_MAX_FRAME bytes waiting
+ * for room in the transmit buffer (3.3 ms); IMU frames never wait, they are dropped. */
+#define FAILSAFE_LOOP_MS 10
+/* millis() lags the true time by 0 to 2.03 ms (Timer0 overflows every 1.024 ms and the
+ * fraction is caught up in whole ms), so an interval timed with it runs up to 2.03 ms long. */
+#define FAILSAFE_MILLIS_MS 3
+/* A new width is latched by Timer1 at the next period start (SERVO_PERIOD_US), and the
+ * closed pulse is told from an open one only when it ends (CLAW_CLOSED_PULSE_US). */
+#define FAILSAFE_SERVO_MS ((SERVO_PERIOD_US + CLAW_CLOSED_PULSE_US + 999) / 1000)
+#define FAILSAFE_LATENCY_MAX_MS \
+    (FAILSAFE_FRAME_MS + 2 * FAILSAFE_LOOP_MS + FAILSAFE_MILLIS_MS + FAILSAFE_SERVO_MS)
+/* No valid heartbeat for this long (by millis()): claws close, LINK_LOST latches.  It is
+ * HEARTBEAT_TIMEOUT_MS - FAILSAFE_LATENCY_MAX_MS, written out so tools can read it; the
+ * host must send heartbeats at most every HEARTBEAT_LAPSE_MS / 2 (one may be lost). */
+#define HEARTBEAT_LAPSE_MS 255
+
+#if HEARTBEAT_LAPSE_MS + FAILSAFE_LATENCY_MAX_MS > HEARTBEAT_TIMEOUT_MS
+#error "HEARTBEAT_LAPSE_MS plus the worst-case latency exceeds the guaranteed HEARTBEAT_TIMEOUT_MS"
+#endif
+/* + 4: the reply's 3.3 ms and the rest of the iteration (well under 1 ms), rounded up. */
+#if 2 * IMU_I2C_TIMEOUT_US / 1000 + 4 > FAILSAFE_LOOP_MS
+#error "FAILSAFE_LOOP_MS must cover two I2C timeouts and a reply waiting for the transmit buffer"
+#endif
 
 #endif /* GESTURE_CONFIG_H */

@@ -9,6 +9,9 @@ sent and its safety state must be identical.
 from __future__ import annotations
 
 import ctypes
+import dataclasses
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,6 +19,33 @@ import pytest
 from agent.board.core import BoardCore
 from agent.board.frames import encode_frame
 from agent.board.protocol import PROTO_VERSION, Action, ClawCommand, Msg
+
+CONFIG_H = Path(__file__).resolve().parents[2] / "firmware" / "arduino" / "config.h"
+
+
+def config_h(name: str) -> int:
+    m = re.search(rf"^#define {name}\s+(\d+)\b", CONFIG_H.read_text(), re.M)
+    assert m, name
+    return int(m.group(1))
+
+
+#: the firmware acts on this lapse and reports HEARTBEAT_TIMEOUT_MS (the guaranteed figure,
+#: lapse plus the worst latency to a closed pulse) in its banner
+LAPSE_MS = config_h("HEARTBEAT_LAPSE_MS")
+TIMEOUT_MS = config_h("HEARTBEAT_TIMEOUT_MS")
+
+
+class LapseCore(BoardCore):
+    """The twin with the firmware's lapse: agent.board.core has one heartbeat_timeout_ms for
+    both the banner and the lapse, so the lapse is swapped in only while the time-outs run."""
+
+    def tick(self, now_ms: int) -> None:
+        k = self.k
+        self.k = dataclasses.replace(k, heartbeat_timeout_ms=LAPSE_MS)
+        try:
+            super().tick(now_ms)
+        finally:
+            self.k = k
 
 
 class CCore:
@@ -56,7 +86,7 @@ class PyCore:
     def __init__(self):
         self.out = bytearray()
         self.refuse = False
-        self.core = BoardCore(self._emit)
+        self.core = LapseCore(self._emit)
 
     def _emit(self, frame: bytes, droppable: bool) -> bool:
         if droppable and self.refuse:
@@ -147,7 +177,7 @@ def random_program(rng: np.random.Generator, n_ops: int):
         elif r < 0.68:
             yield "rx", bytes(rng.integers(0, 256, int(rng.integers(1, 40)), dtype=np.uint8))
         elif r < 0.82:
-            yield "dt", int(rng.choice([1, 5, 10, 50, 120, 299, 300, 301, 1499, 1500, 2000]))
+            yield "dt", int(rng.choice([1, 5, 10, 50, 120, LAPSE_MS - 1, LAPSE_MS, LAPSE_MS + 1, TIMEOUT_MS, 1499, 1500, 2000]))
         elif r < 0.95:
             ok = rng.random() < 0.8
             raw = [0, 0, 8192, 0, 0, 0] if rng.random() < 0.5 else [int(v) for v in rng.integers(-32768, 32768, 6)]

@@ -10,6 +10,8 @@
  *     for that claw, answered by an ACK sent after the ARM was acknowledged and before
  *     any reply that says the board was disarmed;
  *   - no claw stays open CLAW_HOLD_MS or longer;
+ *   - no claw stays open HEARTBEAT_LAPSE_MS or longer after the last accepted heartbeat
+ *     (every entry point applies the lapse first, whatever the caller's polling);
  *   - every byte the board sends parses as frames (no garbage on the wire).
  * A violation calls abort(), which libFuzzer reports as a crash.
  */
@@ -171,6 +173,7 @@ static void check_invariants(const uint8_t claws_before[CLAW_COUNT], int was_rx)
         if (board.claw[c] == CLAW_OPEN) {
             REQUIRE(board.armed && board.hb_fresh && board.session);
             REQUIRE((uint32_t)(now - board.claw_opened_ms[c]) < CLAW_HOLD_MS);
+            REQUIRE((uint32_t)(now - board.last_hb_ms) < HEARTBEAT_LAPSE_MS);
         }
         if (claws_before[c] == CLAW_CLOSED && board.claw[c] == CLAW_OPEN) {
             REQUIRE(was_rx);

@@ -262,7 +262,7 @@ void board_init(board_t *b, uint8_t reset_cause, uint32_t now_ms, board_emit_fn 
 void board_tick(board_t *b, uint32_t now_ms)
 {
     b->now_ms = now_ms;
-    if (b->hb_fresh && (uint32_t)(now_ms - b->last_hb_ms) >= HEARTBEAT_TIMEOUT_MS) {
+    if (b->hb_fresh && (uint32_t)(now_ms - b->last_hb_ms) >= HEARTBEAT_LAPSE_MS) {
         b->hb_fresh = 0;
         b->armed = 0;
         close_all(b);

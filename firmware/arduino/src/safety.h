@@ -9,8 +9,8 @@
  * States: no session -> session (HOST_HELLO with our protocol version) -> armed (ARM
  * while the heartbeat is fresh).  Default-deny: a claw opens only on an in-sequence,
  * unexpired CLAW OPEN while armed with a fresh heartbeat; it closes again after
- * CLAW_HOLD_MS, on DISARM, on a new HELLO, and when the heartbeat lapses (which also
- * latches ALARM_LINK_LOST until the next ARM).  Every CRC-valid host frame gets exactly
+ * CLAW_HOLD_MS, on DISARM, on a new HELLO, and when the heartbeat lapses (HEARTBEAT_LAPSE_MS,
+ * which also latches ALARM_LINK_LOST until the next ARM).  Every CRC-valid host frame gets exactly
  * one reply.  Each entry point first applies the time-outs due at `now_ms`, so the
  * result does not depend on how often the caller polls.
  */
@@ -37,7 +37,7 @@ typedef struct board_t {
 
     uint8_t session;     /* HOST_HELLO with the right version accepted since reset */
     uint8_t armed;
-    uint8_t hb_fresh;    /* a valid heartbeat arrived less than HEARTBEAT_TIMEOUT_MS ago */
+    uint8_t hb_fresh;    /* a valid heartbeat arrived less than HEARTBEAT_LAPSE_MS ago */
     uint8_t last_seq;    /* SEQ of the last accepted host frame */
     uint8_t tx_seq;      /* SEQ of the next frame we send */
     uint8_t alarms;      /* ALARM_* bits, latched until ARM */

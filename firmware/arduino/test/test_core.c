@@ -290,11 +290,11 @@ static void test_heartbeat_timeout_latches(void)
     send_claw(CLAW_LEFT, ACTION_OPEN, 3, now + 50);
     CHECK(board.claw[CLAW_LEFT] == CLAW_OPEN);
     uint32_t last_hb = now;
-    now = last_hb + HEARTBEAT_TIMEOUT_MS - 1;
+    now = last_hb + HEARTBEAT_LAPSE_MS - 1;
     board_tick(&board, now);
     CHECK(board.claw[CLAW_LEFT] == CLAW_OPEN && board.armed);
     clear_out();
-    now = last_hb + HEARTBEAT_TIMEOUT_MS;
+    now = last_hb + HEARTBEAT_LAPSE_MS;
     board_tick(&board, now);
     CHECK(board.claw[CLAW_LEFT] == CLAW_CLOSED && !board.armed);
     CHECK(board.alarms == ALARM_LINK_LOST);
