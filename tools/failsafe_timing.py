@@ -67,7 +67,8 @@ def build_firmware(build_dir: Path | None = None) -> tuple[Path, Path]:
 
 @dataclass(frozen=True)
 class Trial:
-    phase_ms: float     # of the host's write within the servo frame (0 = a period start)
+    phase_ms: float     # the heartbeat's arrival within the servo frame, simulated (0 = a period start)
+    target_phase_ms: float  # what the host aimed at (the wall clock maps onto the simulation loosely)
     delay_ms: float     # host's write -> end of the first closed pulse on both pins
     pickup_ms: float    # host's write -> the harness took the bytes (wall clock)
     board_ms: float     # bytes taken -> end of the first closed pulse (simulated clock)
@@ -194,18 +195,29 @@ def _arm_and_open(h: _Harness, host: _Host, open_us: int) -> tuple[int, int]:
 def _one_trial(h: _Harness, host: _Host, phase_ms: float, k: dict[str, int]) -> Trial:
     period_us, open_us, closed_us = k["SERVO_PERIOD_US"], k["CLAW_OPEN_PULSE_US"], k["CLAW_CLOSED_PULSE_US"]
     open_end_sim, open_end_mono = _arm_and_open(h, host, open_us)
-    # Period starts are the open pulse's rise plus whole periods, in simulated time; the
-    # wall clock maps onto it through the harness's pacing (mono - sim of that report).
+    # Period starts are the open pulse's rise plus whole periods, in simulated time.  The
+    # wall clock maps onto it through the harness's pacing; the latest RX report (a read
+    # of the pty, on both clocks) gives the offset, refreshed by keep-alive heartbeats.
     frame0_sim = open_end_sim - open_us
     offset_us = open_end_mono - open_end_sim
-    now_sim = time.monotonic() * 1e6 - offset_us
-    k_frame = int((now_sim - frame0_sim) // period_us) + 2  # at least one frame ahead, for the heartbeats below
-    target = (frame0_sim + k_frame * period_us + phase_ms * 1000.0 + offset_us) / 1e6
-    while target - time.monotonic() > 0.05:  # keep the link fresh while waiting
+
+    def target_s() -> float:
+        now_sim = time.monotonic() * 1e6 - offset_us
+        k_frame = int((now_sim - frame0_sim) // period_us) + 3  # room for a keep-alive first
+        return (frame0_sim + k_frame * period_us + phase_ms * 1000.0 + offset_us) / 1e6
+
+    target = target_s()
+    for _ in range(3):
+        n = len(h.lines)
         host.send(Msg.HEARTBEAT)
-        time.sleep(0.04)
+        p = h.wait_for(lambda p: p[0] == "RX", 0.5, start=n)
+        offset_us = int(p[3]) - int(p[2])
+        time.sleep(0.005)
+        target = target_s()
+    if target - time.monotonic() > 0.002:
+        time.sleep(target - time.monotonic() - 0.002)
     while time.monotonic() < target:
-        pass  # a busy wait: sleep() would add its own jitter to the phase
+        pass  # the last 2 ms busy: sleep() alone would add its own jitter to the phase
     n = len(h.lines)
     t_write = host.send(Msg.HEARTBEAT)
     closed = {}
@@ -221,7 +233,8 @@ def _one_trial(h: _Harness, host: _Host, phase_ms: float, k: dict[str, int]) -> 
     end_mono = max(c[3] for c in closed.values())
     pickup_ms = max(0.0, rx_mono / 1000.0 - t_write * 1000.0)
     board_ms = (end_sim - rx_sim) / 1000.0
-    return Trial(phase_ms, pickup_ms + board_ms, pickup_ms, board_ms, end_mono / 1000.0 - t_write * 1000.0)
+    phase = ((rx_sim - frame0_sim) % period_us) / 1000.0
+    return Trial(phase, phase_ms, pickup_ms + board_ms, pickup_ms, board_ms, end_mono / 1000.0 - t_write * 1000.0)
 
 
 def measure_failsafe(n_trials: int = 20, seed: int = 0, build_dir: Path | None = None) -> list[Trial]:

@@ -93,6 +93,25 @@ class Harness:
                 out.append(ServoEvent(pin, int(p[2]), int(p[3]), int(p[4]) / 1e6))
         return out
 
+    def rx_events(self) -> list[tuple[int, float]]:
+        """(sim_us, mono_s) of each read of host bytes off the pty (harness run with --report-rx)."""
+        out = []
+        for _, l in list(self.lines):
+            p = l.split()
+            if p[0] == "RX":
+                out.append((int(p[2]), int(p[3]) / 1e6))
+        return out
+
+    def delay_s(self, t_write: float, event_sim_us: int) -> float:
+        """Host's write at t_write (time.monotonic) -> the simulated instant event_sim_us: wall
+        time until the harness took the bytes off the pty, then simulated time, so that a
+        simulation lagging the wall clock on a loaded machine does not count.  Needs
+        --report-rx; the first read after t_write must hold the bytes written at t_write."""
+        rx = [(s, m) for s, m in self.rx_events() if m >= t_write and s <= event_sim_us]
+        assert rx, "no RX report after the write: start the harness with --report-rx"
+        rx_sim, rx_mono = rx[0]
+        return (rx_mono - t_write) + (event_sim_us - rx_sim) / 1e6
+
     def sram(self) -> tuple[int, int]:
         """(static bytes, deepest stack bytes) the harness measured; call after :meth:`close`."""
         return _sram_used(self.lines)

@@ -6,8 +6,12 @@ paces the simulation to the wall clock, so times measured here are board times t
 
 from __future__ import annotations
 
+import json
+import os
 import random
 import re
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -58,6 +62,10 @@ WIDTH_TOL_US = 1
 def near(width_us: int, target_us: int) -> bool:
     return abs(width_us - target_us) <= WIDTH_TOL_US
 HOLD_MS = config_h("CLAW_HOLD_MS")
+TIMEOUT_MS = config_h("HEARTBEAT_TIMEOUT_MS")  # the guarantee: claws closed within this of the last heartbeat
+LAPSE_MS = config_h("HEARTBEAT_LAPSE_MS")  # what the core acts on, the guarantee minus the worst latency
+SERVO_PERIOD_MS = config_h("SERVO_PERIOD_US") / 1000
+FAILSAFE_TOOL = Path(__file__).resolve().parents[2] / "tools" / "failsafe_timing.py"
 RIGHT_PIN, LEFT_PIN = config_h("RIGHT_CLAW_PIN"), config_h("LEFT_CLAW_PIN")
 CFG = BoardConfig()
 
@@ -128,18 +136,20 @@ def test_imu_stream_rate_and_values(start_harness):
     link = connect(h)
     batches: list = []
     run_for(link, 0.3)  # let samples of the old values drain
-    run_for(link, 2.0, batches)
     from agent.records import ImuBatch
 
+    # 2 s of board time: on a loaded machine the simulation runs slower than the wall clock.
+    end = time.monotonic() + 10.0
+    while sum(len(x) for x in batches) < 200 and time.monotonic() < end:
+        run_for(link, 0.1, batches)
     b = ImuBatch.concat(batches)
     assert len(b) >= 190
     span_s = b.board_t[-1] - b.board_t[0]
     rate_hz = (len(b) - 1) / span_s
     assert abs(rate_hz - 100.0) <= 2.0, rate_hz
     assert np.all(np.diff(b.counter) == 1), "no sample lost or repeated"
-    # The host received them at the same rate (the simulation runs in real time).
-    host_rate = (len(b) - 1) / (b.host_t[-1] - b.host_t[0])
-    assert abs(host_rate - 100.0) <= 5.0, host_rate
+    # No host-side rate here: it measures how fast the machine runs the simulation, not the link.
+    assert np.all(np.diff(b.host_t) >= 0)
     # Values: what the harness served, +0/+1 LSB dither, in SI units.
     accel_lsb = np.asarray(b.accel_mps2, np.float64) / 9.80665 * ACCEL_LSB_PER_G[link.hello.accel_fs_sel]
     gyro_lsb = np.degrees(np.asarray(b.gyro_rps, np.float64)) * GYRO_LSB_PER_DPS[link.hello.gyro_fs_sel]
@@ -151,7 +161,7 @@ def test_imu_stream_rate_and_values(start_harness):
 
 
 def test_open_right_reaches_open_width_then_closes_after_hold(start_harness):
-    h = start_harness()
+    h = start_harness("--report-rx")
     link = connect(h)
     run_for(link, 0.1)
     t_send = time.monotonic()
@@ -160,12 +170,20 @@ def test_open_right_reaches_open_width_then_closes_after_hold(start_harness):
     poll_until(link, lambda: link.command(cmd_id).result != "pending", 0.5)
     assert link.command(cmd_id).result == "acked"
     assert link.claw_state("right") == "open"
-    run_for(link, HOLD_MS / 1000.0 + 0.3)
+
+    def closed_again_on_pin() -> bool:
+        ev = h.servo_events(RIGHT_PIN)
+        i = next((i for i, e in enumerate(ev) if near(e.width_us, OPEN_US)), None)
+        return i is not None and any(near(e.width_us, CLOSED_US) for e in ev[i + 1 :])
+
+    # The hold is board time: on a loaded machine it takes longer on the wall clock.
+    poll_until(link, closed_again_on_pin, HOLD_MS / 1000.0 + 5.0)
+    poll_until(link, lambda: link.claw_state("right") == "closed", 2.0)
     ev = h.servo_events(RIGHT_PIN)
     opened = [e for e in ev if near(e.width_us, OPEN_US)]
     assert opened, [e.width_us for e in ev]
-    # Rising edge of the first open pulse, on the shared monotonic clock.
-    reach_s = opened[0].mono_s - OPEN_US / 1e6 - t_send
+    # Rising edge of the first open pulse; request_open() writes at once.
+    reach_s = h.delay_s(t_send, opened[0].sim_us - OPEN_US)
     assert reach_s <= 0.030, f"open width reached {reach_s * 1000:.1f} ms after the command"
     closed_again = [e for e in ev if near(e.width_us, CLOSED_US) and e.sim_us > opened[0].sim_us]
     assert closed_again
@@ -173,25 +191,25 @@ def test_open_right_reaches_open_width_then_closes_after_hold(start_harness):
     hold_ms = ((closed_again[0].sim_us - CLOSED_US) - (opened[0].sim_us - OPEN_US)) / 1000.0
     assert HOLD_MS - 21 <= hold_ms <= HOLD_MS + 41, hold_ms
     assert all(near(w, CLOSED_US) for w in widths(h, LEFT_PIN)), "the left claw never moved"
-    assert link.claw_state("right") == "closed"
 
 
 def test_heartbeat_stop_closes_both_and_latches_until_rearmed(start_harness):
-    h = start_harness()
+    h = start_harness("--report-rx")
     link = connect(h, auto_arm=False)
     link.arm()
     link.wait_ready(2.0)
     ids = [link.request_open("right"), link.request_open("left")]
     poll_until(link, lambda: all(link.command(i).result == "acked" for i in ids), 0.5)
-    last_hb = link._t_last_hb
+    last_hb = link._t_last_hb  # taken just before the write
     time.sleep(0.6)  # the host hangs: no poll, no heartbeat
     for pin in (RIGHT_PIN, LEFT_PIN):
         ev = h.servo_events(pin)
         i_open = max(i for i, e in enumerate(ev) if near(e.width_us, OPEN_US))
         closed = [e for e in ev[i_open + 1 :] if near(e.width_us, CLOSED_US)]
         assert closed, f"pin {pin} still open"
-        # Falling edge of the first closed pulse minus its width = when the board acted, at worst.
-        assert closed[0].mono_s - CLOSED_US / 1e6 - last_hb <= 0.350
+        # To the falling edge: only then can a servo tell a closed pulse from an open one.
+        delay_ms = 1000 * h.delay_s(last_hb, closed[0].sim_us)
+        assert delay_ms <= TIMEOUT_MS, f"pin {pin} closed {delay_ms:.1f} ms after the last heartbeat"
     link.disarm()  # keep the host from re-arming by itself
     poll_until(link, lambda: link.healthy and link.status.alarms & Alarm.LINK_LOST, 1.0)
     run_for(link, 0.3)
@@ -201,6 +219,32 @@ def test_heartbeat_stop_closes_both_and_latches_until_rearmed(start_harness):
     poll_until(link, lambda: link.armed, 1.0)
     run_for(link, 0.15)
     assert link.status.alarms == 0
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_heartbeat_failsafe_meets_the_documented_figure_at_every_phase(build, seed):
+    # tools/failsafe_timing.py is what the robustness benchmark reports: run it as it is run,
+    # on this session's build, with the heartbeat's phase in the servo frame stratified.
+    repo = FAILSAFE_TOOL.parents[1]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(repo), os.environ.get("PYTHONPATH")]))}
+    r = subprocess.run(
+        [sys.executable, str(FAILSAFE_TOOL), "--trials", "10", "--seed", str(seed), "--build", str(build.dir), "--json"],
+        capture_output=True, text=True, timeout=120, env=env,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout)
+    trials = out["trials"]
+    assert out["documented_ms"] == TIMEOUT_MS and len(trials) == 10
+    for t in trials:
+        assert t["delay_ms"] <= TIMEOUT_MS, t
+        # Closed by the lapse, not by anything earlier (the hold time is 1.5 s).
+        assert t["board_ms"] >= LAPSE_MS, t
+        assert t["pickup_ms"] >= 0 and t["delay_ms"] == pytest.approx(t["pickup_ms"] + t["board_ms"])
+        assert 0 <= t["phase_ms"] < SERVO_PERIOD_MS
+    # The servo frame's quantisation shows across the phases: the trials did not all land alike.
+    board = [t["board_ms"] for t in trials]
+    assert max(board) - min(board) >= SERVO_PERIOD_MS / 4, board
+    assert out["max_ms"] == max(t["delay_ms"] for t in trials)
 
 
 def test_open_while_disarmed_is_nacked_and_nothing_moves(start_harness):
