@@ -37,15 +37,16 @@
 #define IMU_STUCK_SAMPLES 50     /* identical readings in a row before it is reported stuck (0.5 s) */
 #define IMU_RETRY_MS 1000        /* an absent sensor is probed again this often */
 
-/* Watchdog: longer than any loop iteration (the worst is an I2C timeout, 3 ms). */
+/* Watchdog: far longer than any loop iteration (FAILSAFE_LOOP_MS below at the worst). */
 #define WATCHDOG_TIMEOUT_MS 250
 
 /*
  * Heartbeat fail-safe.  HEARTBEAT_TIMEOUT_MS is the guarantee (and what HELLO reports):
  * both claws are closed - the first closed-width pulse has ended on both servo pins -
- * within this long of the host's write of its last valid heartbeat.  The core acts on a
- * shorter lapse, HEARTBEAT_LAPSE_MS, because between the write and that pulse there is
- * more than the lapse itself; each latency below is a worst case, in whole ms:
+ * within this long of the first byte of the host's last valid heartbeat reaching the
+ * UART.  The core acts on a shorter lapse, HEARTBEAT_LAPSE_MS, because between that byte
+ * and that pulse there is more than the lapse itself; each latency below is a worst case,
+ * in whole ms (docs/firmware.md, "Heartbeat fail-safe"):
  */
 #define HEARTBEAT_TIMEOUT_MS 300
 /* The 6-byte HEARTBEAT frame on the wire, 0.52 ms at 115200 baud. */
