@@ -26,11 +26,13 @@ POSITION_MARGIN_MIN_M = 0.015
 FRAME_AGE_MAX_S = 0.2
 #: A take below even odds against the other gestures never opens a claw.
 TAKE_CONFIDENCE_MIN = 0.5
-#: The firmware closes both claws when no heartbeat arrived for this long (firmware/arduino,
-#: docs/firmware.md).
+#: The firmware has both claws closed within this of the last heartbeat (firmware/arduino,
+#: docs/firmware.md); it acts on a lapse of FIRMWARE_HEARTBEAT_LAPSE_S to leave room for the
+#: servo frame and its own loop.
 FIRMWARE_LINK_TIMEOUT_S = 0.3
-#: Heartbeats at most this far apart: two may be lost before the firmware's fail-safe trips.
-HEARTBEAT_PERIOD_MAX_S = FIRMWARE_LINK_TIMEOUT_S / 3
+FIRMWARE_HEARTBEAT_LAPSE_S = 0.255
+#: Heartbeats at most this far apart: one may be lost without tripping the firmware's lapse.
+HEARTBEAT_PERIOD_MAX_S = 0.1
 #: A take point is above the bench top by at least a hand's thickness and at most a forearm
 #: raised from it; a claw point on or under the bench, or out of reach, is a mistyped config.
 CLAW_MIN_ABOVE_BENCH_M = 0.05
@@ -63,8 +65,8 @@ def envelope_problem(cfg) -> str | None:
                 f"got {il.min_take_confidence!r}")
     hb = cfg.board.heartbeat_period_s
     if not 0 < hb <= HEARTBEAT_PERIOD_MAX_S + 1e-12:
-        return (f"board.heartbeat_period_s: must be within (0, {HEARTBEAT_PERIOD_MAX_S:.3g}] (a third of the "
-                f"firmware's {FIRMWARE_LINK_TIMEOUT_S} s link timeout), got {hb!r}")
+        return (f"board.heartbeat_period_s: must be within (0, {HEARTBEAT_PERIOD_MAX_S:.3g}] (one heartbeat may be "
+                f"lost within the firmware's {FIRMWARE_HEARTBEAT_LAPSE_S} s lapse), got {hb!r}")
     bench = cfg.bench.top_height_m
     ws = cfg.workspace
     claws = {"robot.right_claw_m": cfg.robot.right_claw_m, "robot.left_claw_m": cfg.robot.left_claw_m}

@@ -91,7 +91,7 @@ assembly:
 board:
   port: ""                 # serial device of the Arduino, e.g. /dev/ttyACM0 (empty: virtual board)
   baudrate: 115200
-  heartbeat_period_s: 0.1  # the firmware closes both claws 300 ms after the last heartbeat (<= 0.1: two may be lost)
+  heartbeat_period_s: 0.1  # the firmware has both claws closed within 300 ms of the last heartbeat (<= 0.1: one may be lost)
   ack_timeout_s: 0.05      # a claw command unanswered this long is dropped, never resent late
   banner_timeout_s: 2.5    # wait this long for the banner after opening (the Uno's bootloader)
   link_timeout_s: 0.4      # nothing heard for this long: the link is unhealthy and resynchronises

@@ -130,6 +130,14 @@ def test_the_demo_scene_keeps_its_geometry():
     assert geometry_differences(SCENE, virtual_scene(SCENE)) == []
 
 
-def test_heartbeat_bound_leaves_two_heartbeats_of_slack():
-    assert 3 * safety.HEARTBEAT_PERIOD_MAX_S <= safety.FIRMWARE_LINK_TIMEOUT_S + 1e-12
+def test_heartbeat_bound_matches_the_firmware():
+    import re
+    from pathlib import Path
+
+    header = (Path(__file__).resolve().parent.parent / "firmware" / "arduino" / "config.h").read_text()
+    consts = {m.group(1): int(m.group(2)) for m in re.finditer(r"#define\s+(HEARTBEAT_\w+_MS)\s+\(?(\d+)", header)}
+    assert consts["HEARTBEAT_TIMEOUT_MS"] == round(1000 * safety.FIRMWARE_LINK_TIMEOUT_S)
+    assert consts["HEARTBEAT_LAPSE_MS"] == round(1000 * safety.FIRMWARE_HEARTBEAT_LAPSE_S)
+    # one lost heartbeat leaves a gap of two periods, still inside the lapse
+    assert 2 * safety.HEARTBEAT_PERIOD_MAX_S < safety.FIRMWARE_HEARTBEAT_LAPSE_S
     assert math.isclose(SCENE.board.heartbeat_period_s, 0.1)
