@@ -96,45 +96,43 @@ class CellAgent:
         clf = model.classifier
         if NO_GESTURE not in clf.classes_.tolist():
             raise ValueError(f"{model.path}: the model has no null class (label 0); online spotting needs one")
-        ex = model.extras
-        for key in ("features", "spotting", "fusion"):
-            if key not in ex:
-                raise ValueError(f"{model.path}: manifest extras has no {key!r} section (train it with tools/train_offline.py)")
+        from agent.recognition.model_files import validate_online_extras
+
+        # the extras through their schema: a model that does not fit it is refused here with
+        # the key path, as check and load_model refuse it (in-memory models included)
+        ex = validate_online_extras(clf, model.extras, model.path, build=False)
         self.cfg = cfg
         self.model = model
-        self.fps = float(ex["features"].get("fps", cfg.camera.fps))
-        self.features = FeatureStream(ex["features"]["name"], self.fps)
+        self.fps = float(ex.features.fps if ex.features.fps is not None else cfg.camera.fps)
+        self.features = FeatureStream(ex.features.name, self.fps)
         self.scorer = OnlineScorer(clf)
         classes = clf.classes_.astype(int)
-        sp = ex["spotting"]
-        thresholds = {int(k): float(v) for k, v in sp["null_thresholds"].items()}
-        mean_frames = np.array([float(sp["mean_frames"][str(int(c))]) for c in classes])
-        params = SpotterParams(**sp.get("params", {}))
+        sp = ex.spotting
+        thresholds = dict(sp.null_thresholds)
+        mean_frames = sp.mean_frames_of(classes)
+        params = sp.spotter_params()
         self.motion = GunMotionDetector(cfg.imu, cfg.gun_motion)
         if spotter == "network":
             self.spotter = NetworkSpotter(clf.bank_, classes, mean_frames, thresholds, self.fps, params)
         elif spotter == "window":
             self.spotter = WindowSpotter(clf.bank_, classes, thresholds, self.fps, params)
         elif spotter == "segmental":
-            if "segmental" not in sp:
-                raise ValueError(f"{model.path}: manifest extras.spotting has no 'segmental' section (retrain it with tools/train_offline.py)")
-            seg = sp["segmental"]
-            lag = int(seg.get("commit_lag_frames", 15))
+            lag = sp.segmental.commit_lag_frames
             # the gun's states through a segment's end are decided the detector's lag after it,
             # and seen once the agent next feeds the detector
             gun_wait = max(0, math.ceil((self.motion.lag_s + IMU_PUSH_INTERVAL_S) * self.fps)
                            + GUN_WAIT_MARGIN_FRAMES - lag)
-            self.spotter = spotter_from_manifest(clf, seg, thresholds, self.fps, gun_wait)
+            self.spotter = spotter_from_manifest(clf, sp.segmental.to_manifest(), thresholds, self.fps, gun_wait)
         else:
             raise ValueError(f"spotter must be 'segmental', 'network' or 'window', got {spotter!r}")
         self.spotter_kind = spotter
         self._spotter_sees_gun = hasattr(self.spotter, "observe_gun")
         mm = getattr(self.spotter, "motion", None)
         self.hand_motion = HandMotion(mm.window_frames, mm.edges_m_s, self.fps, mm.per_hand) if mm is not None else None
-        use = fusion or ex["fusion"].get("use", "paper")
-        if use not in ex["fusion"] or not isinstance(ex["fusion"][use], dict):
-            raise ValueError(f"{model.path}: manifest extras.fusion has no {use!r} rule")
-        self.fusion = fusion_from_manifest(ex["fusion"][use])
+        use = fusion or ex.fusion.use
+        if use not in ex.fusion.rules:
+            raise ValueError(f"fusion: the model has no {use!r} rule (it has {', '.join(ex.fusion.rules)})")
+        self.fusion = fusion_from_manifest(ex.fusion.rules[use])
         self.fusion_kind = use
         self.gesture_cols = [int(np.nonzero(classes == g)[0][0]) for g in range(1, 6)]
         self.perceiver = Perceiver(cfg)

@@ -42,6 +42,12 @@ _PROVENANCE_KEYS = ("dataset_id", "dataset_sha256", "training_config", "code_com
 _ARRAY_KEYS = ("scaler_mean", "scaler_scale", "cluster_centers", "startprob", "transmat",
                "emissionprob")
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")
+#: manifest.yaml larger than this is refused unread (the bundled one is under 40 KB)
+MAX_MANIFEST_BYTES = 2 << 20
+#: arrays.npz larger than this (file, or any member unpacked) is refused unread
+MAX_ARRAYS_BYTES = 64 << 20
+#: mappings and lists nested deeper than this in the manifest are refused (the format uses 7)
+MAX_YAML_DEPTH = 32
 
 
 class ModelFileError(ValueError):
@@ -211,6 +217,85 @@ def save_model(path, classifier: SequenceClassifier, provenance: ModelProvenance
     return path
 
 
+_YamlBase = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class _ManifestLoader(_YamlBase):
+    """``yaml.safe_load`` that refuses duplicate keys and merge keys."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen = set()
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    raise yaml.constructor.ConstructorError(None, None, "merge keys (<<) are not allowed",
+                                                            key_node.start_mark)
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    hash(key)
+                except TypeError:
+                    raise yaml.constructor.ConstructorError(None, None, "a mapping key must be a plain value",
+                                                            key_node.start_mark) from None
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(None, None, f"duplicate key {str(key)[:40]!r}",
+                                                            key_node.start_mark)
+                seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+def _yaml_problem(e: yaml.YAMLError) -> str:
+    mark = getattr(e, "problem_mark", None)
+    where = f" at line {mark.line + 1}" if mark is not None else ""
+    problem = getattr(e, "problem", None)
+    detail = f": {' '.join(str(problem).split())[:80]}" if problem else ""
+    return f"{MANIFEST_NAME} is not valid YAML{where}{detail}"
+
+
+def _safe_yaml(path: Path, text: str):
+    """The manifest's YAML, after a pass over its events (iterative, nothing built yet) that
+    refuses aliases (a few lines can expand to gigabytes; save_model never writes one) and
+    nesting deeper than MAX_YAML_DEPTH (the composer recurses once per level)."""
+    depth = 0
+    try:
+        for event in yaml.parse(text, Loader=_YamlBase):
+            if isinstance(event, yaml.AliasEvent):
+                line = event.start_mark.line + 1 if event.start_mark else "?"
+                raise _fail(path, f"{MANIFEST_NAME} has a YAML alias (*{event.anchor}) at line {line}; "
+                                  f"a model manifest holds plain values only")
+            if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
+                depth += 1
+                if depth > MAX_YAML_DEPTH:
+                    line = event.start_mark.line + 1 if event.start_mark else "?"
+                    raise _fail(path, f"{MANIFEST_NAME} is nested more than {MAX_YAML_DEPTH} levels "
+                                      f"deep at line {line}")
+            elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
+                depth -= 1
+        return yaml.load(text, Loader=_ManifestLoader)
+    except yaml.YAMLError as e:
+        raise _fail(path, _yaml_problem(e)) from None
+    except (ValueError, OverflowError, RecursionError, MemoryError) as e:
+        if isinstance(e, ModelFileError):
+            raise
+        # e.g. an integer of more digits than Python converts, a date that does not exist
+        msg = str(e).splitlines()[0][:80] if str(e) else type(e).__name__
+        raise _fail(path, f"{MANIFEST_NAME} is not valid YAML ({msg})") from None
+
+
+def _read_text(path: Path, name: str, limit: int) -> str:
+    fpath = path / name
+    size = fpath.stat().st_size
+    if size > limit:
+        raise _fail(path, f"{name} is {size} bytes, more than the {limit} a model file may have")
+    with open(fpath, "rb") as f:
+        data = f.read(limit + 1)
+    if len(data) > limit:
+        raise _fail(path, f"{name} is more than {limit} bytes")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise _fail(path, f"{name} is not UTF-8 text (byte {e.start})") from None
+
+
 def _read_manifest(path: Path) -> dict:
     if not path.exists():
         raise _fail(path, "model directory does not exist")
@@ -221,13 +306,10 @@ def _read_manifest(path: Path) -> dict:
     if not mpath.is_file():
         raise _fail(path, f"missing file {MANIFEST_NAME}")
     try:
-        manifest = yaml.safe_load(mpath.read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise _fail(path, f"{MANIFEST_NAME} is not UTF-8 text") from None
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise _fail(path, f"{MANIFEST_NAME} is not valid YAML{where}") from None
+        text = _read_text(path, MANIFEST_NAME, MAX_MANIFEST_BYTES)
+    except OSError as e:
+        raise _fail(path, f"{MANIFEST_NAME} is unreadable ({e.strerror or type(e).__name__})") from None
+    manifest = _safe_yaml(path, text)
     if not isinstance(manifest, dict):
         raise _fail(path, f"{MANIFEST_NAME} must be a mapping, got {type(manifest).__name__}")
     if manifest.get("format") != FORMAT:
@@ -305,15 +387,57 @@ def _check_manifest_values(path: Path, m: dict):
     return classes_arr, n_features, hp, provenance, extras
 
 
+def _check_npz_members(path: Path, apath: Path) -> None:
+    """Every member of the npz is one of the known arrays, a plain numeric ``.npy`` whose header
+    agrees with its size: checked before numpy allocates what a header claims."""
+    seen = set()
+    with zipfile.ZipFile(apath) as zf:
+        infos = zf.infolist()
+        if len(infos) > 4 * len(_ARRAY_KEYS):
+            raise _fail(path, f"{ARRAYS_NAME}: {len(infos)} members, expected {len(_ARRAY_KEYS)}")
+        for info in infos:
+            key = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+            if key not in _ARRAY_KEYS:
+                raise _fail(path, f"{ARRAYS_NAME}: unknown array {key[:40]!r}")
+            if key in seen:
+                raise _fail(path, f"{ARRAYS_NAME}: array {key!r} stored twice")
+            seen.add(key)
+            if info.file_size > MAX_ARRAYS_BYTES:
+                raise _fail(path, f"{ARRAYS_NAME}: {key} unpacks to {info.file_size} bytes, more than "
+                                  f"{MAX_ARRAYS_BYTES}")
+            with zf.open(info) as f:
+                version = np.lib.format.read_magic(f)
+                if version == (1, 0):
+                    shape, _, dtype = np.lib.format.read_array_header_1_0(f)
+                elif version == (2, 0):
+                    shape, _, dtype = np.lib.format.read_array_header_2_0(f)
+                else:
+                    raise _fail(path, f"{ARRAYS_NAME}: {key} is .npy version {version}, expected 1.0 or 2.0")
+                header = f.tell()
+            if dtype.hasobject:
+                raise _fail(path, f"{ARRAYS_NAME}: unreadable ({key} holds Python objects; arrays are "
+                                  f"read with allow_pickle=False)")
+            if dtype.kind not in "fiu" or dtype.fields is not None or dtype.subdtype is not None:
+                raise _fail(path, f"{ARRAYS_NAME}: {key} has dtype {dtype.str}, expected float64")
+            declared = math.prod(shape) * dtype.itemsize
+            if declared != info.file_size - header:
+                raise _fail(path, f"{ARRAYS_NAME}: {key} declares shape {shape} ({declared} bytes) but "
+                                  f"holds {info.file_size - header}")
+
+
 def _load_arrays(path: Path, expected_sha256: str) -> dict[str, np.ndarray]:
     apath = path / ARRAYS_NAME
     if not apath.is_file():
         raise _fail(path, f"missing file {ARRAYS_NAME}")
+    size = apath.stat().st_size
+    if size > MAX_ARRAYS_BYTES:
+        raise _fail(path, f"{ARRAYS_NAME} is {size} bytes, more than the {MAX_ARRAYS_BYTES} a model file may have")
     actual = _sha256_file(apath)
     if actual != expected_sha256:
         raise _fail(path, f"{ARRAYS_NAME}: checksum mismatch (manifest says sha256 "
                           f"{expected_sha256[:12]}..., file has {actual[:12]}...)")
     try:
+        _check_npz_members(path, apath)
         with np.load(apath, allow_pickle=False) as npz:
             names = list(npz.files)
             for key in _ARRAY_KEYS:
@@ -325,8 +449,11 @@ def _load_arrays(path: Path, expected_sha256: str) -> dict[str, np.ndarray]:
             arrays = {key: npz[key] for key in _ARRAY_KEYS}
     except ModelFileError:
         raise
-    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as e:
-        raise _fail(path, f"{ARRAYS_NAME}: unreadable ({str(e).splitlines()[0]})") from None
+    except (ValueError, OSError, zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, MemoryError,
+            NotImplementedError, RuntimeError) as e:
+        # RuntimeError/NotImplementedError: zipfile's encrypted or unknown-compression members
+        detail = str(e).splitlines()[0][:100] if str(e) else type(e).__name__
+        raise _fail(path, f"{ARRAYS_NAME}: unreadable ({detail})") from None
     for key, arr in arrays.items():
         if arr.dtype.kind not in "fiu":
             raise _fail(path, f"{ARRAYS_NAME}: {key} has dtype {arr.dtype}, expected float64")
@@ -386,17 +513,33 @@ def _check_probabilities(path: Path, arrays: dict, topology: str, n_states: int)
                           f"{topology!r} forbids {i} -> {j}")
 
 
-def load_model(path) -> LoadedModel:
+def load_model(path, *, online: bool = True) -> LoadedModel:
     """Read and validate a model directory written by :func:`save_model`.
+
+    Parameters
+    ----------
+    path : the model directory
+    online : also validate ``extras`` for the online agent
+        (:class:`agent.recognition.model_extras.Extras`, against this classifier) and build
+        every spotter and fusion rule it configures; False for a classifier used on its own
+        (offline tables), whose ``extras`` need only be a mapping
 
     Raises
     ------
     ModelFileError
-        Missing file or key, unknown format version, checksum mismatch, wrong shapes, NaN or
-        negative probabilities, rows not summing to 1, zero emission probabilities, transitions
-        the topology forbids.
+        Missing file or key, unknown format version, oversized or aliased or deeply nested or
+        duplicate-keyed YAML, checksum mismatch, npz members that are not plain numeric arrays,
+        wrong shapes, NaN or negative probabilities, rows not summing to 1, zero emission
+        probabilities, transitions the topology forbids; with ``online``, any ``extras`` value
+        the schema refuses.
     """
-    path = Path(path)
+    try:
+        return _load_model(Path(path), online)
+    except RecursionError:
+        raise _fail(path, f"{MANIFEST_NAME}: nested too deeply") from None
+
+
+def _load_model(path: Path, online: bool) -> LoadedModel:
     m = _read_manifest(path)
     classes, n_features, hp, provenance, extras = _check_manifest_values(path, m)
     arrays = _load_arrays(path, m["arrays_sha256"])
@@ -406,10 +549,34 @@ def load_model(path) -> LoadedModel:
     hmms = [DiscreteHMM(sp[c], tm[c], em[c]) for c in range(len(classes))]
     clf = SequenceClassifier.from_fitted(hp, classes, arrays["scaler_mean"],
                                          arrays["scaler_scale"], arrays["cluster_centers"], hmms)
+    if online:
+        validate_online_extras(clf, extras, path)
     return LoadedModel(clf, provenance, extras, path)
 
 
-def check_model_dir(path) -> str:
+def validate_online_extras(classifier: SequenceClassifier, extras: dict, path=None, *, build: bool = True):
+    """``extras`` checked for the online agent over ``classifier``: the schema, then (``build``)
+    every spotter and fusion rule built once. Returns the
+    :class:`~agent.recognition.model_extras.Extras`.
+
+    Raises
+    ------
+    ModelFileError
+        ``"<path>: manifest.yaml: extras.<key path>: <problem>"`` (one line).
+    """
+    from .model_extras import Extras, check_constructs
+
+    try:
+        ex = Extras.from_manifest(extras, classifier.classes_.tolist(), n_features=int(classifier.n_features_in_),
+                                  n_symbols=int(classifier.bank_.n_symbols), n_states=int(classifier.bank_.n_states))
+        if build:
+            check_constructs(ex, classifier)
+    except ModelFileError as e:
+        raise (_fail(path, str(e)) if path is not None else e) from None
+    return ex
+
+
+def check_model_dir(path, *, online: bool = True) -> str:
     """Validate a model directory; the one-line summary for ``gesture-agent check --model DIR``.
 
     Returns
@@ -418,12 +585,15 @@ def check_model_dir(path) -> str:
         4-state ergodic HMMs; trained on workcell-7 (sha256 3f2a...), commit 1a2b3c4,
         created 2025-01-31"``
 
+    A model it accepts with ``online`` (the default, what the CLI runs) builds a ``CellAgent``
+    with every spotter and runs: ``extras`` is validated whole (see :func:`load_model`).
+
     Raises
     ------
     ModelFileError
         With the one-line reason (the CLI prints it and exits 1).
     """
-    model = load_model(path)
+    model = load_model(path, online=online)
     clf = model.classifier
     p = model.provenance
     extras = f"; extras: {', '.join(sorted(model.extras))}" if model.extras else ""

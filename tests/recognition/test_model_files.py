@@ -43,7 +43,7 @@ def copy(saved, tmp_path):
 
 
 def test_round_trip_is_exact(fitted, saved):
-    model = load_model(saved)
+    model = load_model(saved, online=False)
     X, _ = gesture_sequences(3, n_classes=3, n_features=4, seed=9)
     np.testing.assert_array_equal(model.classifier.log_likelihoods(X), fitted.log_likelihoods(X))
     np.testing.assert_array_equal(model.classifier.predict(X), fitted.predict(X))
@@ -54,7 +54,7 @@ def test_round_trip_is_exact(fitted, saved):
 
 
 def test_check_model_dir_summary_is_one_line(saved):
-    summary = check_model_dir(saved)
+    summary = check_model_dir(saved, online=False)
     assert "\n" not in summary
     for part in ("3 classes [1, 2, 3]", "4 features", "K=6", "3-state left-right",
                  "synthetic-5", "0123abc", "2025-02-03", "extras: features, fusion"):
@@ -94,7 +94,7 @@ def test_save_refuses_to_overwrite_and_checks_its_inputs(fitted, saved, tmp_path
     # numpy scalars in extras are stored as plain YAML numbers
     save_model(tmp_path / "np", fitted, PROVENANCE,
                extras={"t": np.float64(-1.5), "n": np.int64(3)})
-    assert load_model(tmp_path / "np").extras == {"t": -1.5, "n": 3}
+    assert load_model(tmp_path / "np", online=False).extras == {"t": -1.5, "n": 3}
 
 
 # -- tampering helpers -------------------------------------------------------------------------
@@ -120,14 +120,14 @@ def _rewrite_arrays(path, change, *, fix_checksum=True):
 
 def _refused(path, *needles):
     with pytest.raises(ModelFileError) as info:
-        load_model(path)
+        load_model(path, online=False)
     msg = str(info.value)
     assert "\n" not in msg, msg
     assert str(path) in msg
     for needle in needles:
         assert needle in msg, msg
     with pytest.raises(ModelFileError):
-        check_model_dir(path)
+        check_model_dir(path, online=False)
     return msg
 
 
@@ -302,4 +302,125 @@ def test_hand_edited_unquoted_date_is_accepted(copy):
     text = (copy / "manifest.yaml").read_text()
     text = text.replace("created: '2025-02-03T10:20:30+00:00'", "created: 2025-02-03")
     (copy / "manifest.yaml").write_text(text)
-    assert load_model(copy).provenance.created == "2025-02-03"
+    assert load_model(copy, online=False).provenance.created == "2025-02-03"
+
+
+def test_online_use_refuses_a_classifier_without_the_agents_extras(saved):
+    # the synthetic model has classes 1..3 and no spotting tables: fine offline, not online
+    with pytest.raises(ModelFileError) as info:
+        check_model_dir(saved)
+    msg = str(info.value)
+    assert "\n" not in msg and str(saved) in msg
+    assert "manifest.yaml: classes: the online agent needs the null class 0" in msg
+    with pytest.raises(ModelFileError, match="null class 0"):
+        load_model(saved)
+
+
+# -- hostile YAML ------------------------------------------------------------------------------
+def _write_text(path, text):
+    (path / "manifest.yaml").write_text(text)
+
+
+def test_duplicate_keys_are_refused(copy):
+    text = (copy / "manifest.yaml").read_text()
+    _write_text(copy, text.replace("n_features: 4\n", "n_features: 4\nn_features: 5\n"))
+    _refused(copy, "not valid YAML at line", "duplicate key 'n_features'")
+
+
+def test_aliases_are_refused_before_anything_expands(copy):
+    bomb = "a: &a [x, x, x, x, x, x, x, x, x, x]\n" + "".join(
+        f"{chr(98 + i)}: &{chr(98 + i)} [*{chr(97 + i)}, *{chr(97 + i)}, *{chr(97 + i)}, *{chr(97 + i)}, "
+        f"*{chr(97 + i)}, *{chr(97 + i)}, *{chr(97 + i)}, *{chr(97 + i)}, *{chr(97 + i)}]\n" for i in range(9))
+    text = (copy / "manifest.yaml").read_text()
+    _write_text(copy, text.replace("extras:\n", f"extras:\n  bomb:\n" +
+                                   "".join("    " + line + "\n" for line in bomb.splitlines()), 1))
+    _refused(copy, "YAML alias (*a)", "plain values only")
+
+
+def test_deep_nesting_is_refused_without_recursing(copy):
+    text = (copy / "manifest.yaml").read_text()
+    _write_text(copy, text.replace("extras:\n", "extras:\n  deep: " + "[" * 50000 + "]" * 50000 + "\n", 1))
+    _refused(copy, "nested more than 32 levels deep at line")
+
+
+def test_oversized_manifest_is_refused_unread(copy):
+    with open(copy / "manifest.yaml", "a") as f:
+        f.write("#" * (3 << 20) + "\n")
+    _refused(copy, "manifest.yaml is", "bytes, more than the 2097152")
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("format: gesture-agent/recognition-model\nn: " + "9" * 5000 + "\n", "not valid YAML (Exceeds the limit"),
+    ("format: gesture-agent/recognition-model\nd: 2025-13-45\n", "not valid YAML ("),
+    ("? [1, 2]\n: 3\n", "a mapping key must be a plain value"),
+    ("a: 1\n<<: {b: 2}\n", "merge keys"),
+])
+def test_yaml_the_constructor_chokes_on_is_one_line(copy, text, needle):
+    _write_text(copy, text)
+    _refused(copy, needle)
+
+
+def test_non_utf8_manifest(copy):
+    (copy / "manifest.yaml").write_bytes("format: x\n".encode("utf-16"))
+    _refused(copy, "manifest.yaml is not UTF-8 text (byte 0)")
+
+
+# -- hostile npz -------------------------------------------------------------------------------
+def _write_npz_members(path, members):
+    import io
+    import zipfile
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        for name, data in members:
+            zf.writestr(name, data)
+    (path / "arrays.npz").write_bytes(buf.getvalue())
+    m = _manifest(path)
+    m["arrays_sha256"] = hashlib.sha256(buf.getvalue()).hexdigest()
+    _write_manifest(path, m)
+
+
+def _npy(arr):
+    import io
+    b = io.BytesIO()
+    np.save(b, arr)
+    return b.getvalue()
+
+
+def _members(path):
+    import zipfile
+    with zipfile.ZipFile(path / "arrays.npz") as zf:
+        return [(i.filename, zf.read(i)) for i in zf.infolist()]
+
+
+def test_npz_header_claiming_more_than_it_holds(copy):
+    # headers claiming more data than the member holds: refused before numpy allocates them
+    for shape, needle in [(b"(9,)", "(9,) (72 bytes) but holds 32"),
+                          (b"(9999999999999,)", "(9999999999999,) (79999999999992 bytes) but holds 32")]:
+        npy = _npy(np.zeros(4)).replace(b"(4,)", shape)
+        # keep the header's length a multiple of 64 as numpy writes it
+        npy = npy.replace(b" " * (len(shape) - 4) + b"\n", b"\n", 1)
+        members = [(n, npy if n == "scaler_mean.npy" else d) for n, d in _members(copy)]
+        _write_npz_members(copy, members)
+        _refused(copy, f"scaler_mean declares shape {needle}")
+
+
+@pytest.mark.parametrize("arr, needle", [
+    (np.zeros(4, complex), "scaler_mean has dtype <c16, expected float64"),
+    (np.zeros(4, bool), "scaler_mean has dtype |b1, expected float64"),
+    (np.zeros(4, [("a", "f8")]), "scaler_mean has dtype |V8, expected float64"),
+])
+def test_npz_members_that_are_not_plain_numbers(copy, arr, needle):
+    members = [(n, _npy(arr) if n == "scaler_mean.npy" else d) for n, d in _members(copy)]
+    _write_npz_members(copy, members)
+    _refused(copy, needle)
+
+
+def test_npz_member_stored_twice_or_unknown(copy):
+    import warnings
+    members = _members(copy)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # zipfile warns of the duplicate it is asked to write
+        _write_npz_members(copy, members + [members[0]])
+    _refused(copy, "stored twice")
+    _write_npz_members(copy, members + [("notes.txt", b"hello")])
+    _refused(copy, "unknown array 'notes.txt'")
