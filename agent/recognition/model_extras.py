@@ -133,6 +133,38 @@ def _mapping(path: str, d, required: tuple = (), optional: tuple = ()) -> dict:
 def _table(path: str, v, shape: tuple, lo: float | None = None, hi: float | None = None, *,
            lo_open: bool = False, hi_open: bool = False) -> np.ndarray:
     """A nested list of numbers of exactly ``shape``, every entry finite and within bounds."""
+    fast = _fast_table(v, shape, lo, hi, lo_open, hi_open)
+    if fast is not None:
+        return fast
+    return _walk_table(path, v, shape, lo, hi, lo_open, hi_open)
+
+
+def _fast_table(v, shape, lo, hi, lo_open, hi_open) -> np.ndarray | None:
+    """The table if it is valid (vectorised), else None: the element-wise walk then names what
+    is wrong and where."""
+    if not isinstance(v, list):
+        return None
+    try:
+        with np.errstate(all="ignore"):
+            obj = np.array(v, dtype=object)
+    except (ValueError, TypeError, RecursionError, MemoryError):
+        return None
+    if obj.shape != tuple(shape) or not {type(x) for x in obj.flat} <= {int, float}:
+        return None
+    try:
+        a = obj.astype(np.float64)
+    except (OverflowError, ValueError):
+        return None
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(a)
+        if lo is not None:
+            ok &= (a > lo) if lo_open else (a >= lo)
+        if hi is not None:
+            ok &= (a < hi) if hi_open else (a <= hi)
+    return a if ok.all() else None
+
+
+def _walk_table(path: str, v, shape: tuple, lo, hi, lo_open, hi_open) -> np.ndarray:
     def walk(x, depth: int, where: str):
         if depth == len(shape):
             return _number(where, x, lo, hi, lo_open=lo_open, hi_open=hi_open)
@@ -402,7 +434,7 @@ def _check_durations(path: str, seg: dict) -> None:
         for n_events in ((0,) if pace == 0.0 else (0, 1)):
             with np.errstate(all="ignore"):
                 log_pmf, _ = model.paced(pace, n_events).duration_tables(top)
-            ok = np.isfinite(np.logaddexp.reduce(log_pmf, axis=1))
+                ok = np.isfinite(np.logaddexp.reduce(log_pmf, axis=1))
             if not ok.all():
                 i = int(np.argmin(ok))
                 raise _fail(f"{path}.log_mean[{i}]", f"{model.log_mean[i]!r} with log_std "
