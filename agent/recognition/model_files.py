@@ -46,6 +46,8 @@ _SHA256 = re.compile(r"^[0-9a-f]{64}$")
 MAX_MANIFEST_BYTES = 2 << 20
 #: arrays.npz larger than this (file, or any member unpacked) is refused unread
 MAX_ARRAYS_BYTES = 64 << 20
+#: bound of the scaler's and the centres' magnitudes (and of 1 / scale)
+MAX_ARRAY_MAGNITUDE = 1e9
 #: mappings and lists nested deeper than this in the manifest are refused (the format uses 7)
 MAX_YAML_DEPTH = 32
 
@@ -484,6 +486,15 @@ def _check_probabilities(path: Path, arrays: dict, topology: str, n_states: int)
         i = int(np.argmax(arrays["scaler_scale"] <= 0))
         value = float(arrays["scaler_scale"][i])
         raise _fail(path, f"{ARRAYS_NAME}: scaler_scale[{i}] is {value!r}, must be > 0")
+    # learned values far outside these make every distance overflow to the same infinity
+    for key, lo, hi in (("scaler_scale", 1.0 / MAX_ARRAY_MAGNITUDE, MAX_ARRAY_MAGNITUDE),
+                        ("scaler_mean", -MAX_ARRAY_MAGNITUDE, MAX_ARRAY_MAGNITUDE),
+                        ("cluster_centers", -MAX_ARRAY_MAGNITUDE, MAX_ARRAY_MAGNITUDE)):
+        bad = (arrays[key] < lo) | (arrays[key] > hi)
+        if bad.any():
+            idx = [int(i) for i in np.argwhere(bad)[0]]
+            raise _fail(path, f"{ARRAYS_NAME}: {key}{idx} is {float(arrays[key][tuple(idx)])!r}, must be within "
+                              f"{lo:g}..{hi:g}")
     for key in ("startprob", "transmat", "emissionprob"):
         arr = arrays[key]
         if (arr < 0).any():
@@ -533,10 +544,15 @@ def load_model(path, *, online: bool = True) -> LoadedModel:
         probabilities, transitions the topology forbids; with ``online``, any ``extras`` value
         the schema refuses.
     """
+    if "\0" in os.fspath(path):
+        raise ModelFileError(f"{os.fspath(path)!r}: a path cannot hold a NUL byte")
     try:
         return _load_model(Path(path), online)
     except RecursionError:
         raise _fail(path, f"{MANIFEST_NAME}: nested too deeply") from None
+    except OSError as e:  # a permission, a name too long, a file vanishing mid-read
+        where = f" ({Path(e.filename).name})" if getattr(e, "filename", None) else ""
+        raise _fail(path, f"unreadable{where}: {e.strerror or type(e).__name__}") from None
 
 
 def _load_model(path: Path, online: bool) -> LoadedModel:

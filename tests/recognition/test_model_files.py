@@ -424,3 +424,23 @@ def test_npz_member_stored_twice_or_unknown(copy):
     _refused(copy, "stored twice")
     _write_npz_members(copy, members + [("notes.txt", b"hello")])
     _refused(copy, "unknown array 'notes.txt'")
+
+
+def test_unreadable_files_and_odd_paths(copy, tmp_path):
+    import os
+    _refused(tmp_path / ("x" * 300), "File name too long")
+    with pytest.raises(ModelFileError, match="cannot hold a NUL byte"):
+        load_model(str(copy) + "\0x", online=False)
+    if os.geteuid() != 0:  # root reads anything
+        (copy / "arrays.npz").chmod(0)
+        _refused(copy, "unreadable (arrays.npz): Permission denied")
+
+
+@pytest.mark.parametrize("key, idx, value, needle", [
+    ("scaler_scale", 1, 1e-300, "scaler_scale[1] is 1e-300, must be within 1e-09..1e+09"),
+    ("scaler_mean", 0, -1e12, "scaler_mean[0] is -1000000000000.0, must be within"),
+    ("cluster_centers", (2, 3), 1e200, "cluster_centers[2, 3] is 1e+200"),
+])
+def test_magnitudes_that_would_overflow_every_distance(copy, key, idx, value, needle):
+    _rewrite_arrays(copy, lambda a: a[key].__setitem__(idx, value))
+    _refused(copy, needle)
