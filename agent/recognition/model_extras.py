@@ -77,6 +77,8 @@ def _short(v: Any) -> str:
     """``repr(v)`` cut to a few dozen characters (a manifest value may be huge)."""
     if isinstance(v, (dict, list, tuple)):
         return f"a {type(v).__name__} of {len(v)}"
+    if isinstance(v, int) and not isinstance(v, bool) and v.bit_length() > 128:
+        return f"an integer of {v.bit_length()} bits"
     r = repr(v)
     return r if len(r) <= 40 else r[:37] + "..."
 
@@ -86,7 +88,10 @@ def _number(path: str, v, lo: float | None = None, hi: float | None = None, *, l
             hi_open: bool = False, allow_inf: bool = False) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise _fail(path, f"must be a number, got {_short(v)}")
-    x = float(v)
+    try:
+        x = float(v)
+    except OverflowError:
+        raise _fail(path, f"is an integer of {v.bit_length()} bits, too large") from None
     if math.isnan(x):
         raise _fail(path, "is NaN")
     if math.isinf(x):

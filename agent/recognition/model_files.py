@@ -397,6 +397,9 @@ def _check_npz_members(path: Path, apath: Path) -> None:
         infos = zf.infolist()
         if len(infos) > 4 * len(_ARRAY_KEYS):
             raise _fail(path, f"{ARRAYS_NAME}: {len(infos)} members, expected {len(_ARRAY_KEYS)}")
+        total = sum(info.file_size for info in infos)
+        if total > MAX_ARRAYS_BYTES:
+            raise _fail(path, f"{ARRAYS_NAME}: unpacks to {total} bytes, more than {MAX_ARRAYS_BYTES}")
         for info in infos:
             key = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
             if key not in _ARRAY_KEYS:

@@ -182,6 +182,8 @@ SEG = ("spotting", "segmental")
     (SEG + ("commit_lag_frames",), 0, "extras.spotting.segmental.commit_lag_frames: is 0, must be within 1..150"),
     (SEG + ("end_shift_s",), True, "extras.spotting.segmental.end_shift_s: must be a number, got True"),
     (SEG + ("typo",), 1, "extras.spotting.segmental.typo: unknown key"),
+    (SEG + ("gun", "log_ratio", 0, 1), 10 ** 400, "gun.log_ratio[0][1]: is an integer of 1329 bits, too large"),
+    (SEG + ("commit_lag_frames",), 10 ** 1000, "commit_lag_frames: is an integer of 3322 bits, must be within"),
 ])
 def test_bad_extras_are_refused_with_their_key_path(model, manifest, path, value, needle):
     extras = copy.deepcopy(manifest["extras"])
@@ -215,7 +217,7 @@ def test_the_online_agent_needs_classes_0_to_5(model, manifest):
 
 
 # -- the guarantee, under seeded mutations -------------------------------------------------------
-_VALUES = [None, "x", True, 0, -1, 1, 0.5, 2.5, -0.5, 1e9, 10 ** 12, -1e9, float("nan"), float("inf"),
+_VALUES = [None, "x", "", True, 0, -1, 1, 0.5, 2.5, -0.5, 1e9, 10 ** 12, -1e9, float("nan"), float("inf"),
            float("-inf"), [], {}, [1, 2, 3], {"a": 1}]
 
 
