@@ -95,7 +95,14 @@ class LoadedModel:
     path: Path
 
 
+#: a message's problem part is cut to this many characters (a value quoted in it may be huge)
+MAX_MESSAGE_CHARS = 300
+
+
 def _fail(path, message: str) -> ModelFileError:
+    message = " ".join(message.split()) if "\n" in message or "\r" in message else message
+    if len(message) > MAX_MESSAGE_CHARS:
+        message = message[:MAX_MESSAGE_CHARS - 3] + "..."
     return ModelFileError(f"{path}: {message}")
 
 
@@ -554,8 +561,9 @@ def load_model(path, *, online: bool = True) -> LoadedModel:
     except RecursionError:
         raise _fail(path, f"{MANIFEST_NAME}: nested too deeply") from None
     except OSError as e:  # a permission, a name too long, a file vanishing mid-read
-        where = f" ({Path(e.filename).name})" if getattr(e, "filename", None) else ""
-        raise _fail(path, f"unreadable{where}: {e.strerror or type(e).__name__}") from None
+        name = Path(os.fsdecode(e.filename)).name if getattr(e, "filename", None) else ""
+        where = f" ({name if len(name) <= 60 else name[:57] + '...'})" if name else ""
+        raise _fail(path, f"unreadable: {e.strerror or type(e).__name__}{where}") from None
 
 
 def _load_model(path: Path, online: bool) -> LoadedModel:

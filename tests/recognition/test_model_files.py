@@ -433,7 +433,7 @@ def test_unreadable_files_and_odd_paths(copy, tmp_path):
         load_model(str(copy) + "\0x", online=False)
     if os.geteuid() != 0:  # root reads anything
         (copy / "arrays.npz").chmod(0)
-        _refused(copy, "unreadable (arrays.npz): Permission denied")
+        _refused(copy, "unreadable: Permission denied (arrays.npz)")
 
 
 @pytest.mark.parametrize("key, idx, value, needle", [
@@ -444,3 +444,11 @@ def test_unreadable_files_and_odd_paths(copy, tmp_path):
 def test_magnitudes_that_would_overflow_every_distance(copy, key, idx, value, needle):
     _rewrite_arrays(copy, lambda a: a[key].__setitem__(idx, value))
     _refused(copy, needle)
+
+
+def test_a_huge_value_is_quoted_short(copy):
+    m = _manifest(copy)
+    m["format"] = "x" * 1_000_000
+    _write_manifest(copy, m)
+    msg = _refused(copy, "format is 'xxx")
+    assert len(msg) < len(str(copy)) + 320
