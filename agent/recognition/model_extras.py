@@ -37,8 +37,9 @@ HOLD_LABEL = -1
 #: frame rate of the features (frames/s)
 FPS_RANGE = (1.0, 120.0)
 #: longest segment (frames) a duration table may allow: the segmental decoder's rings hold
-#: ring x classes x 1.3 * max_frames cells, so its memory grows with the square of this
-#: (600 frames, 40 s at 15 frames/s: under 80 MB)
+#: ring x classes x 1.3 * max_frames cells, the ring itself about 1.3 * max_frames long, so
+#: its memory grows with the square of this (600 frames, 40 s at 15 frames/s: about 90 MB at
+#: worst, every class at 600 with 120 frames/s and a commit lag of 1; 1.5 ms per frame)
 MAX_SEGMENT_FRAMES = 600
 #: spread of log-durations (a wider one is no duration model at all)
 MAX_LOG_STD = 5.0
