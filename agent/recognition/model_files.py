@@ -290,6 +290,13 @@ def _safe_yaml(path: Path, text: str):
         raise _fail(path, f"{MANIFEST_NAME} is not valid YAML ({msg})") from None
 
 
+def _not_a_file(fpath: Path) -> str:
+    if fpath.exists() or fpath.is_symlink():
+        # a directory, a FIFO (reading would block), a device, a dangling link
+        return f"{fpath.name} is not a regular file"
+    return f"missing file {fpath.name}"
+
+
 def _read_text(path: Path, name: str, limit: int) -> str:
     fpath = path / name
     size = fpath.stat().st_size
@@ -313,7 +320,7 @@ def _read_manifest(path: Path) -> dict:
                           "arrays.npz)")
     mpath = path / MANIFEST_NAME
     if not mpath.is_file():
-        raise _fail(path, f"missing file {MANIFEST_NAME}")
+        raise _fail(path, _not_a_file(mpath))
     try:
         text = _read_text(path, MANIFEST_NAME, MAX_MANIFEST_BYTES)
     except OSError as e:
@@ -440,7 +447,7 @@ def _check_npz_members(path: Path, apath: Path) -> None:
 def _load_arrays(path: Path, expected_sha256: str) -> dict[str, np.ndarray]:
     apath = path / ARRAYS_NAME
     if not apath.is_file():
-        raise _fail(path, f"missing file {ARRAYS_NAME}")
+        raise _fail(path, _not_a_file(apath))
     size = apath.stat().st_size
     if size > MAX_ARRAYS_BYTES:
         raise _fail(path, f"{ARRAYS_NAME} is {size} bytes, more than the {MAX_ARRAYS_BYTES} a model file may have")

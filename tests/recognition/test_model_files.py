@@ -452,3 +452,16 @@ def test_a_huge_value_is_quoted_short(copy):
     _write_manifest(copy, m)
     msg = _refused(copy, "format is 'xxx")
     assert len(msg) < len(str(copy)) + 320
+
+
+def test_model_files_that_are_not_regular_files(copy):
+    import os
+    (copy / "arrays.npz").unlink()
+    os.mkfifo(copy / "arrays.npz")  # reading it would block for ever
+    _refused(copy, "arrays.npz is not a regular file")
+    (copy / "manifest.yaml").unlink()
+    (copy / "manifest.yaml").symlink_to(copy / "nowhere")
+    _refused(copy, "manifest.yaml is not a regular file")
+    (copy / "manifest.yaml").unlink()
+    (copy / "manifest.yaml").mkdir()
+    _refused(copy, "manifest.yaml is not a regular file")
