@@ -41,7 +41,7 @@ def _line(event) -> int:
     return mark.line + 1 if mark is not None else 0
 
 
-def _check_events(text: str) -> None:
+def _check_events(text: str, aliases: bool = True) -> None:
     """One pass over the parser's events: depth, duplicate keys and the expanded size.
 
     The composer is never run on a document that fails here, so an alias bomb is refused
@@ -71,6 +71,8 @@ def _check_events(text: str) -> None:
 
     for ev in yaml.parse(text, Loader=_LOADER):
         if isinstance(ev, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+            if stack and stack[-1][2] is not None and stack[-1][3]:
+                raise YamlLimitError(f"line {_line(ev)}: a mapping key must be a plain value")
             if len(stack) >= MAX_DEPTH:
                 raise YamlLimitError(f"line {_line(ev)}: nested more than {MAX_DEPTH} levels deep")
             if ev.anchor:
@@ -85,8 +87,14 @@ def _check_events(text: str) -> None:
         elif isinstance(ev, yaml.ScalarEvent):
             if ev.anchor:
                 anchors[ev.anchor] = 1
+            if ev.value == "<<" and ev.tag is None and not ev.style and stack and stack[-1][2] is not None \
+                    and stack[-1][3]:
+                raise YamlLimitError(f"line {_line(ev)}: merge keys (<<) are not supported")
             add(1, ev, ev.value)
         elif isinstance(ev, yaml.AliasEvent):
+            if not aliases:
+                raise YamlLimitError(f"line {_line(ev)}: a YAML alias (*{str(ev.anchor)[:30]}); this file holds "
+                                     f"plain values only")
             if ev.anchor in open_anchors:
                 raise YamlLimitError(f"line {_line(ev)}: alias *{short(ev.anchor, 30)} refers to a node that contains it")
             add(anchors.get(ev.anchor, 1), ev, None)
@@ -94,10 +102,11 @@ def _check_events(text: str) -> None:
             raise YamlLimitError(f"more than {MAX_NODES} values once its aliases are expanded")
 
 
-def load(data: bytes | str, max_bytes: int = MAX_BYTES):
-    """Parse one YAML document within the limits.
+def load(data: bytes | str, max_bytes: int = MAX_BYTES, aliases: bool = True):
+    """Parse one YAML document within the limits (``aliases=False``: refuse any alias).
 
-    Raises :class:`YamlLimitError` (over a limit, not UTF-8) or ``yaml.YAMLError`` (syntax).
+    Raises :class:`YamlLimitError` (over a limit, not UTF-8, a value Python cannot hold) or
+    ``yaml.YAMLError`` (syntax).
     """
     if isinstance(data, bytes):
         if len(data) > max_bytes:
@@ -111,7 +120,12 @@ def load(data: bytes | str, max_bytes: int = MAX_BYTES):
     if "\x00" in data:
         raise YamlLimitError("not text (it holds NUL characters)")
     try:
-        _check_events(data)
+        _check_events(data, aliases)
+        return yaml.load(data, Loader=_LOADER)
     except RecursionError:
         raise YamlLimitError(f"nested more than {MAX_DEPTH} levels deep") from None
-    return yaml.load(data, Loader=_LOADER)
+    except (ValueError, OverflowError) as exc:
+        if isinstance(exc, YamlLimitError):
+            raise
+        # an integer of more digits than Python converts, a date that does not exist
+        raise YamlLimitError(f"a value it cannot hold ({short(str(exc), 80)})") from None

@@ -24,7 +24,7 @@ from agent.fusion.motion import GunMotion
 from agent.interlock import BoardState, HandsObservation, Interlock, TakeHypothesis
 from agent.online import DEFAULT_SPOTTER
 from agent.online.segmental import HandMotion, spotter_from_manifest
-from agent.online.spotting import GestureEvent, NetworkSpotter, SpotterParams, WindowSpotter
+from agent.online.spotting import GestureEvent, NetworkSpotter, WindowSpotter
 from agent.perception import Perceiver
 from agent.records import NO_GESTURE, ImuBatch, Posture, SourceItem
 from agent.recognition.classifier import OnlineScorer

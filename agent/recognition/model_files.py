@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from agent import safe_yaml
 from agent.errors import InputError
 
 from .classifier import SequenceClassifier
@@ -51,7 +52,6 @@ MAX_ARRAYS_BYTES = 64 << 20
 #: bound of the scaler's and the centres' magnitudes (and of 1 / scale)
 MAX_ARRAY_MAGNITUDE = 1e9
 #: mappings and lists nested deeper than this in the manifest are refused (the format uses 7)
-MAX_YAML_DEPTH = 32
 
 
 class ModelFileError(InputError):
@@ -228,32 +228,6 @@ def save_model(path, classifier: SequenceClassifier, provenance: ModelProvenance
     return path
 
 
-_YamlBase = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-
-
-class _ManifestLoader(_YamlBase):
-    """``yaml.safe_load`` that refuses duplicate keys and merge keys."""
-
-    def construct_mapping(self, node, deep=False):
-        if isinstance(node, yaml.MappingNode):
-            seen = set()
-            for key_node, _ in node.value:
-                if key_node.tag == "tag:yaml.org,2002:merge":
-                    raise yaml.constructor.ConstructorError(None, None, "merge keys (<<) are not allowed",
-                                                            key_node.start_mark)
-                key = self.construct_object(key_node, deep=True)
-                try:
-                    hash(key)
-                except TypeError:
-                    raise yaml.constructor.ConstructorError(None, None, "a mapping key must be a plain value",
-                                                            key_node.start_mark) from None
-                if key in seen:
-                    raise yaml.constructor.ConstructorError(None, None, f"duplicate key {str(key)[:40]!r}",
-                                                            key_node.start_mark)
-                seen.add(key)
-        return super().construct_mapping(node, deep=deep)
-
-
 def _yaml_problem(e: yaml.YAMLError) -> str:
     mark = getattr(e, "problem_mark", None)
     where = f" at line {mark.line + 1}" if mark is not None else ""
@@ -263,33 +237,14 @@ def _yaml_problem(e: yaml.YAMLError) -> str:
 
 
 def _safe_yaml(path: Path, text: str):
-    """The manifest's YAML, after a pass over its events (iterative, nothing built yet) that
-    refuses aliases (a few lines can expand to gigabytes; save_model never writes one) and
-    nesting deeper than MAX_YAML_DEPTH (the composer recurses once per level)."""
-    depth = 0
+    """The manifest's YAML through :mod:`agent.safe_yaml`, with no alias at all: save_model
+    never writes one, and a model manifest holds plain values only."""
     try:
-        for event in yaml.parse(text, Loader=_YamlBase):
-            if isinstance(event, yaml.AliasEvent):
-                line = event.start_mark.line + 1 if event.start_mark else "?"
-                raise _fail(path, f"{MANIFEST_NAME} has a YAML alias (*{event.anchor}) at line {line}; "
-                                  f"a model manifest holds plain values only")
-            if isinstance(event, (yaml.MappingStartEvent, yaml.SequenceStartEvent)):
-                depth += 1
-                if depth > MAX_YAML_DEPTH:
-                    line = event.start_mark.line + 1 if event.start_mark else "?"
-                    raise _fail(path, f"{MANIFEST_NAME} is nested more than {MAX_YAML_DEPTH} levels "
-                                      f"deep at line {line}")
-            elif isinstance(event, (yaml.MappingEndEvent, yaml.SequenceEndEvent)):
-                depth -= 1
-        return yaml.load(text, Loader=_ManifestLoader)
+        return safe_yaml.load(text, max_bytes=MAX_MANIFEST_BYTES, aliases=False)
+    except safe_yaml.YamlLimitError as e:
+        raise _fail(path, f"{MANIFEST_NAME}: {e}") from None
     except yaml.YAMLError as e:
         raise _fail(path, _yaml_problem(e)) from None
-    except (ValueError, OverflowError, RecursionError, MemoryError) as e:
-        if isinstance(e, ModelFileError):
-            raise
-        # e.g. an integer of more digits than Python converts, a date that does not exist
-        msg = str(e).splitlines()[0][:80] if str(e) else type(e).__name__
-        raise _fail(path, f"{MANIFEST_NAME} is not valid YAML ({msg})") from None
 
 
 def _not_a_file(fpath: Path) -> str:

@@ -324,7 +324,7 @@ def _write_text(path, text):
 def test_duplicate_keys_are_refused(copy):
     text = (copy / "manifest.yaml").read_text()
     _write_text(copy, text.replace("n_features: 4\n", "n_features: 4\nn_features: 5\n"))
-    _refused(copy, "not valid YAML at line", "duplicate key 'n_features'")
+    _refused(copy, "manifest.yaml: line", "duplicate key 'n_features'")
 
 
 def test_aliases_are_refused_before_anything_expands(copy):
@@ -340,7 +340,7 @@ def test_aliases_are_refused_before_anything_expands(copy):
 def test_deep_nesting_is_refused_without_recursing(copy):
     text = (copy / "manifest.yaml").read_text()
     _write_text(copy, text.replace("extras:\n", "extras:\n  deep: " + "[" * 50000 + "]" * 50000 + "\n", 1))
-    _refused(copy, "nested more than 32 levels deep at line")
+    _refused(copy, "nested more than 32 levels deep")
 
 
 def test_oversized_manifest_is_refused_unread(copy):
@@ -350,8 +350,8 @@ def test_oversized_manifest_is_refused_unread(copy):
 
 
 @pytest.mark.parametrize("text, needle", [
-    ("format: gesture-agent/recognition-model\nn: " + "9" * 5000 + "\n", "not valid YAML (Exceeds the limit"),
-    ("format: gesture-agent/recognition-model\nd: 2025-13-45\n", "not valid YAML ("),
+    ("format: gesture-agent/recognition-model\nn: " + "9" * 5000 + "\n", "a value it cannot hold ('Exceeds the limit"),
+    ("format: gesture-agent/recognition-model\nd: 2025-13-45\n", "a value it cannot hold ("),
     ("? [1, 2]\n: 3\n", "a mapping key must be a plain value"),
     ("a: 1\n<<: {b: 2}\n", "merge keys"),
 ])
