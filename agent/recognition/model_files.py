@@ -51,7 +51,6 @@ MAX_MANIFEST_BYTES = 2 << 20
 MAX_ARRAYS_BYTES = 64 << 20
 #: bound of the scaler's and the centres' magnitudes (and of 1 / scale)
 MAX_ARRAY_MAGNITUDE = 1e9
-#: mappings and lists nested deeper than this in the manifest are refused (the format uses 7)
 
 
 class ModelFileError(InputError):
