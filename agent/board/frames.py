@@ -120,3 +120,69 @@ class FrameParser:
             del buf[:total]
             return frame
         return None
+
+
+#: How far ahead a board SEQ may jump and still be the next frame (the rest were lost); a SEQ
+#: further on is taken as behind the last one (a late or replayed frame).  Half the sequence
+#: space, so that a gap of up to 127 lost frames (1.3 s of IMU at 100 Hz) still counts as loss.
+SEQ_AHEAD_WINDOW = 128
+#: Frames in a row that look behind the last one before the tracker takes the newest as its
+#: base again: a board that restarted its SEQ without a banner we saw, or a loss of more than
+#: SEQ_AHEAD_WINDOW frames, must not lock the link out.
+SEQ_RESYNC_AFTER = 3
+_RECENT = 16
+
+
+class SeqTracker:
+    """Classifies the SEQ of each CRC-valid board frame: ``"new"``, ``"duplicate"`` or ``"stale"``.
+
+    A duplicate (the SEQ of one of the last accepted frames again) and a stale frame (behind
+    the last accepted one) are counted and should be dropped; a new frame counts the SEQs it
+    skipped as lost (``n_lost``), so one duplicated frame is one duplicate, not 255 losses.
+    """
+
+    def __init__(self) -> None:
+        self.last: int | None = None
+        self._recent: list[int] = []
+        self._behind_run = 0
+        self.n_lost = 0
+        self.n_duplicates = 0
+        self.n_stale = 0
+        self.n_resyncs = 0
+
+    def reset(self, seq: int | None = None) -> None:
+        """Forget the history (port reopened); with ``seq``, take it as the new base."""
+        self.last = None
+        self._recent.clear()
+        self._behind_run = 0
+        if seq is not None:
+            self._accept(seq)
+
+    def _accept(self, seq: int) -> None:
+        self.last = seq
+        self._recent.append(seq)
+        del self._recent[:-_RECENT]
+        self._behind_run = 0
+
+    def classify(self, seq: int, *, restart: bool = False) -> str:
+        """``restart``: the frame starts the board's sequence again (a banner after a reset),
+        so it is new unless it repeats the last frame."""
+        if self.last is None or (restart and seq != self.last):
+            self.reset()
+            self._accept(seq)
+            return "new"
+        delta = (seq - self.last) & 0xFF
+        if 0 < delta < SEQ_AHEAD_WINDOW:
+            self.n_lost += delta - 1
+            self._accept(seq)
+            return "new"
+        if seq in self._recent:
+            self.n_duplicates += 1
+            return "duplicate"
+        self._behind_run += 1
+        if self._behind_run >= SEQ_RESYNC_AFTER:
+            self.n_resyncs += 1
+            self._accept(seq)
+            return "new"
+        self.n_stale += 1
+        return "stale"

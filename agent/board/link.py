@@ -7,13 +7,22 @@ What it does, without ever blocking the frame loop (every call returns at once):
   (opening an Uno's port resets it through DTR), and sends its own HELLO when no banner comes;
 - checks the protocol version (a mismatch is a :class:`BoardVersionError` in :attr:`fault`,
   the link stays down and nothing is sent);
-- sends a HEARTBEAT every ``heartbeat_period_s`` and arms the board once the board has seen one;
+- range-checks every field of every frame before using it (:mod:`agent.board.replies`) and
+  drops duplicated and late frames by their SEQ: a frame that fails is counted and logged as
+  an event, never acted on;
+- sends a HEARTBEAT every ``heartbeat_period_s`` and arms the board once the board has seen
+  one; an ARM without an answer in ``ack_timeout_s``, or refused, is retried with back-off, and
+  after :data:`ARM_FAILURES_BEFORE_REOPEN` failures in a row the port is reopened;
 - turns IMU frames into :class:`agent.records.ImuBatch` samples (board and host timestamps);
 - sends claw commands with an id, a deadline on the board's clock (the board refuses an OPEN
   that arrives after it) and an ACK time-out; a command that cannot go out now is refused
   (``None``), never queued for later;
 - notices a reset board (a banner in mid-session), a silent board and an unplugged cable, and
   reconnects with exponential back-off.
+
+:meth:`BoardLink.poll` never raises: whatever the port returns or raises ends as an event, a
+counter and a reconnection, with claw commands refused until the link is healthy and armed.
+The states and their transitions are the table of :mod:`agent.board.states`.
 """
 
 from __future__ import annotations
@@ -21,71 +30,33 @@ from __future__ import annotations
 import logging
 import time
 from collections import deque
-from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 import serial
 
-from agent.board.frames import Frame, FrameParser, encode_frame
-from agent.board.protocol import (
-    ACCEL_LSB_PER_G,
-    GYRO_LSB_PER_DPS,
-    PROTO_VERSION,
-    Ack,
-    Action,
-    Alarm,
-    AlarmReport,
-    Claw,
-    ClawCommand,
-    ClawState,
-    ErrorReply,
-    Flag,
-    Hello,
-    ImuHealth,
-    ImuSample,
-    Msg,
-    PayloadError,
-    Reason,
-    ResetCause,
-    Status,
-    decode_payload,
-)
+from agent.board.commands import CLAW_CODES, CLAW_NAMES, Command, CommandBook
+from agent.board.errors import BoardError, BoardVersionError, one_line
+from agent.board.frames import FrameParser, SeqTracker
+from agent.board.imu_unwrap import STANDARD_GRAVITY_MPS2, ImuUnwrapper
+from agent.board.link_rx import MAX_READ_BYTES, ReceiveMixin
+from agent.board.link_tx import ARM_FAILURES_BEFORE_REOPEN, SendMixin
+from agent.board.protocol import Action, ErrorReply, Flag, Hello, ImuHealth, Msg, Status
+from agent.board.states import SESSION_STATES, LinkState, next_state
 from agent.records import ImuBatch
+
+__all__ = ["ARM_FAILURES_BEFORE_REOPEN", "MAX_READ_BYTES", "NOISY_EVENT_INTERVAL_S", "BoardError",
+           "BoardLink", "BoardVersionError", "Command", "STANDARD_GRAVITY_MPS2"]
 
 log = logging.getLogger(__name__)
 
-STANDARD_GRAVITY_MPS2 = 9.80665
-_CLAWS = {"right": Claw.RIGHT, "left": Claw.LEFT}
+#: Frequent faults (rejected, duplicated, late frames) make at most one event per kind this
+#: often, with the count since the last one, so they cannot push the rare events out of the log.
+NOISY_EVENT_INTERVAL_S = 1.0
+_NOISY = ("rejected", "duplicate", "stale")
 
 
-def _cause_name(code: int) -> str:
-    return ResetCause(code).name if code in ResetCause._value2member_map_ else f"code {code}"
-
-
-class BoardError(RuntimeError):
-    """The board cannot be used (see the message)."""
-
-
-class BoardVersionError(BoardError):
-    """The firmware speaks another protocol version than this agent."""
-
-
-@dataclass
-class Command:
-    """A claw command sent to the board and what became of it."""
-
-    cmd_id: int
-    claw: str
-    action: str  # 'open' | 'close'
-    sent_t: float
-    deadline_ms: int
-    result: str = "pending"  # 'pending' | 'acked' | 'nacked' | 'timeout'
-    reason: Reason | None = None
-    answered_t: float | None = None
-
-
-class BoardLink:
+class BoardLink(ReceiveMixin, SendMixin):
     """Non-blocking link to the claw/IMU board.
 
     Parameters
@@ -95,7 +66,8 @@ class BoardLink:
         pyserial methods ``read``, ``write``, ``in_waiting`` and ``close`` (and ``open`` to
         reconnect), e.g. ``VirtualBoard().serial()``.
     config : agent.config.BoardConfig, optional
-        ``baudrate``, ``heartbeat_period_s``, ``ack_timeout_s`` (defaults: the config's).
+        ``baudrate``, ``heartbeat_period_s``, ``ack_timeout_s`` (also the ARM's time-out)
+        (defaults: the config's).
     clock : callable
         Monotonic seconds; host timestamps of IMU samples use it.
     auto_arm, banner_timeout_s, link_timeout_s, reopen_after_s, backoff_s
@@ -113,7 +85,8 @@ class BoardLink:
     reopen_after_s : float
         Still nothing this long after that: close and reopen the port.
     backoff_s : (float, float)
-        First and largest delay between reconnection attempts (doubling).
+        First and largest delay between reconnection attempts, and between ARM retries
+        (doubling).
     """
 
     def __init__(
@@ -163,34 +136,35 @@ class BoardLink:
             self._port = port
         self.port_name = port if isinstance(port, str) else getattr(port, "port", repr(port))
 
-        #: 'closed' 'backoff' 'wait_banner' 'hello_sent' 'wait_heartbeat' 'arming' 'ready' 'version_mismatch'
-        self.state = "closed"
+        self.state = LinkState.CLOSED
         self.fault: BoardError | None = None
         self.hello: Hello | None = None
         self.status: Status | None = None
         self.last_error: ErrorReply | None = None
         self.alarms = 0
+        #: (host time, kind, detail); the kinds are listed in ``docs/protocol.md``
         self.events: deque[tuple[float, str, str]] = deque(maxlen=256)
 
         self.n_board_resets = 0
         self.n_reconnects = 0
-        self.n_lost_frames = 0
-        self.n_timeouts = 0
+        self.n_rejected_frames = 0  # CRC-valid, but a payload or field out of range
+        self.n_arm_failures = 0
+        self.n_unmatched_replies = 0  # ACK/NACK of no command in flight (late, stray)
+        self.n_port_errors = 0
+        self.n_internal_errors = 0
+        self._n_bad_frames_closed = 0  # CRC errors counted by parsers of earlier connections
+        self._n_dropped_bytes_closed = 0
+        self._noisy_count: dict[str, int] = {k: 0 for k in _NOISY}
+        self._noisy_t: dict[str, float] = {k: -np.inf for k in _NOISY}
 
         self._parser = FrameParser()
+        self._seq = SeqTracker()
+        self._book = CommandBook()
+        self._imu = ImuUnwrapper()
         self._tx_seq = 0
         self._tx_pending = b""
-        self._next_cmd_id = 1
-        self._commands: dict[int, Command] = {}
-        self._pending: dict[int, Command] = {}  # sent, not answered yet
-        self._claw_known: dict[str, str] = {"right": "closed", "left": "closed"}
-        self._samples: list[tuple[ImuSample, float]] = []
-        self._board_seq: int | None = None
+        self._tx_pending_open = False  # the rest of an OPEN: withdrawn if the link disarms
         self._offsets: deque[tuple[float, float]] = deque()  # (host_t, board_ms - host_ms)
-        self._us_epoch = 0
-        self._last_board_us: int | None = None
-        self._counter_epoch = 0
-        self._last_counter: int | None = None
         self._t_state = clock()
         self._t_last_rx = -np.inf
         self._t_last_status = -np.inf
@@ -199,7 +173,12 @@ class BoardLink:
         self._t_hello = -np.inf
         self._retry_at = clock()
         self._delay = self._backoff[0]
-        if self._port is not None and getattr(self._port, "is_open", True):
+        self._arm_seq: int | None = None
+        self._t_arm_sent = -np.inf
+        self._arm_retry_at = -np.inf
+        self._arm_delay = self._backoff[0]
+        self._arm_failures_in_row = 0
+        if self._port is not None and self._is_open():
             self._opened(self._clock())
 
     # ---- public API -------------------------------------------------------------------
@@ -207,29 +186,33 @@ class BoardLink:
     def poll(self) -> ImuBatch:
         """Process what the board sent, send what is due; returns the new IMU samples.
 
-        Never blocks and never raises for board or cable problems (they show in
-        :attr:`healthy`, :attr:`state`, :attr:`fault` and :attr:`events`).
+        Never blocks and never raises (board or cable problems, and anything the port does,
+        show in :attr:`healthy`, :attr:`state`, :attr:`fault`, :attr:`events`, :meth:`stats`).
         """
-        now = self._clock()
-        if self.state not in ("closed", "backoff") and not self._is_open():
-            self._lost(now, "port closed")  # e.g. the cable pulled: the driver closed the port
-        if self.state in ("closed", "backoff") and now >= self._retry_at:
-            self._try_open(now)
-        if self._is_open():
-            self._read(now)
-        if self._is_open() and self._tx_pending:
-            self._flush_pending(now)  # the rest of a frame the port took only in part
-        if self._is_open():
-            self._timers(now)
-        self._expire_commands(now)
-        return self._take_batch()
+        try:
+            now = self._clock()
+            if self.state not in (LinkState.CLOSED, LinkState.BACKOFF) and not self._is_open():
+                self._lost(now, "port closed")  # e.g. the cable pulled: the driver closed the port
+            if self.state in (LinkState.CLOSED, LinkState.BACKOFF) and now >= self._retry_at:
+                self._try_open(now)
+            if self._is_open():
+                self._read(now)
+            if self._is_open() and self._tx_pending:
+                self._flush_pending(now)  # the rest of a frame the port took only in part
+            if self._is_open():
+                self._timers(now)
+            self._expire_commands(now)
+            return self._take_batch()
+        except Exception as e:  # the frame loop must go on whatever the port does
+            self._internal_error(e)
+            return ImuBatch.empty()
 
     @property
     def healthy(self) -> bool:
         """Session established and the board heard recently, with a fresh heartbeat."""
         now = self._clock()
         return (
-            self.state in ("wait_heartbeat", "arming", "ready")
+            self.state in SESSION_STATES
             and now - self._t_last_rx < self.link_timeout_s
             and now - self._t_last_status < self.link_timeout_s
             and self.status is not None
@@ -238,7 +221,7 @@ class BoardLink:
 
     @property
     def armed(self) -> bool:
-        return self.healthy and self.state == "ready" and bool(self.status.flags & Flag.ARMED)
+        return self.healthy and self.state == LinkState.READY and bool(self.status.flags & Flag.ARMED)
 
     @property
     def imu_status(self) -> str:
@@ -257,44 +240,48 @@ class BoardLink:
     def claw_state(self, claw: str) -> str:
         """'open', 'closed', or 'unknown' (link down, or a command still unanswered)."""
         name = self._claw_name(claw)
-        if not self.healthy:
+        if not self.healthy or self._book.claw_pending(name):
             return "unknown"
-        if self._claw_pending(name):
-            return "unknown"
-        return self._claw_known[name]
+        return self._book.claw_known[name]
 
     def request_open(self, claw: str) -> int | None:
         """Ask the board to open a claw now; returns the command id, or None if it cannot be
         sent now (not armed, link unhealthy, a command for this claw still unanswered, or
         bytes still waiting in the port).  Nothing is ever queued for later."""
-        return self._claw_command(self._claw_name(claw), Action.OPEN, require_armed=True)
+        name = self._claw_name(claw)
+        return self._guarded(lambda: self._claw_command(name, Action.OPEN, require_armed=True), None)
 
     def request_close(self, claw: str) -> int | None:
         """Ask the board to close a claw (allowed when disarmed)."""
-        return self._claw_command(self._claw_name(claw), Action.CLOSE, require_armed=False)
+        name = self._claw_name(claw)
+        return self._guarded(lambda: self._claw_command(name, Action.CLOSE, require_armed=False), None)
 
     def close_all(self) -> bool:
         """Close both claws; True if both commands went out."""
-        ids = [self._claw_command(name, Action.CLOSE, require_armed=False, force=True) for name in _CLAWS]
-        return all(i is not None for i in ids)
+
+        def both() -> bool:
+            ids = [self._claw_command(n, Action.CLOSE, require_armed=False, force=True) for n in CLAW_NAMES]
+            return all(i is not None for i in ids)
+
+        return self._guarded(both, False)
 
     def command(self, cmd_id: int) -> Command | None:
         """What became of a command (None if unknown or forgotten)."""
-        return self._commands.get(cmd_id)
+        return self._book.commands.get(cmd_id)
 
     def arm(self) -> None:
         """Arm (and clear latched alarms) as soon as the board allows; stays armed across
         resets and alarms until :meth:`disarm`."""
         self._want_armed = True
-        if self.state == "wait_heartbeat":
-            self._maybe_arm(self._clock())
+        self._arm_retry_at = -np.inf
+        if self.state == LinkState.WAIT_HEARTBEAT:
+            self._guarded(lambda: self._maybe_arm(self._clock()), None)
 
     def disarm(self) -> bool:
         """Disarm now (the board closes both claws); True if the DISARM went out."""
         self._want_armed = False
-        if self.state in ("arming", "ready"):
-            self._set_state("wait_heartbeat")
-        return self._send(Msg.DISARM) if self._session() else False
+        self._fire("disarmed")
+        return self._guarded(lambda: self._send(Msg.DISARM) if self._session() else False, False)
 
     def board_time_ms(self) -> float | None:
         """Estimate of the board's clock now (ms), from the frames that carry it."""
@@ -302,6 +289,38 @@ class BoardLink:
             return None
         now = self._clock()
         return now * 1000.0 + max(o for _, o in self._offsets)
+
+    def stats(self) -> dict[str, int]:
+        """The link's counters since it was made (every fault it saw, by kind)."""
+        return {
+            "n_board_resets": self.n_board_resets,
+            "n_reconnects": self.n_reconnects,
+            "n_bad_frames": self._n_bad_frames_closed + self._parser.n_bad_frames,
+            "n_dropped_bytes": self._n_dropped_bytes_closed + self._parser.n_dropped_bytes,
+            "n_rejected_frames": self.n_rejected_frames,
+            "n_lost_frames": self._seq.n_lost,
+            "n_duplicate_frames": self._seq.n_duplicates,
+            "n_stale_frames": self._seq.n_stale,
+            "n_seq_resyncs": self._seq.n_resyncs,
+            "n_timeouts": self._book.n_timeouts,
+            "n_unmatched_replies": self.n_unmatched_replies + self._book.n_unmatched,
+            "n_arm_failures": self.n_arm_failures,
+            "n_imu_samples_dropped": self._imu.n_samples_dropped,
+            "n_port_errors": self.n_port_errors,
+            "n_internal_errors": self.n_internal_errors,
+        }
+
+    @property
+    def n_lost_frames(self) -> int:
+        return self._seq.n_lost
+
+    @property
+    def n_duplicate_frames(self) -> int:
+        return self._seq.n_duplicates
+
+    @property
+    def n_timeouts(self) -> int:
+        return self._book.n_timeouts
 
     def wait_ready(self, timeout_s: float, *, armed: bool | None = None, sleep_s: float = 0.002) -> None:
         """Poll until the link is healthy (and armed, if it arms automatically); for start-up
@@ -321,13 +340,57 @@ class BoardLink:
     def close(self) -> None:
         """Close the port; the link stays closed until the next :meth:`poll`."""
         self._close_port()
-        self._set_state("closed")
+        self._fire("close")
         self._retry_at = np.inf
+
+    # ---- faults ----------------------------------------------------------------------------
+
+    def _guarded(self, fn: Callable[[], Any], default: Any) -> Any:
+        try:
+            return fn()
+        except Exception as e:  # a port fault in a command refuses the command, never raises
+            self._internal_error(e)
+            return default
+
+    def _internal_error(self, e: Exception) -> None:
+        self.n_internal_errors += 1
+        try:
+            now = self._clock()
+        except Exception:  # the clock itself failed: keep the last state time
+            now = self._t_state
+        detail = one_line(e)
+        log.error("board link on %s: unexpected %s; reconnecting", self.port_name, detail)
+        self._event(now, "internal_error", detail)
+        try:
+            self._lost(now, f"unexpected {detail}")
+        except Exception:  # even closing failed: forget the port, retry later
+            if self._url is not None:
+                self._port = None
+            self._fire("lost", now)
+            self._retry_at = now + self._delay
+
+    def _port_error(self, now: float, what: str, e: object) -> None:
+        self.n_port_errors += 1
+        self._lost(now, f"{what} failed: {one_line(e)}")
+
+    def _noisy(self, now: float, kind: str, detail: str) -> None:
+        self._noisy_count[kind] += 1
+        if now - self._noisy_t[kind] >= NOISY_EVENT_INTERVAL_S:
+            n, self._noisy_count[kind] = self._noisy_count[kind], 0
+            self._noisy_t[kind] = now
+            self._event(now, kind, detail if n == 1 else f"{detail} ({n} since the last report)")
+
+    def _reject(self, now: float, why: str) -> None:
+        self.n_rejected_frames += 1
+        self._noisy(now, "rejected", why)
 
     # ---- port handling -------------------------------------------------------------------
 
     def _is_open(self) -> bool:
-        return self._port is not None and bool(getattr(self._port, "is_open", True))
+        try:
+            return self._port is not None and bool(getattr(self._port, "is_open", True))
+        except Exception:  # a port that cannot even say whether it is open is not usable
+            return False
 
     def _try_open(self, now: float) -> None:
         try:
@@ -339,31 +402,38 @@ class BoardLink:
                 )
             else:
                 self._port.open()
-        except (serial.SerialException, OSError, ValueError, AttributeError) as e:
-            self._event(now, "open_failed", str(e))
-            self._schedule_retry(now)
+        except Exception as e:  # any failure to open is retried later
+            expected = isinstance(e, (serial.SerialException, OSError))
+            self._event(now, "open_failed", str(e) if expected else one_line(e))
+            self._schedule_retry(now, "open_failed")
             return
         self._opened(now)
 
     def _opened(self, now: float) -> None:
+        self._n_bad_frames_closed += self._parser.n_bad_frames
+        self._n_dropped_bytes_closed += self._parser.n_dropped_bytes
         self._parser = FrameParser()
+        self._seq.reset()
         self._tx_pending = b""
-        self._board_seq = None
+        self._tx_pending_open = False
+        self._arm_failures_in_row = 0
+        self._arm_delay = self._backoff[0]
+        self._arm_retry_at = -np.inf
         self._reset_board_clock()
         self._event(now, "opened", str(self.port_name))
-        self._set_state("wait_banner", now)
+        self._fire("opened", now)
 
     def _close_port(self) -> None:
         if self._port is not None:
             try:
                 self._port.close()
-            except (serial.SerialException, OSError):
+            except Exception:  # closing a broken port: nothing more to do with it
                 pass
         if self._url is not None:
             self._port = None
 
-    def _schedule_retry(self, now: float) -> None:
-        self._set_state("backoff", now)
+    def _schedule_retry(self, now: float, trigger: str) -> None:
+        self._fire(trigger, now)
         self._retry_at = now + self._delay
         self._delay = min(self._delay * 2, self._backoff[1])
 
@@ -374,329 +444,18 @@ class BoardLink:
         self._close_port()
         self.n_reconnects += 1
         self._fail_pending(now, "link lost")
-        self._schedule_retry(now)
-
-    # ---- receiving -----------------------------------------------------------------------
-
-    def _read(self, now: float) -> None:
-        try:
-            n = self._port.in_waiting
-            data = self._port.read(n) if n else b""
-        except (serial.SerialException, OSError) as e:
-            self._lost(now, f"read failed: {e}")
-            return
-        if not data:
-            return
-        for frame in self._parser.feed(data):
-            self._handle(frame, now)
-            if not self._is_open() or self.state == "version_mismatch":
-                return
-
-    def _handle(self, f: Frame, now: float) -> None:
-        try:
-            payload = decode_payload(f.type, f.payload)
-        except PayloadError as e:
-            self._event(now, "bad_payload", str(e))
-            return
-        self._t_last_rx = now
-        if self._board_seq is not None:
-            self.n_lost_frames += (f.seq - self._board_seq - 1) & 0xFF
-        self._board_seq = f.seq
-        msg = Msg(f.type)
-        if msg == Msg.HELLO:
-            self._on_hello(payload, now)
-        elif msg == Msg.STATUS:
-            self._on_status(payload, now)
-        elif msg in (Msg.ACK, Msg.NACK):
-            self._on_ack(msg, payload, now)
-        elif msg == Msg.IMU:
-            self._on_imu(payload, now)
-        elif msg == Msg.ERROR:
-            self._on_error(payload, now)
-        elif msg == Msg.ALARM:
-            self._on_alarm(payload, now)
-
-    def _on_hello(self, h: Hello, now: float) -> None:
-        self.hello = h
-        self.alarms = h.alarms
-        self._add_offset(now, h.board_ms)
-        if h.proto_version != PROTO_VERSION:
-            self.fault = BoardVersionError(
-                f"board on {self.port_name} runs firmware {h.fw_version_str} speaking protocol "
-                f"v{h.proto_version}, this agent speaks v{PROTO_VERSION}: flash the firmware of this "
-                f"checkout (make -C firmware/arduino flash) or install the matching agent"
-            )
-            log.error("%s", self.fault)
-            self._event(now, "version_mismatch", str(self.fault))
-            self._set_state("version_mismatch", now)
-            return
-        self.fault = None  # e.g. the board was reflashed with the right firmware
-        if h.flags & Flag.SESSION:
-            if self.state == "hello_sent":
-                self._event(now, "session", f"firmware {h.fw_version_str}, reset cause {_cause_name(h.reset_cause)}")
-                self._delay = self._backoff[0]
-                self._set_state("wait_heartbeat", now)
-                self._send_heartbeat(now)
-            return
-        # A banner: the board has just reset.
-        if self.state in ("hello_sent", "wait_heartbeat", "arming", "ready"):
-            self.n_board_resets += 1
-            cause = _cause_name(h.reset_cause)
-            self._event(now, "board_reset", f"reset cause {cause}")
-            log.warning("board on %s reset (cause %s); resynchronising", self.port_name, cause)
-            self._fail_pending(now, "board reset")
-        self._reset_board_clock()
-        self._add_offset(now, h.board_ms)
-        self._claw_known = {"right": "closed", "left": "closed"}
-        self._send_hello(now)
-
-    def _on_status(self, s: Status, now: float) -> None:
-        self.status = s
-        self.alarms = s.alarms
-        self._t_last_status = now
-        self._add_offset(now, s.board_ms)
-        for name, c in _CLAWS.items():
-            if not self._claw_pending(name):
-                self._claw_known[name] = "open" if s.claw(c) == ClawState.OPEN else "closed"
-        if not s.flags & Flag.SESSION and self._session():
-            # The board lost our session without a banner: start again.
-            self._event(now, "session_lost", "")
-            self._send_hello(now)
-            return
-        if self.state == "ready" and not s.flags & Flag.ARMED:
-            self._event(now, "disarmed_by_board", f"alarms 0x{s.alarms:02X}")
-            self._set_state("wait_heartbeat", now)
-        if self.state == "wait_heartbeat":
-            self._maybe_arm(now)
-
-    def _on_ack(self, msg: Msg, a: Ack, now: float) -> None:
-        ok = msg == Msg.ACK
-        if a.ref_type == Msg.ARM:
-            if self.state == "arming":
-                if ok:
-                    self._event(now, "armed", "")
-                    self._set_state("ready", now)
-                else:
-                    self._event(now, "arm_refused", Reason(a.reason).name)
-                    self._set_state("wait_heartbeat", now)
-            return
-        if a.ref_type == Msg.CLAW:
-            cmd = self._pending.pop(a.cmd_id, None)
-            if cmd is None:
-                return  # late answer to a command already timed out, or not ours
-            cmd.result = "acked" if ok else "nacked"
-            cmd.reason = Reason(a.reason) if a.reason in Reason._value2member_map_ else None
-            cmd.answered_t = now
-            if ok:
-                self._claw_known[cmd.claw] = "open" if cmd.action == "open" else "closed"
-            else:
-                self._event(now, "nack", f"{cmd.action} {cmd.claw}: {a.reason}")
-
-    def _on_imu(self, s: ImuSample, now: float) -> None:
-        self._t_last_imu = now
-        self._samples.append((s, now))
-
-    def _on_error(self, e: ErrorReply, now: float) -> None:
-        self.last_error = e
-        self._event(now, "error", f"{e.reason} for type 0x{e.ref_type:02X} seq {e.ref_seq}")
-        if e.reason in (Reason.NO_SESSION, Reason.OUT_OF_SEQUENCE) and self._session():
-            self._send_hello(now)
-
-    def _on_alarm(self, a: AlarmReport, now: float) -> None:
-        self.alarms = a.alarms
-        names = Alarm(a.alarm).name if a.alarm in (1, 2) else str(a.alarm)
-        self._event(now, "alarm", names)
-        log.warning("board on %s raised alarm %s", self.port_name, names)
-        self._claw_known = {"right": "closed", "left": "closed"}
-        if self.state in ("arming", "ready"):
-            self._set_state("wait_heartbeat", now)
-
-    # ---- sending -------------------------------------------------------------------------
-
-    def _session(self) -> bool:
-        return self.state in ("wait_heartbeat", "arming", "ready")
-
-    def _send(self, msg: Msg, payload: bytes = b"") -> bool:
-        """Write one frame now; False (and nothing sent) if the port is busy or gone."""
-        if not self._is_open():
-            return False
-        now = self._clock()
-        if not self._flush_pending(now):
-            return False
-        frame = encode_frame(self._tx_seq, msg, payload)
-        try:
-            n = self._port.write(frame)
-        except serial.SerialTimeoutException:
-            return False
-        except (serial.SerialException, OSError) as e:
-            self._lost(now, f"write failed: {e}")
-            return False
-        self._tx_seq = (self._tx_seq + 1) & 0xFF
-        n = len(frame) if n is None else n
-        if n < len(frame):
-            # The rest must follow (a half frame would eat the next one); the board's
-            # deadline refuses an OPEN that completes too late.
-            self._tx_pending = frame[n:]
-        return True
-
-    def _flush_pending(self, now: float) -> bool:
-        if not self._tx_pending:
-            return True
-        try:
-            n = self._port.write(self._tx_pending)
-        except serial.SerialTimeoutException:
-            return False
-        except (serial.SerialException, OSError) as e:
-            self._lost(now, f"write failed: {e}")
-            return False
-        self._tx_pending = self._tx_pending[(len(self._tx_pending) if n is None else n) :]
-        return not self._tx_pending
-
-    def _port_idle(self) -> bool:
-        try:
-            return not self._tx_pending and not getattr(self._port, "out_waiting", 0)
-        except (serial.SerialException, OSError):
-            return False
-
-    def _send_hello(self, now: float) -> None:
-        self._t_hello = now
-        self._set_state("hello_sent", now)
-        self._send(Msg.HOST_HELLO, bytes((PROTO_VERSION,)))
-
-    def _send_heartbeat(self, now: float) -> None:
-        if self._send(Msg.HEARTBEAT):
-            self._t_last_hb = now
-
-    def _maybe_arm(self, now: float) -> None:
-        if (
-            self._want_armed
-            and self.status is not None
-            and self.status.flags & Flag.HEARTBEAT
-            and self.status.flags & Flag.SESSION
-        ):
-            if self._send(Msg.ARM):
-                self._set_state("arming", now)
-
-    def _claw_command(self, name: str, action: Action, *, require_armed: bool, force: bool = False) -> int | None:
-        now = self._clock()
-        if require_armed and not self.armed:
-            return None
-        if not (self._is_open() and self._session()):
-            return None
-        if self._claw_pending(name) and not force:
-            return None
-        board_ms = self.board_time_ms()
-        if board_ms is None or not self._port_idle():
-            return None
-        cmd_id = self._next_cmd_id
-        self._next_cmd_id = self._next_cmd_id % 0xFFFF + 1
-        deadline = int(board_ms + self.ack_timeout_s * 1000.0) & 0xFFFFFFFF
-        cmd = ClawCommand(int(_CLAWS[name]), int(action), cmd_id, deadline)
-        if not self._send(Msg.CLAW, cmd.pack()):
-            return None
-        cmd_rec = Command(cmd_id, name, "open" if action == Action.OPEN else "close", now, deadline)
-        self._commands[cmd_id] = cmd_rec
-        self._pending[cmd_id] = cmd_rec
-        if len(self._commands) > 512:
-            for old in sorted(self._commands)[:256]:
-                if self._commands[old].result != "pending":
-                    del self._commands[old]
-        return cmd_id
-
-    # ---- timers --------------------------------------------------------------------------
-
-    def _timers(self, now: float) -> None:
-        if self.state == "version_mismatch":
-            return
-        if self.state == "wait_banner" and now - self._t_state > self.banner_timeout_s:
-            self._event(now, "no_banner", f"after {self.banner_timeout_s} s; sending HELLO")
-            self._send_hello(now)
-        elif self.state == "hello_sent" and now - self._t_hello > max(0.2, 2 * self.heartbeat_period_s):
-            if now - self._t_last_rx > self.reopen_after_s and now - self._t_state > self.reopen_after_s:
-                self._lost(now, f"no answer for {self.reopen_after_s} s")
-                return
-            self._t_hello = now
-            self._send(Msg.HOST_HELLO, bytes((PROTO_VERSION,)))
-        if self._session():
-            if now - self._t_last_hb >= self.heartbeat_period_s:
-                self._send_heartbeat(now)
-            if now - self._t_last_rx > self.link_timeout_s:
-                self._event(now, "silent", f"nothing for {self.link_timeout_s:.2f} s; resynchronising")
-                self._fail_pending(now, "board silent")
-                self._send_hello(now)
-
-    def _claw_pending(self, name: str) -> bool:
-        return any(c.claw == name for c in self._pending.values())
-
-    def _expire_commands(self, now: float) -> None:
-        for cmd_id, cmd in list(self._pending.items()):
-            if now - cmd.sent_t > self.ack_timeout_s:
-                self._timed_out(cmd, now, "no answer")
-
-    def _fail_pending(self, now: float, why: str) -> None:
-        for cmd in list(self._pending.values()):
-            self._timed_out(cmd, now, why)
-
-    def _timed_out(self, cmd: Command, now: float, why: str) -> None:
-        # The claw may or may not have moved: 'unknown' until the next STATUS says.
-        del self._pending[cmd.cmd_id]
-        cmd.result = "timeout"
-        cmd.answered_t = now
-        self.n_timeouts += 1
-        self._claw_known[cmd.claw] = "unknown"
-        self._event(now, "ack_timeout", f"{cmd.action} {cmd.claw} (id {cmd.cmd_id}): {why}")
-
-    # ---- IMU samples and clocks --------------------------------------------------------------
-
-    def _reset_board_clock(self) -> None:
-        self._offsets.clear()
-        self._us_epoch = 0
-        self._last_board_us = None
-        self._counter_epoch = 0
-        self._last_counter = None
-
-    def _add_offset(self, now: float, board_ms: float) -> None:
-        # board_ms - host_ms is largest for the frame that travelled fastest: keep the
-        # largest of the last second as the estimate of the board's clock.
-        self._offsets.append((now, board_ms - now * 1000.0))
-        while self._offsets and now - self._offsets[0][0] > 1.0:
-            self._offsets.popleft()
-
-    def _take_batch(self) -> ImuBatch:
-        if not self._samples:
-            return ImuBatch.empty()
-        n = len(self._samples)
-        board_t = np.empty(n)
-        host_t = np.empty(n)
-        counter = np.empty(n, np.int64)
-        raw = np.empty((n, 6), np.float64)
-        for i, (s, t) in enumerate(self._samples):
-            if self._last_board_us is not None and s.board_us < self._last_board_us - (1 << 31):
-                self._us_epoch += 1 << 32
-            self._last_board_us = s.board_us
-            if self._last_counter is not None and s.counter < self._last_counter - (1 << 31):
-                self._counter_epoch += 1 << 32
-            self._last_counter = s.counter
-            board_t[i] = (self._us_epoch + s.board_us) * 1e-6
-            host_t[i] = t
-            counter[i] = self._counter_epoch + s.counter
-            raw[i] = s.raw
-        self._samples.clear()
-        accel_fs = self.hello.accel_fs_sel if self.hello else 1
-        gyro_fs = self.hello.gyro_fs_sel if self.hello else 1
-        accel = raw[:, :3] / ACCEL_LSB_PER_G[accel_fs] * STANDARD_GRAVITY_MPS2
-        gyro = np.radians(raw[:, 3:] / GYRO_LSB_PER_DPS[gyro_fs])
-        return ImuBatch(board_t, host_t, counter, accel.astype(np.float32), gyro.astype(np.float32))
+        self._schedule_retry(now, "lost")
 
     # ---- helpers -----------------------------------------------------------------------------
 
     @staticmethod
     def _claw_name(claw: str) -> str:
-        if claw not in _CLAWS:
+        if claw not in CLAW_CODES:
             raise ValueError(f"claw: must be 'right' or 'left', got {claw!r}")
         return claw
 
-    def _set_state(self, state: str, now: float | None = None) -> None:
+    def _fire(self, trigger: str, now: float | None = None) -> None:
+        state = next_state(self.state, trigger)
         if state != self.state:
             self.state = state
             self._t_state = self._clock() if now is None else now

@@ -216,7 +216,7 @@ def test_close_all_works_disarmed(board, clock):
     assert board.claw_state("right") == "closed" and not link.armed
     assert link.close_all()
     run(link, clock, STEP_S)
-    assert [c.result for c in link._commands.values()][-2:] == ["acked", "acked"]
+    assert [c.result for c in link._book.commands.values()][-2:] == ["acked", "acked"]
 
 
 def test_heartbeat_loss_alarm_then_rearm(board, clock):
@@ -379,7 +379,7 @@ def test_a_reflashed_board_clears_the_version_fault(clock):
     link = BoardLink(port, CFG, clock=clock)
     run(link, clock, 0.1)
     assert isinstance(link.fault, BoardVersionError)
-    good = Hello(PROTO_VERSION, (1, 0, 0), 99, 0, 0, 1, 1, 10, 300, 1500, 5)  # unknown reset cause code
+    good = Hello(PROTO_VERSION, (1, 0, 0), ResetCause.EXTERNAL, 0, 0, 1, 1, 10, 300, 1500, 5)
     port.out += encode_frame(1, Msg.HELLO, good.pack())
     run(link, clock, 0.1)
     assert link.fault is None and link.state == "hello_sent" and port.n_writes >= 1
