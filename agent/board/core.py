@@ -40,6 +40,8 @@ from agent.board.protocol import (
 
 _U32 = 0xFFFFFFFF
 _COUNTER_MAX = 0xFFFF
+_CLAW_ORDER = tuple(int(c) for c in Claw)
+_OPEN = int(ClawState.OPEN)
 
 
 @dataclass(frozen=True)
@@ -259,8 +261,8 @@ class BoardCore:
             self.alarms |= Alarm.LINK_LOST
             self._send(Msg.ALARM, AlarmReport(int(Alarm.LINK_LOST), int(self.alarms)).pack())
         closed = False
-        for c in Claw:
-            if self.claw[c] == ClawState.OPEN and _elapsed(now_ms, self.claw_opened_ms[c]) >= self.k.claw_hold_ms:
+        for c in _CLAW_ORDER:  # a tuple: iterating the enum costs more than the rest of a tick
+            if self.claw[c] == _OPEN and _elapsed(now_ms, self.claw_opened_ms[c]) >= self.k.claw_hold_ms:
                 self.claw[c] = int(ClawState.CLOSED)
                 closed = True
         if closed:

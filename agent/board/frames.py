@@ -11,6 +11,7 @@ CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final xor; check
 
 from __future__ import annotations
 
+import binascii
 from dataclasses import dataclass
 
 from agent.board.protocol import (
@@ -37,11 +38,21 @@ def _make_table() -> tuple[int, ...]:
 _TABLE = _make_table()
 
 
-def crc16(data: bytes, crc: int = PROTO_CRC_INIT) -> int:
-    """CRC-16/CCITT-FALSE of ``data`` (continuing from ``crc``)."""
+def crc16_table(data: bytes, crc: int = PROTO_CRC_INIT) -> int:
+    """CRC-16/CCITT-FALSE by the firmware's table method (the reference :func:`crc16` is
+    tested against)."""
     for b in data:
         crc = ((crc << 8) & 0xFFFF) ^ _TABLE[((crc >> 8) ^ b) & 0xFF]
     return crc
+
+
+def crc16(data: bytes, crc: int = PROTO_CRC_INIT) -> int:
+    """CRC-16/CCITT-FALSE of ``data`` (continuing from ``crc``).
+
+    ``binascii.crc_hqx`` is this polynomial unreflected, in C: the link checks every frame,
+    so the pure-Python table of :func:`crc16_table` would be its largest cost.
+    """
+    return binascii.crc_hqx(data, crc)
 
 
 @dataclass(frozen=True)
@@ -87,11 +98,12 @@ class FrameParser:
 
     def feed(self, data: bytes) -> list[Frame]:
         """Add many bytes; returns the frames they completed, in order."""
+        # All at once: every decision of next() depends only on the bytes from a START up to
+        # the end of its frame, so the frames and counters are those of a byte-by-byte feed.
+        self._buf += data
         out: list[Frame] = []
-        for b in data:
-            self._buf.append(b)
-            while (f := self.next()) is not None:
-                out.append(f)
+        while (f := self.next()) is not None:
+            out.append(f)
         return out
 
     def next(self) -> Frame | None:
@@ -99,8 +111,10 @@ class FrameParser:
         buf = self._buf
         while buf:
             if buf[0] != PROTO_START_BYTE:
-                del buf[0]
-                self.n_dropped_bytes = min(self.n_dropped_bytes + 1, _COUNTER_MAX)
+                k = buf.find(PROTO_START_BYTE)
+                k = len(buf) if k < 0 else k
+                del buf[:k]
+                self.n_dropped_bytes = min(self.n_dropped_bytes + k, _COUNTER_MAX)
                 continue
             if len(buf) < 2:
                 return None
@@ -126,10 +140,6 @@ class FrameParser:
 #: further on is taken as behind the last one (a late or replayed frame).  Half the sequence
 #: space, so that a gap of up to 127 lost frames (1.3 s of IMU at 100 Hz) still counts as loss.
 SEQ_AHEAD_WINDOW = 128
-#: Frames in a row that look behind the last one before the tracker takes the newest as its
-#: base again: a board that restarted its SEQ without a banner we saw, or a loss of more than
-#: SEQ_AHEAD_WINDOW frames, must not lock the link out.
-SEQ_RESYNC_AFTER = 3
 _RECENT = 16
 
 
@@ -137,37 +147,37 @@ class SeqTracker:
     """Classifies the SEQ of each CRC-valid board frame: ``"new"``, ``"duplicate"`` or ``"stale"``.
 
     A duplicate (the SEQ of one of the last accepted frames again) and a stale frame (behind
-    the last accepted one) are counted and should be dropped; a new frame counts the SEQs it
-    skipped as lost (``n_lost``), so one duplicated frame is one duplicate, not 255 losses.
+    the last accepted one: late, replayed) are counted and should be dropped; a new frame
+    counts the SEQs it skipped as lost (``n_lost``), so one duplicated frame is one duplicate,
+    not 255 losses.  The base moves back only on a frame that restarts the sequence (the
+    caller says which: a banner, the answer to our HOST_HELLO); a board whose SEQ went
+    elsewhere without one falls silent for the link, which then says HOST_HELLO again.
     """
 
     def __init__(self) -> None:
         self.last: int | None = None
         self._recent: list[int] = []
-        self._behind_run = 0
         self.n_lost = 0
         self.n_duplicates = 0
         self.n_stale = 0
-        self.n_resyncs = 0
+        self.n_restarts = 0
 
-    def reset(self, seq: int | None = None) -> None:
-        """Forget the history (port reopened); with ``seq``, take it as the new base."""
+    def reset(self) -> None:
+        """Forget the history (port reopened)."""
         self.last = None
         self._recent.clear()
-        self._behind_run = 0
-        if seq is not None:
-            self._accept(seq)
 
     def _accept(self, seq: int) -> None:
         self.last = seq
         self._recent.append(seq)
         del self._recent[:-_RECENT]
-        self._behind_run = 0
 
     def classify(self, seq: int, *, restart: bool = False) -> str:
-        """``restart``: the frame starts the board's sequence again (a banner after a reset),
-        so it is new unless it repeats the last frame."""
+        """``restart``: the frame starts the board's sequence again, so it is new unless it
+        repeats the last frame."""
         if self.last is None or (restart and seq != self.last):
+            if self.last is not None:
+                self.n_restarts += 1
             self.reset()
             self._accept(seq)
             return "new"
@@ -179,10 +189,5 @@ class SeqTracker:
         if seq in self._recent:
             self.n_duplicates += 1
             return "duplicate"
-        self._behind_run += 1
-        if self._behind_run >= SEQ_RESYNC_AFTER:
-            self.n_resyncs += 1
-            self._accept(seq)
-            return "new"
         self.n_stale += 1
         return "stale"

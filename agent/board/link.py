@@ -301,7 +301,7 @@ class BoardLink(ReceiveMixin, SendMixin):
             "n_lost_frames": self._seq.n_lost,
             "n_duplicate_frames": self._seq.n_duplicates,
             "n_stale_frames": self._seq.n_stale,
-            "n_seq_resyncs": self._seq.n_resyncs,
+            "n_seq_restarts": self._seq.n_restarts,
             "n_timeouts": self._book.n_timeouts,
             "n_unmatched_replies": self.n_unmatched_replies + self._book.n_unmatched,
             "n_arm_failures": self.n_arm_failures,

@@ -85,8 +85,12 @@ class ReceiveMixin:
         if err is not None:
             self._reject(now, f"{msg.name} seq {f.seq}: {err}")
             return
-        # a banner (HELLO without SESSION) starts the board's SEQ again at 0
-        restart = msg == Msg.HELLO and not payload.flags & Flag.SESSION and f.seq == 0
+        # the sequence starts again at a banner (HELLO without SESSION, SEQ 0 after a reset)
+        # and at the answer to our HOST_HELLO (whatever SEQ the board went on with)
+        restart = msg == Msg.HELLO and (
+            (not payload.flags & Flag.SESSION and f.seq == 0)
+            or (payload.flags & Flag.SESSION and self.state == LinkState.HELLO_SENT)
+        )
         kind = self._seq.classify(f.seq, restart=restart)
         if kind != "new":
             self._noisy(now, kind, f"{msg.name} seq {f.seq} after seq {self._seq.last}")
@@ -129,6 +133,9 @@ class ReceiveMixin:
         if h.flags & Flag.SESSION:
             if self.state == LinkState.HELLO_SENT:
                 self._event(now, "session", f"firmware {h.fw_version_str}, reset cause {_cause_name(h.reset_cause)}")
+                # the board closes both claws when it accepts a HOST_HELLO: a STATUS read just
+                # before this reply may still show them open
+                self._book.all_closed()
                 self._delay = self._backoff[0]
                 self._fire("session", now)
                 self._send_heartbeat(now)

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agent.board.frames import Frame, FrameParser, crc16, encode_frame
+from agent.board.frames import Frame, FrameParser, crc16, crc16_table, encode_frame
 from agent.board.protocol import (
     PROTO_MAX_FRAME,
     PROTO_MAX_PAYLOAD,
@@ -28,9 +28,11 @@ def test_crc_check_value_of_the_named_variant():
     assert crc16(b"") == 0xFFFF
 
 
-@given(st.binary(max_size=64))
-def test_crc_matches_the_standard_library(data):
-    # binascii.crc_hqx is the same polynomial, unreflected; with init 0xFFFF it is CCITT-FALSE.
+@given(st.binary(max_size=64), st.integers(0, 0xFFFF))
+def test_crc_matches_the_firmware_table_method(data, init):
+    # crc16 runs binascii.crc_hqx; the firmware's table method, built from the polynomial, is
+    # the independent reference (also when continuing from another CRC).
+    assert crc16(data, init) == crc16_table(data, init)
     assert crc16(data) == binascii.crc_hqx(data, 0xFFFF)
 
 
