@@ -23,6 +23,13 @@ What it does, without ever blocking the frame loop (every call returns at once):
 :meth:`BoardLink.poll` never raises: whatever the port returns or raises ends as an event, a
 counter and a reconnection, with claw commands refused until the link is healthy and armed.
 The states and their transitions are the table of :mod:`agent.board.states`.
+
+Events (:attr:`BoardLink.events`, and :meth:`BoardLink.take_events` for a log), by kind:
+``opened`` ``open_failed`` ``lost`` ``no_banner`` ``session`` ``session_lost`` ``board_reset``
+``version_mismatch`` ``heartbeat_too_slow`` ``silent`` ``armed`` ``arm_timeout``
+``arm_refused`` ``disarmed_by_board`` ``alarm`` ``error`` ``nack`` ``ack_timeout``
+``open_withdrawn`` ``internal_error``, and at most once per :data:`NOISY_EVENT_INTERVAL_S`
+``rejected`` ``duplicate`` ``stale`` (with the count since the last one).
 """
 
 from __future__ import annotations
@@ -142,8 +149,9 @@ class BoardLink(ReceiveMixin, SendMixin):
         self.status: Status | None = None
         self.last_error: ErrorReply | None = None
         self.alarms = 0
-        #: (host time, kind, detail); the kinds are listed in ``docs/protocol.md``
+        #: (host time, kind, detail), the last 256; the kinds are in the module's docstring
         self.events: deque[tuple[float, str, str]] = deque(maxlen=256)
+        self._untaken: deque[tuple[float, str, str]] = deque(maxlen=1024)
 
         self.n_board_resets = 0
         self.n_reconnects = 0
@@ -289,6 +297,13 @@ class BoardLink(ReceiveMixin, SendMixin):
             return None
         now = self._clock()
         return now * 1000.0 + max(o for _, o in self._offsets)
+
+    def take_events(self) -> list[tuple[float, str, str]]:
+        """The events since the last call, oldest first (for the agent's event log; at most
+        the last 1024 if it is called less often than they come)."""
+        out = list(self._untaken)
+        self._untaken.clear()
+        return out
 
     def stats(self) -> dict[str, int]:
         """The link's counters since it was made (every fault it saw, by kind)."""
@@ -462,4 +477,5 @@ class BoardLink(ReceiveMixin, SendMixin):
 
     def _event(self, now: float, kind: str, detail: str) -> None:
         self.events.append((now, kind, detail))
+        self._untaken.append((now, kind, detail))
         log.debug("board %s: %s %s", self.port_name, kind, detail)

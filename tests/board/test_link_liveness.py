@@ -484,3 +484,14 @@ def test_states_stay_strings_for_the_callers(board, clock):
     until(link, clock, lambda: link.armed, 1.0)
     assert link.state == "ready" and f"{link.state}" == "ready"
     assert link.status.flags & Flag.ARMED
+
+
+def test_take_events_hands_each_event_over_once(board, clock):
+    link = BoardLink(board.serial(), CFG, clock=clock)
+    until(link, clock, lambda: link.armed, 1.0)
+    first = link.take_events()
+    assert [k for _, k, _ in first] == ["opened", "session", "armed"] and link.take_events() == []
+    board.reset(ResetCause.EXTERNAL)
+    run(link, clock, STEP_S)
+    assert [k for _, k, _ in link.take_events()] == ["board_reset"]
+    assert [k for _, k, _ in link.events][:4] == ["opened", "session", "armed", "board_reset"]

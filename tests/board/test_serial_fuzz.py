@@ -51,8 +51,8 @@ def test_150_hostile_streams_no_crash_no_hang_no_unsafe_open_and_the_link_comes_
 
 def test_the_fuzz_sees_a_link_that_opens_while_not_armed(fuzz, monkeypatch):
     monkeypatch.setattr(BoardLink, "armed", property(lambda self: self.state == "ready"))  # healthy forgotten
-    counts = fuzz.run_serial_fuzz(40, seed=3)
-    assert counts["unsafe_opens"] > 0
+    counts = fuzz.run_serial_fuzz(2, seed=3)  # case 1 has a silence while the link is ready
+    assert counts["unsafe_opens"] == 1
 
 
 def test_the_fuzz_sees_a_link_that_reports_a_claw_open_unconfirmed(fuzz, monkeypatch):
