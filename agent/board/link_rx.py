@@ -42,6 +42,10 @@ log = logging.getLogger("agent.board.link")
 #: Bytes read per poll at most, so one poll stays short whatever the port claims to hold; the
 #: board sends at most ~770 bytes per 66 ms camera frame at 115200 baud.
 MAX_READ_BYTES = 16384
+#: How far a STATUS may put the board's clock ahead of the estimate from the last second's
+#: frames (the host's and the board's clocks advance together; a board reset sets it back,
+#: never forward).
+BOARD_CLOCK_AHEAD_MAX_MS = 1000
 
 
 def _cause_name(code: int) -> str:
@@ -82,6 +86,8 @@ class ReceiveMixin:
             self._version_mismatch(payload, now)
             return
         err = check_reply(msg, payload)
+        if err is None and (msg == Msg.STATUS or (msg == Msg.HELLO and payload.flags & Flag.SESSION)):
+            err = self._check_board_ms(now, payload.board_ms)
         if err is not None:
             self._reject(now, f"{msg.name} seq {f.seq}: {err}")
             return
@@ -108,6 +114,16 @@ class ReceiveMixin:
             self._on_error(payload, now)
         elif msg == Msg.ALARM:
             self._on_alarm(payload, now)
+
+    def _check_board_ms(self, now: float, board_ms: int) -> str | None:
+        # Claw deadlines are set on the board's clock: a time far ahead of what the board said
+        # in the last second would let a late OPEN through the board's deadline check.
+        if not self._offsets:
+            return None
+        ahead = board_ms - now * 1000.0 - max(o for _, o in self._offsets)
+        if ahead > BOARD_CLOCK_AHEAD_MAX_MS:
+            return f"board_ms {board_ms} out of range ({ahead:.0f} ms ahead of the board's clock, at most {BOARD_CLOCK_AHEAD_MAX_MS})"
+        return None
 
     def _version_mismatch(self, h: Hello, now: float) -> None:
         self.hello = h

@@ -495,3 +495,23 @@ def test_take_events_hands_each_event_over_once(board, clock):
     run(link, clock, STEP_S)
     assert [k for _, k, _ in link.take_events()] == ["board_reset"]
     assert [k for _, k, _ in link.events][:4] == ["opened", "session", "armed", "board_reset"]
+
+
+def test_a_status_that_moves_the_board_clock_far_ahead_is_rejected(board, clock):
+    jump = {"on": False}
+
+    def rx(f):
+        if jump["on"] and f.type == Msg.STATUS:
+            jump["on"] = False
+            s = Status.unpack(f.payload)
+            return encode_frame(f.seq, f.type, _status(board_ms=s.board_ms + 60_000).pack())
+        return None
+
+    link = BoardLink(Filter(board.serial(), rx), CFG, clock=clock)
+    until(link, clock, lambda: link.armed, 1.0)
+    jump["on"] = True
+    until(link, clock, lambda: not jump["on"], 1.0)
+    (detail,) = [d for _, k, d in link.events if k == "rejected"]
+    assert "board_ms" in detail and "ahead of the board's clock" in detail
+    cmd = link.command(link.request_open("right"))
+    assert abs(cmd.deadline_ms - (board.now_ms + CFG.ack_timeout_s * 1000)) <= 15
