@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import signal
 import threading
@@ -418,12 +419,15 @@ def _with_alarm(fn, limit_s: float):
         raise CaseTimeout(f"interrupted after {limit_s} s")
 
     old = signal.signal(signal.SIGALRM, on_alarm)
-    signal.setitimer(signal.ITIMER_REAL, limit_s)
+    t0 = time.monotonic()
+    outer_delay, outer_interval = signal.setitimer(signal.ITIMER_REAL, limit_s)
     try:
         return fn()
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
+        if outer_delay > 0:  # someone else's alarm (pytest-timeout): give it back what is left
+            signal.setitimer(signal.ITIMER_REAL, max(outer_delay - (time.monotonic() - t0), 1e-3), outer_interval)
 
 
 def run_serial_fuzz(n_cases: int = 1000, seed: int = 0, time_limit_s: float = 2.0,
@@ -431,17 +435,23 @@ def run_serial_fuzz(n_cases: int = 1000, seed: int = 0, time_limit_s: float = 2.
     """Run ``n_cases`` seeded cases; counts of ``tried``, ``clean``, ``crashed``, ``hung``,
     ``unsafe_opens``.  ``report``, if given, receives one :class:`CaseResult` per case."""
     counts = {"tried": 0, "clean": 0, "crashed": 0, "hung": 0, "unsafe_opens": 0}
-    for i in range(int(n_cases)):
-        try:
-            # the alarm's margin lets the case's own check report first
-            r = _with_alarm(lambda: run_case(i, seed, time_limit_s), time_limit_s * 1.5 + 0.5)
-        except CaseTimeout as e:
-            r = CaseResult(i, {}, "hung", str(e))
-        counts["tried"] += 1
-        key = {"clean": "clean", "crashed": "crashed", "hung": "hung", "unsafe": "unsafe_opens"}[r.outcome]
-        counts[key] += 1
-        if report is not None:
-            report.append(r)
+    logger = logging.getLogger("agent.board")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)  # every case logs the faults it provokes; the counts say it
+    try:
+        for i in range(int(n_cases)):
+            try:
+                # the alarm's margin lets the case's own check report first
+                r = _with_alarm(lambda: run_case(i, seed, time_limit_s), time_limit_s * 1.5 + 0.5)
+            except CaseTimeout as e:
+                r = CaseResult(i, {}, "hung", str(e))
+            counts["tried"] += 1
+            key = {"clean": "clean", "crashed": "crashed", "hung": "hung", "unsafe": "unsafe_opens"}[r.outcome]
+            counts[key] += 1
+            if report is not None:
+                report.append(r)
+    finally:
+        logger.setLevel(level)
     return counts
 
 

@@ -12,6 +12,7 @@
 """
 
 from agent.board.link import BoardError, BoardLink, BoardVersionError
+from agent.board.states import LinkState
 from agent.board.virtual_board import VirtualBoard
 
-__all__ = ["BoardError", "BoardLink", "BoardVersionError", "VirtualBoard"]
+__all__ = ["BoardError", "BoardLink", "BoardVersionError", "LinkState", "VirtualBoard"]

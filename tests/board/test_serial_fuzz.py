@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import logging
+import sys
 from pathlib import Path
 
 import pytest
@@ -17,22 +18,18 @@ _PATH = Path(__file__).resolve().parents[2] / "tools" / "robustness_serial.py"
 def fuzz():
     spec = importlib.util.spec_from_file_location("robustness_serial", _PATH)
     mod = importlib.util.module_from_spec(spec)
-    import sys
-
     sys.modules["robustness_serial"] = mod  # dataclasses look their module up
     spec.loader.exec_module(mod)
     yield mod
     sys.modules.pop("robustness_serial", None)
 
 
-@pytest.fixture(autouse=True)
-def quiet_link():
-    # thousands of expected warnings; the counts are what the test checks
+def test_the_fuzz_leaves_the_logger_as_it_was_and_keeps_it_quiet(fuzz, caplog):
     logger = logging.getLogger("agent.board")
-    old = logger.level
-    logger.setLevel(logging.CRITICAL)
-    yield
-    logger.setLevel(old)
+    before = logger.level
+    with caplog.at_level(logging.WARNING):
+        fuzz.run_serial_fuzz(3, seed=1)
+    assert logger.level == before and not [r for r in caplog.records if r.name.startswith("agent.board")]
 
 
 def test_150_hostile_streams_no_crash_no_hang_no_unsafe_open_and_the_link_comes_back(fuzz):
