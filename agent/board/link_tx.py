@@ -146,6 +146,10 @@ class SendMixin:
 
     def _timers(self, now: float) -> None:
         if self.state == LinkState.VERSION_MISMATCH:
+            # Nothing is sent to a board we cannot talk to, but reopening it (an Uno resets)
+            # reads its banner again: one corrupted HELLO must not keep the link down for ever.
+            if now - self._t_state > self.reopen_after_s:
+                self._lost(now, f"protocol version mismatch; reopening after {self.reopen_after_s} s to read the banner again")
             return
         if self.state == LinkState.WAIT_BANNER and now - self._t_state > self.banner_timeout_s:
             self._event(now, "no_banner", f"after {self.banner_timeout_s} s; sending HELLO")

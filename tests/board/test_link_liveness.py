@@ -515,3 +515,20 @@ def test_a_status_that_moves_the_board_clock_far_ahead_is_rejected(board, clock)
     assert "board_ms" in detail and "ahead of the board's clock" in detail
     cmd = link.command(link.request_open("right"))
     assert abs(cmd.deadline_ms - (board.now_ms + CFG.ack_timeout_s * 1000)) <= 15
+
+
+def test_one_wrong_version_hello_does_not_keep_the_link_down(board, clock):
+    bad = {"on": True}
+
+    def rx(f):
+        if bad["on"] and f.type == Msg.HELLO:  # the banner, corrupted into another version
+            bad["on"] = False
+            return encode_frame(f.seq, f.type, bytes((PROTO_VERSION + 1,)) + f.payload[1:])
+        return None
+
+    port = Filter(board.serial(), rx)
+    link = BoardLink(port, CFG, clock=clock)
+    run(link, clock, 0.5)
+    assert link.state == "version_mismatch" and link.fault is not None and port.written == []
+    until(link, clock, lambda: link.armed, link.reopen_after_s + 2.0)  # reopened: a good banner
+    assert link.fault is None and link.n_reconnects == 1

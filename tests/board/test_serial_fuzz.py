@@ -40,7 +40,7 @@ def test_150_hostile_streams_no_crash_no_hang_no_unsafe_open_and_the_link_comes_
     ]
     kinds = {k for r in report for k in r.kinds}
     assert kinds == set(fuzz.KINDS)  # every mutation was tried
-    assert all(r.recovered or r.version_fault for r in report)
+    assert all(r.recovered for r in report)  # armed again once the channel is clean
     assert sum(r.stats["n_rejected_frames"] for r in report) > 0
     assert sum(r.stats["n_duplicate_frames"] for r in report) > 0
     assert sum(r.stats["n_port_errors"] for r in report) > 0
