@@ -75,16 +75,19 @@ class ReceiveMixin:
                 return
 
     def _handle(self, f: Frame, now: float) -> None:
+        if f.type == Msg.HELLO and f.payload and f.payload[0] != PROTO_VERSION:
+            # Another protocol may lay its HELLO out otherwise: only its first bytes (version,
+            # firmware version) are ours to read.
+            self._t_last_rx = now
+            fw = tuple(f.payload[1:4]) + (0,) * (4 - min(len(f.payload), 4))
+            self._version_mismatch(Hello(f.payload[0], fw, 0, 0, 0, 0, 0, 0, 0, 0, 0), now)
+            return
         try:
             payload = decode_payload(f.type, f.payload)
         except PayloadError as e:
             self._reject(now, str(e))
             return
         msg = Msg(f.type)
-        if msg == Msg.HELLO and payload.proto_version != PROTO_VERSION:
-            self._t_last_rx = now
-            self._version_mismatch(payload, now)
-            return
         err = check_reply(msg, payload)
         if err is None and (msg == Msg.STATUS or (msg == Msg.HELLO and payload.flags & Flag.SESSION)):
             err = self._check_board_ms(now, payload.board_ms)

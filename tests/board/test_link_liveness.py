@@ -532,3 +532,31 @@ def test_one_wrong_version_hello_does_not_keep_the_link_down(board, clock):
     assert link.state == "version_mismatch" and link.fault is not None and port.written == []
     until(link, clock, lambda: link.armed, link.reopen_after_s + 2.0)  # reopened: a good banner
     assert link.fault is None and link.n_reconnects == 1
+
+
+@pytest.mark.parametrize("n_bytes", [1, 2, 18, 30])
+def test_a_hello_of_another_protocol_is_a_version_error_whatever_its_length(clock, n_bytes):
+    class V2Port:
+        port = "fake://v2"
+        is_open = True
+        out_waiting = 0
+
+        def __init__(self):
+            self.out = encode_frame(0, Msg.HELLO, (bytes((PROTO_VERSION + 1, 2, 3, 4)) + bytes(28))[:n_bytes])
+
+        in_waiting = property(lambda self: len(self.out))
+
+        def read(self, n):
+            data, self.out = self.out[:n], self.out[n:]
+            return data
+
+        def write(self, data):
+            raise AssertionError("nothing is sent to a board of another protocol")
+
+        def close(self):
+            self.is_open = False
+
+    link = BoardLink(V2Port(), CFG, clock=clock)
+    run(link, clock, 0.3)
+    assert link.state == "version_mismatch" and f"protocol v{PROTO_VERSION + 1}" in str(link.fault)
+    assert ("firmware 2.3.4" in str(link.fault)) == (n_bytes >= 4)
