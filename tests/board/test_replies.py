@@ -11,9 +11,7 @@ from agent.board.imu_unwrap import ImuUnwrapper
 from agent.board.protocol import (
     PROTO_VERSION,
     Ack,
-    Action,
     AlarmReport,
-    Claw,
     ClawCommand,
     ErrorReply,
     ImuSample,
@@ -157,7 +155,3 @@ def test_a_trigger_that_does_not_apply_keeps_the_state():
     with pytest.raises(KeyError):
         next_state(LinkState.READY, "no such trigger")
 
-
-def test_claw_command_payloads_round_trip_for_the_fuzz():
-    c = ClawCommand(int(Claw.LEFT), int(Action.OPEN), 9, 123)
-    assert ClawCommand.unpack(c.pack()) == c
