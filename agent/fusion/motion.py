@@ -22,6 +22,7 @@ the online answer equals the offline one; the price is a fixed decision lag (:at
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass
@@ -32,6 +33,7 @@ from agent.config import ImuConfig
 from agent.fusion import motion_core as core
 from agent.fusion.clock import ClockMapper
 from agent.fusion.config import MotionDetectorConfig
+from agent.fusion.checks import ImuAlarm
 from agent.fusion.stream import AcceptedSamples, ImuStream, StreamStats
 from agent.records import ImuBatch
 
@@ -83,9 +85,12 @@ _FILL = {"present": False, "board_t": 0.0, "accel": 0.0, "gyro": 0.0, "valid": F
 class _Epoch:
     """Incremental detector over one epoch of sample positions (one board clock)."""
 
-    def __init__(self, imu: ImuConfig, cfg: MotionDetectorConfig, clock: ClockMapper):
+    def __init__(self, imu: ImuConfig, cfg: MotionDetectorConfig, clock: ClockMapper, stats: StreamStats | None = None,
+                 cap: int = 64):
         self.cfg = cfg
         self.clock = clock
+        self.stats = stats  # where the saturated / frozen counts go (None: not counted)
+        self.sink = None  # called with (first position, final states) as states become final
         rate = imu.sample_rate_hz
         self.rate = rate
         self.accel_range = imu.accel_range_g * GRAVITY_MPS2
@@ -99,7 +104,8 @@ class _Epoch:
         self.min_moving = cfg.samples(cfg.min_moving_s, rate)
         self.keep = cfg.samples(cfg.history_s, rate)
         self.margin = self.h_dec + self.h_med + self.n_stuck + self.max_gap + self.block + 2
-        cap = 1024
+        # small to start with (it doubles as needed): a stream that restarts or jumps every few
+        # samples makes many epochs, each of which would otherwise hold a large empty buffer
         self.origin = 0  # absolute position of index 0
         self.n = 0  # positions so far (the last one is always present)
         self.present = np.zeros(cap, bool)
@@ -196,9 +202,13 @@ class _Epoch:
             present = self._get("present", lo, self.n, False)
             acc = self._get("accel", lo, self.n, 0.0)
             gyr = self._get("gyro", lo, self.n, 0.0)
-            bad = core.saturated_mask(acc, gyr, self.accel_range, self.gyro_range, cfg.saturation_fraction)
-            bad |= core.stuck_mask(np.concatenate([acc, gyr], 1), present, self.n_stuck)
-            ok = present & ~bad
+            sat = core.saturated_mask(acc, gyr, self.accel_range, self.gyro_range, cfg.saturation_fraction)
+            stuck = core.stuck_mask(np.concatenate([acc, gyr], 1), present, self.n_stuck)
+            ok = present & ~(sat | stuck)
+            if self.stats is not None:
+                new = slice(self.v_end - lo, v_new - lo)
+                self.stats.n_saturated += int(np.count_nonzero(present[new] & sat[new]))
+                self.stats.n_frozen += int(np.count_nonzero(present[new] & stuck[new]))
             self.valid[self._ix(self.v_end):self._ix(v_new)] = ok[self.v_end - lo:v_new - lo]
             self.v_end = v_new
         # 2. bias blocks, in order, as soon as a block's validity is final
@@ -277,6 +287,8 @@ class _Epoch:
                         break  # still open and short: wait
             self.state[self._ix(a):self._ix(b)] = st
             self.s_end = b
+            if self.sink is not None:
+                self.sink(a, self.state[self._ix(a):self._ix(b)])
 
     def close(self) -> None:
         """No more samples: decide what can be decided, the undecidable tail is unknown."""
@@ -306,6 +318,10 @@ class GunMotionDetector:
     States are final after :attr:`lag_s`; a query about a later time answers ``UNKNOWN``.
     The online agent asks about a segment once ``decided_until_s >= t_end`` (or gives up and
     takes ``UNKNOWN``, which makes fusion fall back to depth only).
+
+    While an input alarm stands (:attr:`alarms`: the sample rate or the units are not the
+    configured ones) every query answers ``UNKNOWN``: fusion falls back to depth only, and the
+    reason is in the alarm's message (:meth:`take_alarms` hands each alarm over once).
     """
 
     def __init__(self, imu: ImuConfig | None = None, cfg: MotionDetectorConfig | None = None):
@@ -313,10 +329,28 @@ class GunMotionDetector:
         self.cfg = cfg if cfg is not None else MotionDetectorConfig()
         self.stream = ImuStream(self.imu, self.cfg)
         self._epochs: list[_Epoch] = []
+        self._alarms_taken = 0
 
     @property
     def stats(self) -> StreamStats:
         return self.stream.stats
+
+    @property
+    def alarms(self) -> list[ImuAlarm]:
+        """Input alarms raised so far (oldest first, one per kind at most); any makes the
+        detector answer ``UNKNOWN``."""
+        return self.stream.alarms
+
+    def take_alarms(self) -> list[ImuAlarm]:
+        """The alarms raised since the last call (each is handed over once: log it)."""
+        new = self.stream.alarms[self._alarms_taken:]
+        self._alarms_taken += len(new)
+        return list(new)
+
+    @property
+    def blind(self) -> bool:
+        """True while an input alarm stands: every state answers ``UNKNOWN``."""
+        return bool(self.stream.alarms)
 
     @property
     def lag_s(self) -> float:
@@ -330,11 +364,20 @@ class GunMotionDetector:
 
     def push(self, batch: ImuBatch) -> None:
         """Feed the samples that arrived since the last call (any order, duplicates, gaps)."""
-        for chunk in self.stream.push(batch):
+        self._push(batch)
+
+    def _push(self, batch: ImuBatch, on_epoch=None) -> list[AcceptedSamples]:
+        """:meth:`push`; returns the accepted chunks and calls ``on_epoch(k, epoch)`` for
+        every new epoch before it takes samples."""
+        chunks = self.stream.push(batch)
+        for chunk in chunks:
             while len(self._epochs) <= chunk.epoch:
                 if self._epochs:
                     self._epochs[-1].close()
-                self._epochs.append(_Epoch(self.imu, self.cfg, self.stream.clocks[len(self._epochs)]))
+                e = _Epoch(self.imu, self.cfg, self.stream.clocks[len(self._epochs)], self.stream.stats)
+                if on_epoch is not None:
+                    on_epoch(len(self._epochs), e)
+                self._epochs.append(e)
             self._epochs[chunk.epoch].append(chunk)
         if len(self._epochs) > 1:
             # forget closed epochs that ended more than the history ago (they keep their slot)
@@ -342,8 +385,9 @@ class GunMotionDetector:
             limit = (float(newest[-1]) if newest.size else -np.inf) - self.cfg.history_s
             for k, e in enumerate(self._epochs[:-1]):
                 if e.n > e.origin and e.host_times()[-1] < limit:
-                    self._epochs[k] = _Epoch(self.imu, self.cfg, e.clock)
+                    self._epochs[k] = _Epoch(self.imu, self.cfg, e.clock, cap=1)
                     self._epochs[k].closed = True
+        return chunks
 
     def close(self) -> None:
         """End of the data (offline use): decide the tail; later pushes start a new epoch."""
@@ -368,7 +412,10 @@ class GunMotionDetector:
             ss.append(e.state[:m].copy())
         if not ts:
             return np.zeros(0), np.zeros(0, np.int8)
-        return np.concatenate(ts), np.concatenate(ss)
+        states = np.concatenate(ss)
+        if self.blind:
+            states[:] = GunMotion.UNKNOWN
+        return np.concatenate(ts), states
 
     def states_at(self, t: np.ndarray) -> np.ndarray:
         """State at host times ``t`` (any shape) as int8 :class:`GunMotion` values.
@@ -381,7 +428,7 @@ class GunMotionDetector:
         flat = t.reshape(-1)
         out = np.full(flat.shape, GunMotion.UNKNOWN, np.int8)
         best = np.full(flat.shape, np.inf)
-        for e in self._epochs:
+        for e in [] if self.blind else self._epochs:
             m = e.s_end - e.origin
             if m <= 0:
                 continue
@@ -401,6 +448,8 @@ class GunMotionDetector:
             raise ValueError(f"segment times must be finite with t_end >= t_start, got {t_start!r}, {t_end!r}")
         cfg = self.cfg
         rate = self.imu.sample_rate_hz
+        if self.blind:  # not even a short segment is "still": nothing is known
+            return SegmentVerdict(GunMotion.UNKNOWN, 0.0, 0.0, 0.0, t_end - t_start)
         n_mov = n_still = 0
         for e in self._epochs:
             m = e.s_end - e.origin
@@ -446,3 +495,131 @@ def segment_gun_moved(imu: ImuBatch | GunMotionDetector, t_start: float, t_end: 
     """
     det = imu if isinstance(imu, GunMotionDetector) else detect(imu, imu_config, cfg)
     return det.segment_gun_moved(t_start, t_end)
+
+
+@dataclass(frozen=True)
+class GunMotionReport:
+    """What :func:`detect_gun_motion` saw besides the states.
+
+    ``stats``: the stream's counts (holes, duplicates, saturated and frozen samples, the
+    measured rate and rest magnitudes); ``alarms``: the input alarms (rate, units), any of
+    which makes every state ``UNKNOWN``; ``reason``: the first alarm's message, or None;
+    ``lag_s``: the detector's decision lag (a streaming user's states trail by this much).
+    """
+
+    stats: StreamStats
+    alarms: tuple[ImuAlarm, ...]
+    lag_s: float
+
+    @property
+    def reason(self) -> str | None:
+        return self.alarms[0].message if self.alarms else None
+
+
+#: samples per push in :func:`detect_gun_motion`: bounds the temporary arrays of one push
+#: (the states do not depend on the batching)
+_DETECT_CHUNK = 20000
+#: the rates a MEMS IMU is run at (an MPU-6050 samples at up to 1 kHz accel, 8 kHz gyro); the
+#: detector's windows are in samples, so an absurd rate would make absurd buffers
+_RATE_BOUNDS_HZ = (1.0, 8000.0)
+
+
+def _as_array(name: str, value, ndim: int) -> np.ndarray:
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: must be an array of numbers, got {type(value).__name__}") from None
+    if a.ndim != ndim or (ndim == 2 and a.shape[1] != 3):
+        want = "(n,)" if ndim == 1 else "(n, 3)"
+        raise ValueError(f"{name}: must have shape {want}, got {a.shape}")
+    bad = np.flatnonzero(~np.isfinite(a).reshape(a.shape[0], -1).all(axis=1))
+    if bad.size:
+        raise ValueError(f"{name}: must be finite, row {int(bad[0])} is {a[bad[0]].tolist()!r} "
+                         f"({bad.size} such rows)")
+    return a
+
+
+def detect_gun_motion(t_s, accel_mps2, gyro_rps, rate_hz: float, cfg: MotionDetectorConfig | None = None, *,
+                      accel_range_g: float = 4.0, gyro_range_dps: float = 500.0) -> tuple[np.ndarray, GunMotionReport]:
+    """Run the gun motion detector on plain arrays (for integrating another IMU tool).
+
+    Parameters
+    ----------
+    t_s : (n,) sampling times in seconds, strictly increasing (any origin).
+    accel_mps2 : (n, 3) specific force in m/s^2 (gravity included), sensor frame.
+    gyro_rps : (n, 3) angular rate in rad/s, sensor frame.
+    rate_hz : the nominal sample rate. A sample's position is ``round((t - t_s[0]) * rate_hz)``,
+        so a longer step in ``t_s`` is a hole, and times that do not fit the rate raise the
+        sample-rate alarm.
+    cfg : detector tunables (default :class:`MotionDetectorConfig`).
+    accel_range_g, gyro_range_dps : the sensor's full-scale ranges (saturation test).
+
+    Returns
+    -------
+    states : (n,) int8 :class:`GunMotion` per input sample, exactly what
+        :class:`GunMotionDetector` decides on the same samples; ``UNKNOWN`` for a sample the
+        stream refused (a repeated position, a time off the rate) and for all samples while an
+        alarm stands.
+    report : :class:`GunMotionReport`.
+
+    Raises ValueError (one line, naming the parameter) on arrays of the wrong shape, non-finite
+    values, times not strictly increasing, or a rate or range out of bounds.
+    """
+    t = _as_array("t_s", t_s, 1)
+    n = t.shape[0]
+    accel = _as_array("accel_mps2", accel_mps2, 2)
+    gyro = _as_array("gyro_rps", gyro_rps, 2)
+    for name, a in (("accel_mps2", accel), ("gyro_rps", gyro)):
+        if a.shape[0] != n:
+            raise ValueError(f"{name}: must have {n} rows like t_s, got {a.shape[0]}")
+    if n > 1:
+        step = np.diff(t)
+        bad = np.flatnonzero(step <= 0)
+        if bad.size:
+            k = int(bad[0]) + 1
+            raise ValueError(f"t_s: must be strictly increasing, t_s[{k}] = {t[k]!r} after t_s[{k - 1}] = {t[k - 1]!r}")
+    lo, hi = _RATE_BOUNDS_HZ
+    for name, v, lo_v, hi_v in (("rate_hz", rate_hz, lo, hi), ("accel_range_g", accel_range_g, 0.5, 64.0),
+                                ("gyro_range_dps", gyro_range_dps, 10.0, 10000.0)):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not lo_v <= v <= hi_v:
+            raise ValueError(f"{name}: must be a number within [{lo_v:g}, {hi_v:g}], got {v!r}")
+    if cfg is not None and not isinstance(cfg, MotionDetectorConfig):
+        raise ValueError(f"cfg: must be a MotionDetectorConfig or None, got {type(cfg).__name__}")
+    span = (t[-1] - t[0]) * float(rate_hz) if n else 0.0
+    if span > 2.0 ** 52:
+        raise ValueError(f"t_s: spans {t[-1] - t[0]!r} s, more than 2^52 samples at {rate_hz} Hz")
+    imu = ImuConfig(sample_rate_hz=float(rate_hz), accel_range_g=float(accel_range_g),
+                    gyro_range_dps=float(gyro_range_dps))
+    det = GunMotionDetector(imu, cfg)
+    states = np.full(n, GunMotion.UNKNOWN, np.int8)
+    if n == 0:
+        return states, GunMotionReport(dataclasses.replace(det.stats), (), det.lag_s)
+    counter = np.round((t - t[0]) * float(rate_hz)).astype(np.int64)
+    # the final states of every epoch, per position (the detector keeps only its history)
+    final: list[list[tuple[int, np.ndarray]]] = []
+
+    def on_epoch(k: int, e: _Epoch) -> None:
+        final.append([])
+        e.sink = lambda a, st, out=final[k]: out.append((a, st.copy()))
+
+    where: list[tuple[int, np.ndarray, np.ndarray]] = []  # (epoch, positions, input indices)
+    for a in range(0, n, _DETECT_CHUNK):
+        sl = slice(a, a + _DETECT_CHUNK)
+        # the board and the host clock are the same here: the clock fit is exact
+        chunks = det._push(ImuBatch(t[sl], t[sl] + det.cfg.clock_latency_s, counter[sl], accel[sl], gyro[sl]),
+                           on_epoch)
+        for ch in chunks:
+            where.append((ch.epoch, ch.position, a + np.searchsorted(t[sl], ch.board_t)))
+    det.close()
+    if not det.blind:
+        for k, pos, idx in where:
+            if not final[k]:
+                continue
+            starts = np.array([p for p, _ in final[k]])
+            ends = starts + np.array([st.size for _, st in final[k]])
+            flat = np.concatenate([st for _, st in final[k]])
+            offsets = np.concatenate([[0], np.cumsum(ends - starts)[:-1]])
+            j = np.searchsorted(starts, pos, side="right") - 1
+            ok = (j >= 0) & (pos < ends[np.maximum(j, 0)])
+            states[idx[ok]] = flat[offsets[j[ok]] + pos[ok] - starts[j[ok]]]
+    return states, GunMotionReport(dataclasses.replace(det.stats), tuple(det.alarms), det.lag_s)

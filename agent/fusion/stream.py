@@ -10,15 +10,21 @@ jump forward longer than the kept history means the link was gone for long: both
 Within a batch, samples are put in counter order first. A sample that arrives after a later one
 has already been accepted in an earlier batch is counted and dropped: the detector has used
 the hole already, and a decided state never changes afterwards.
+
+The stream also checks its input as a whole (:mod:`agent.fusion.checks`: the sample rate from
+the board timestamps, the units against gravity at rest). Once an alarm stands, later batches
+are counted (``n_ignored``) and not used: the detector answers ``unknown`` from then on.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from agent.config import ImuConfig
+from agent.fusion.checks import ImuAlarm, InputChecks
 from agent.fusion.clock import ClockMapper
 from agent.fusion.config import MotionDetectorConfig
 from agent.records import ImuBatch
@@ -46,6 +52,16 @@ class StreamStats:
     n_clock_jumps: int = 0  # board time jumped against the counter (a new epoch, own clock fit)
     n_long_outages: int = 0  # counter jumped forward by more than the history
     longest_receive_gap_s: float = 0.0  # longest host-clock silence between received samples
+    n_saturated: int = 0  # received positions with an axis at the range limit (invalid)
+    n_frozen: int = 0  # received positions in a run of identical readings on a channel (invalid)
+    n_ignored: int = 0  # samples received while an input alarm stood (not used)
+    n_rate_alarms: int = 0  # sample rate from the board timestamps off the configured one (0 or 1)
+    n_accel_unit_alarms: int = 0  # |accel| at rest is not gravity in m/s^2 (0 or 1)
+    n_gyro_unit_alarms: int = 0  # gyro at rest is not an MPU in rad/s (0 or 1)
+    measured_rate_hz: float = math.nan  # latest sample rate from the board timestamps
+    accel_rest_mps2: float = math.nan  # latest median |accel| at rest
+    gyro_rest_rps: float = math.nan  # latest median |mean gyro| at rest (the bias)
+    gyro_rest_noise_rps: float = math.nan  # latest median per-axis gyro std at rest
 
 
 @dataclass(frozen=True)
@@ -102,6 +118,12 @@ class ImuStream:
         self._max_jump = self.cfg.samples(self.cfg.history_s, self.imu.sample_rate_hz)
         # counters accepted recently (ring): tells a duplicate from a late arrival
         self._seen = np.full(self.cfg.reorder_limit_samples + 1, -1, np.int64)
+        self.checks = InputChecks(self.imu.sample_rate_hz, self.cfg)
+
+    @property
+    def alarms(self) -> list[ImuAlarm]:
+        """The input alarms raised so far (one per kind at most), oldest first."""
+        return self.checks.alarms
 
     def end_epoch(self) -> None:
         """The next sample starts a new epoch (the consumer has closed the current one)."""
@@ -137,6 +159,12 @@ class ImuStream:
             st.longest_receive_gap_s = max(st.longest_receive_gap_s, longest)
             self._last_host_t = float(recv[-1]) if self._last_host_t is None else max(self._last_host_t, float(recv[-1]))
 
+        if not self.checks.alarms:
+            self._check(counter, board_t, host_t, accel, gyro, finite)
+        if self.checks.alarms:
+            st.n_ignored += n
+            return []
+
         out: list[AcceptedSamples] = []
         cur: list[int] = []
         run_max = self._last_counter  # highest counter received so far in this epoch
@@ -167,13 +195,41 @@ class ImuStream:
         self._flush(cur, counter, board_t, host_t, accel, gyro, out)
         return out
 
+    def _check(self, counter, board_t, host_t, accel, gyro, finite) -> None:
+        """Run the whole-stream checks (rate, units) on the finite samples, in arrival order (a
+        batch that mixes a restarted board's counters with the old ones would interleave two
+        clocks if sorted)."""
+        st = self.stats
+        fin = np.flatnonzero(finite)
+        order = fin
+        newest = float(np.max(host_t[fin])) if fin.size else math.nan
+        for alarm in self.checks.update(counter[order], board_t[order], accel[order], gyro[order], newest):
+            name = {"sample_rate": "n_rate_alarms", "accel_units": "n_accel_unit_alarms",
+                    "gyro_units": "n_gyro_unit_alarms"}[alarm.kind]
+            setattr(st, name, getattr(st, name) + 1)
+        ch = self.checks
+        st.measured_rate_hz, st.accel_rest_mps2 = ch.rate_hz, ch.accel_rest_mps2
+        st.gyro_rest_rps, st.gyro_rest_noise_rps = ch.gyro_rest_rps, ch.gyro_rest_noise_rps
+
     def _flush(self, cur: list[int], counter, board_t, host_t, accel, gyro, out: list[AcceptedSamples]) -> None:
-        """Accept the collected samples of the current epoch in counter order."""
+        """Accept the collected samples of the current epoch in counter order.
+
+        A board-clock jump part-way through starts a new epoch with the rest of the samples and
+        goes round again (a loop, not a recursion: a stream jumping every few samples must not
+        exhaust the stack).
+        """
         if not cur:
             return
-        st = self.stats
         idx = np.asarray(cur)
+        cur.clear()
         idx = idx[np.argsort(counter[idx], kind="stable")]
+        while idx.size:
+            idx = self._accept(idx, counter, board_t, host_t, accel, gyro, out)
+
+    def _accept(self, idx: np.ndarray, counter, board_t, host_t, accel, gyro, out: list[AcceptedSamples]) -> np.ndarray:
+        """Accept samples ``idx`` (counter order) into the current epoch; returns the ones left
+        for a new epoch after a board-clock jump (empty when none)."""
+        st = self.stats
         c = counter[idx]
         prev = self._last_counter
         if prev is None:
@@ -203,7 +259,6 @@ class ImuStream:
             last_c, last_t = ck, tk
             self._n_bad_run = 0
         self._last_good = (last_c, last_t)
-        cur.clear()
         if jump_at is not None:
             ok[jump_at:] = False
             st.n_clock_jumps += 1
@@ -216,11 +271,12 @@ class ImuStream:
             st.n_accepted += int(keep.size)
             out.append(AcceptedSamples(self.epoch, counter[keep] - self._c0, board_t[keep], accel[keep], gyro[keep]))
             self.clocks[-1].add(board_t[keep], host_t[keep])
-        if jump_at is not None:
-            rest = idx[jump_at:]
-            self._new_epoch(int(c[jump_at]))
-            self._seen[counter[rest] % self._seen.size] = counter[rest]
-            self._flush(rest.tolist(), counter, board_t, host_t, accel, gyro, out)
+        if jump_at is None:
+            return idx[:0]
+        rest = idx[jump_at:]
+        self._new_epoch(int(c[jump_at]))
+        self._seen[counter[rest] % self._seen.size] = counter[rest]
+        return rest
 
     def _new_epoch(self, counter: int) -> None:
         c = self.cfg
