@@ -9,7 +9,9 @@ a detector answering ``unknown`` (or ``moving``) for ever:
 - **accel units**: the median ``|accel|`` over stretches at rest against gravity (a sensor in
   g gives ~1, in mg ~1000, raw counts ~8192);
 - **gyro units**: over the same stretches, the mean rate (the bias) and the per-axis spread
-  (the noise) against what an MPU-6050 in rad/s shows; in deg/s both are 57x larger.
+  (the noise) against what an MPU-6050 in rad/s shows; in deg/s both are 57x larger. The
+  least of :data:`UNIT_CHECK_BLOCKS` rest blocks is taken: a gun turning about the vertical
+  looks at rest to the accel, but not for all of them, while a deg/s gyro shows in every one.
 
 A stretch is *at rest* by a test that needs no units: a :data:`REST_BLOCK_S` block whose
 per-axis accel spread is a small share of its mean ``|accel|``. Each check raises its alarm
@@ -44,8 +46,7 @@ REST_BLOCK_S = 0.5
 #: per-axis accel std below this share of the block's mean |accel| is rest: MPU-6050 noise is
 #: 0.4 % of gravity, a carry's linear acceleration (~1 m/s^2) or any tilt change is over 10 %
 REST_REL_STD = 0.02
-#: four rest blocks (2 s of rest) before a units verdict: one block of a gun turning steadily
-#: about the vertical looks at rest to the accel but not to the gyro
+#: four rest blocks (2 s of rest) before a units verdict
 UNIT_CHECK_BLOCKS = 4
 #: median |accel| at rest outside [1/2, 2] g is not m/s^2 (g: 0.1 g, mg: 100 g)
 ACCEL_REST_BAND_G = (0.5, 2.0)
@@ -83,8 +84,9 @@ class InputChecks:
     until measured).
     """
 
-    def __init__(self, sample_rate_hz: float, cfg: MotionDetectorConfig):
+    def __init__(self, sample_rate_hz: float, cfg: MotionDetectorConfig, gyro_range_rps: float = math.inf):
         self.rate = float(sample_rate_hz)
+        self.gyro_limit = cfg.saturation_fraction * gyro_range_rps
         self.cfg = cfg
         self.alarms: list[ImuAlarm] = []
         self.rate_hz = math.nan
@@ -163,14 +165,22 @@ class InputChecks:
         if not np.any(rest):
             return []
         self._rest_a.extend(mag[rest].tolist())
-        self._rest_g.extend(np.linalg.norm(gb[rest].mean(axis=1), axis=1).tolist())
-        self._rest_s.extend(gb[rest].std(axis=1).max(axis=1).tolist())
+        # a saturated or frozen gyro axis says nothing about the units (and is counted elsewhere)
+        g_std = gb.std(axis=1)
+        g_ok = (np.abs(gb) < self.gyro_limit).all(axis=(1, 2)) & (g_std > 0).all(axis=1)
+        self._rest_g.extend(np.where(g_ok, np.linalg.norm(gb.mean(axis=1), axis=1), np.nan)[rest].tolist())
+        self._rest_s.extend(np.where(g_ok, g_std.max(axis=1), np.nan)[rest].tolist())
         out: list[ImuAlarm | None] = []
         while len(self._rest_a) >= UNIT_CHECK_BLOCKS:
             k = UNIT_CHECK_BLOCKS
-            ra, rg, rs = (np.median(x[:k]) for x in (self._rest_a, self._rest_g, self._rest_s))
+            ra = float(np.median(self._rest_a[:k]))
+            gyro_known = not np.all(np.isnan(self._rest_g[:k]))
+            rg = float(np.nanmin(self._rest_g[:k])) if gyro_known else math.nan
+            rs = float(np.nanmin(self._rest_s[:k])) if gyro_known else math.nan
             del self._rest_a[:k], self._rest_g[:k], self._rest_s[:k]
-            self.accel_rest_mps2, self.gyro_rest_rps, self.gyro_rest_noise_rps = float(ra), float(rg), float(rs)
+            self.accel_rest_mps2 = ra
+            if gyro_known:
+                self.gyro_rest_rps, self.gyro_rest_noise_rps = rg, rs
             lo, hi = ACCEL_REST_BAND_G
             if not lo * GRAVITY_MPS2 <= ra <= hi * GRAVITY_MPS2:
                 hint = " (accel in g?)" if 0.5 <= ra <= 2.0 else " (accel in mg?)" if 500 <= ra <= 2000 else ""
@@ -179,7 +189,7 @@ class InputChecks:
                     f"(within {lo:g}-{hi:g} g){hint}: gun motion is unknown", ra, GRAVITY_MPS2, host_t))
                 continue  # the gyro test needs the accel's rest blocks to be real rest
             bias_max = GYRO_REST_BIAS_FACTOR * self.cfg.gyro_bias_max_rps
-            if rg > bias_max or rs > GYRO_REST_STD_MAX_RPS:
+            if gyro_known and (rg > bias_max or rs > GYRO_REST_STD_MAX_RPS):
                 what, val, bound = (("mean rate", rg, bias_max) if rg > bias_max else ("noise", rs, GYRO_REST_STD_MAX_RPS))
                 out.append(self._raise(
                     "gyro_units", f"IMU gyro {what} at rest is {val:.4g}, expected at most {bound:.4g} rad/s "

@@ -532,7 +532,7 @@ def _as_array(name: str, value, ndim: int) -> np.ndarray:
     if a.ndim != ndim or (ndim == 2 and a.shape[1] != 3):
         want = "(n,)" if ndim == 1 else "(n, 3)"
         raise ValueError(f"{name}: must have shape {want}, got {a.shape}")
-    bad = np.flatnonzero(~np.isfinite(a).reshape(a.shape[0], -1).all(axis=1))
+    bad = np.flatnonzero(~np.isfinite(a).reshape(a.shape[0], -1).all(axis=1)) if a.size else np.zeros(0, np.int64)
     if bad.size:
         raise ValueError(f"{name}: must be finite, row {int(bad[0])} is {a[bad[0]].tolist()!r} "
                          f"({bad.size} such rows)")

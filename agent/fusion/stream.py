@@ -118,7 +118,7 @@ class ImuStream:
         self._max_jump = self.cfg.samples(self.cfg.history_s, self.imu.sample_rate_hz)
         # counters accepted recently (ring): tells a duplicate from a late arrival
         self._seen = np.full(self.cfg.reorder_limit_samples + 1, -1, np.int64)
-        self.checks = InputChecks(self.imu.sample_rate_hz, self.cfg)
+        self.checks = InputChecks(self.imu.sample_rate_hz, self.cfg, math.radians(self.imu.gyro_range_dps))
 
     @property
     def alarms(self) -> list[ImuAlarm]:
@@ -215,68 +215,78 @@ class ImuStream:
         """Accept the collected samples of the current epoch in counter order.
 
         A board-clock jump part-way through starts a new epoch with the rest of the samples and
-        goes round again (a loop, not a recursion: a stream jumping every few samples must not
-        exhaust the stack).
+        goes round again (a loop over one pass of the samples, not a recursion: a stream
+        jumping every few samples must neither exhaust the stack nor go quadratic).
         """
         if not cur:
             return
         idx = np.asarray(cur)
         cur.clear()
         idx = idx[np.argsort(counter[idx], kind="stable")]
-        while idx.size:
-            idx = self._accept(idx, counter, board_t, host_t, accel, gyro, out)
+        c_all = counter[idx]
+        cl, tl = c_all.tolist(), board_t[idx].tolist()
+        start, rest = 0, None
+        while start < idx.size:
+            start, jumped = self._accept(idx, c_all, cl, tl, start, counter, board_t, host_t, accel, gyro, out)
+            if jumped:
+                rest = idx[start:]
+        if rest is not None:
+            # the samples of the last epoch started here are the recently seen ones
+            self._seen[counter[rest] % self._seen.size] = counter[rest]
 
-    def _accept(self, idx: np.ndarray, counter, board_t, host_t, accel, gyro, out: list[AcceptedSamples]) -> np.ndarray:
-        """Accept samples ``idx`` (counter order) into the current epoch; returns the ones left
-        for a new epoch after a board-clock jump (empty when none)."""
+    def _accept(self, idx, c_all, cl, tl, start, counter, board_t, host_t, accel, gyro,
+                out: list[AcceptedSamples]) -> tuple[int, bool]:
+        """Accept samples ``idx[start:]`` (counter order) into the current epoch up to a
+        board-clock jump; returns where the next epoch starts and whether one did."""
         st = self.stats
-        c = counter[idx]
         prev = self._last_counter
         if prev is None:
-            self._c0 = int(c[0])  # the epoch's first position: its lowest counter, whatever came first
-        steps = np.diff(np.concatenate([[c[0] - 1 if prev is None else prev], c]))
-        st.n_missing += int(np.sum(steps[steps > 1] - 1))
-        st.n_gaps += int(np.count_nonzero(steps > 1))
+            self._c0 = cl[start]  # the epoch's first position: its lowest counter, whatever came first
         # board time must advance with the counter at about the nominal period; a sample that
         # does not is dropped (a hole) and the next one is checked against the last good one
         period = 1.0 / self.imu.sample_rate_hz
         lo, hi = 1.0 - self.cfg.board_period_tolerance, 1.0 + self.cfg.board_period_tolerance
-        ok = np.ones(idx.size, bool)
         last_c, last_t = self._last_good
-        jump_at = None
-        for k, (ck, tk) in enumerate(zip(c.tolist(), board_t[idx].tolist())):
+        end = idx.size  # exclusive end of this epoch's samples
+        bad: list[int] = []
+        for k in range(start, idx.size):
+            ck, tk = cl[k], tl[k]
             if last_c is not None:
                 step = (ck - last_c) * period
                 if not lo * step <= tk - last_t <= hi * step:
-                    ok[k] = False
+                    bad.append(k)
                     self._n_bad_run += 1
                     if self._n_bad_run >= _REANCHOR_AFTER:
                         # the board clock jumped (or the last good stamp was the glitch): a new
                         # epoch from the first refused sample of this run still in this batch
-                        jump_at = max(0, k + 1 - self._n_bad_run)
+                        end = max(start, k + 1 - self._n_bad_run)
                         break
                     continue
             last_c, last_t = ck, tk
             self._n_bad_run = 0
         self._last_good = (last_c, last_t)
-        if jump_at is not None:
-            ok[jump_at:] = False
+        jumped = end < idx.size
+        # holes up to this epoch's last sample (and up to the next epoch's first, if one starts)
+        c = c_all[start:min(idx.size, end + 1)]
+        steps = np.diff(np.concatenate([[c[0] - 1 if prev is None else prev], c]))
+        st.n_missing += int(np.sum(steps[steps > 1] - 1))
+        st.n_gaps += int(np.count_nonzero(steps > 1))
+        ok = np.ones(end - start, bool)
+        bad_here = [k - start for k in bad if k < end]
+        ok[bad_here] = False
+        if jumped:
             st.n_clock_jumps += 1
-            st.n_bad_timestamps += int(np.count_nonzero(~ok[:jump_at]))
         else:
-            st.n_bad_timestamps += int(np.count_nonzero(~ok))
-            self._last_counter = int(c[-1])
-        keep = idx[ok]
+            self._last_counter = cl[-1]
+        st.n_bad_timestamps += len(bad_here)
+        keep = idx[start:end][ok]
         if keep.size:
             st.n_accepted += int(keep.size)
             out.append(AcceptedSamples(self.epoch, counter[keep] - self._c0, board_t[keep], accel[keep], gyro[keep]))
             self.clocks[-1].add(board_t[keep], host_t[keep])
-        if jump_at is None:
-            return idx[:0]
-        rest = idx[jump_at:]
-        self._new_epoch(int(c[jump_at]))
-        self._seen[counter[rest] % self._seen.size] = counter[rest]
-        return rest
+        if jumped:
+            self._new_epoch(cl[end])
+        return end, jumped
 
     def _new_epoch(self, counter: int) -> None:
         c = self.cfg
