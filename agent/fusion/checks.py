@@ -94,14 +94,11 @@ class InputChecks:
         self.gyro_rest_rps = math.nan
         self.gyro_rest_noise_rps = math.nan
         self._last: tuple[int, float] | None = None  # (counter, board_t) of the last arrival
-        self._periods: list[np.ndarray] = []
-        self._n_periods = 0
+        self._periods = np.zeros(0)  # board-time steps per counter step not yet in a window
         self._block = cfg.samples(REST_BLOCK_S, self.rate)
         self._tail_a = np.zeros((0, 3))
         self._tail_g = np.zeros((0, 3))
-        self._rest_a: list[float] = []  # per rest block: mean |accel|
-        self._rest_g: list[float] = []  # |mean gyro|
-        self._rest_s: list[float] = []  # largest per-axis gyro std
+        self._rest = np.zeros((0, 3))  # rest blocks not yet in a group
 
     def kinds(self) -> set[str]:
         return {a.kind for a in self.alarms}
@@ -133,20 +130,20 @@ class InputChecks:
         self._last = (int(counter[-1]), float(board_t[-1]))
         if not np.any(ok):
             return None
-        self._periods.append(dt[ok] / dc[ok])
-        self._n_periods += int(np.count_nonzero(ok))
-        alarm = None
-        while self._n_periods >= RATE_CHECK_PAIRS:
-            p = np.concatenate(self._periods)
-            win, rest = p[:RATE_CHECK_PAIRS], p[RATE_CHECK_PAIRS:]
-            self._periods, self._n_periods = [rest], rest.size
-            self.rate_hz = 1.0 / float(np.median(win))
-            if abs(self.rate_hz / self.rate - 1.0) > RATE_TOLERANCE:
-                alarm = alarm or self._raise(
-                    "sample_rate", f"IMU sample rate from the board timestamps is {self.rate_hz:.4g} Hz, "
-                    f"expected imu.sample_rate_hz = {self.rate:.4g} Hz (+-{RATE_TOLERANCE:.0%}): gun motion is unknown",
-                    self.rate_hz, self.rate, host_t)
-        return alarm
+        p = np.concatenate([self._periods, dt[ok] / dc[ok]])
+        k = p.size // RATE_CHECK_PAIRS
+        self._periods = p[k * RATE_CHECK_PAIRS:]
+        if k == 0:
+            return None
+        rates = 1.0 / np.median(p[:k * RATE_CHECK_PAIRS].reshape(k, RATE_CHECK_PAIRS), axis=1)
+        self.rate_hz = float(rates[-1])
+        off = np.flatnonzero(np.abs(rates / self.rate - 1.0) > RATE_TOLERANCE)
+        if not off.size:
+            return None
+        r = float(rates[off[0]])
+        return self._raise("sample_rate", f"IMU sample rate from the board timestamps is {r:.4g} Hz, expected "
+                           f"imu.sample_rate_hz = {self.rate:.4g} Hz (+-{RATE_TOLERANCE:.0%}): gun motion is unknown",
+                           r, self.rate, host_t)
 
     def _units(self, accel: np.ndarray, gyro: np.ndarray, host_t: float) -> list[ImuAlarm | None]:
         a = np.concatenate([self._tail_a, accel]) if self._tail_a.size else accel
@@ -164,34 +161,40 @@ class InputChecks:
         rest = (a_std <= REST_REL_STD * mag) & (a_std > 0)
         if not np.any(rest):
             return []
-        self._rest_a.extend(mag[rest].tolist())
         # a saturated or frozen gyro axis says nothing about the units (and is counted elsewhere)
         g_std = gb.std(axis=1)
         g_ok = (np.abs(gb) < self.gyro_limit).all(axis=(1, 2)) & (g_std > 0).all(axis=1)
-        self._rest_g.extend(np.where(g_ok, np.linalg.norm(gb.mean(axis=1), axis=1), np.nan)[rest].tolist())
-        self._rest_s.extend(np.where(g_ok, g_std.max(axis=1), np.nan)[rest].tolist())
+        rows = np.stack([mag, np.where(g_ok, np.linalg.norm(gb.mean(axis=1), axis=1), np.inf),
+                         np.where(g_ok, g_std.max(axis=1), np.inf)], axis=1)[rest]
+        pend = np.concatenate([self._rest, rows])  # per rest block: mean |accel|, |mean gyro|, gyro std
+        k = pend.shape[0] // UNIT_CHECK_BLOCKS
+        self._rest = pend[k * UNIT_CHECK_BLOCKS:]
+        if k == 0:
+            return []
+        grp = pend[:k * UNIT_CHECK_BLOCKS].reshape(k, UNIT_CHECK_BLOCKS, 3)
+        ra = np.median(grp[:, :, 0], axis=1)
+        rg, rs = grp[:, :, 1].min(axis=1), grp[:, :, 2].min(axis=1)  # inf: no usable gyro block
+        gyro_known = np.isfinite(rg)
+        self.accel_rest_mps2 = float(ra[-1])
+        if np.any(gyro_known):
+            j = int(np.flatnonzero(gyro_known)[-1])
+            self.gyro_rest_rps, self.gyro_rest_noise_rps = float(rg[j]), float(rs[j])
+        lo, hi = ACCEL_REST_BAND_G
+        accel_bad = ~((lo * GRAVITY_MPS2 <= ra) & (ra <= hi * GRAVITY_MPS2))
+        bias_max = GYRO_REST_BIAS_FACTOR * self.cfg.gyro_bias_max_rps
+        # the gyro test needs the accel's rest blocks to be real rest
+        gyro_bad = ~accel_bad & gyro_known & ((rg > bias_max) | (rs > GYRO_REST_STD_MAX_RPS))
         out: list[ImuAlarm | None] = []
-        while len(self._rest_a) >= UNIT_CHECK_BLOCKS:
-            k = UNIT_CHECK_BLOCKS
-            ra = float(np.median(self._rest_a[:k]))
-            gyro_known = not np.all(np.isnan(self._rest_g[:k]))
-            rg = float(np.nanmin(self._rest_g[:k])) if gyro_known else math.nan
-            rs = float(np.nanmin(self._rest_s[:k])) if gyro_known else math.nan
-            del self._rest_a[:k], self._rest_g[:k], self._rest_s[:k]
-            self.accel_rest_mps2 = ra
-            if gyro_known:
-                self.gyro_rest_rps, self.gyro_rest_noise_rps = rg, rs
-            lo, hi = ACCEL_REST_BAND_G
-            if not lo * GRAVITY_MPS2 <= ra <= hi * GRAVITY_MPS2:
-                hint = " (accel in g?)" if 0.5 <= ra <= 2.0 else " (accel in mg?)" if 500 <= ra <= 2000 else ""
-                out.append(self._raise(
-                    "accel_units", f"IMU accel magnitude at rest is {ra:.4g}, expected gravity {GRAVITY_MPS2:.2f} m/s^2 "
-                    f"(within {lo:g}-{hi:g} g){hint}: gun motion is unknown", ra, GRAVITY_MPS2, host_t))
-                continue  # the gyro test needs the accel's rest blocks to be real rest
-            bias_max = GYRO_REST_BIAS_FACTOR * self.cfg.gyro_bias_max_rps
-            if gyro_known and (rg > bias_max or rs > GYRO_REST_STD_MAX_RPS):
-                what, val, bound = (("mean rate", rg, bias_max) if rg > bias_max else ("noise", rs, GYRO_REST_STD_MAX_RPS))
-                out.append(self._raise(
-                    "gyro_units", f"IMU gyro {what} at rest is {val:.4g}, expected at most {bound:.4g} rad/s "
-                    f"(gyro in deg/s?): gun motion is unknown", val, bound, host_t))
+        if np.any(accel_bad):
+            v = float(ra[np.flatnonzero(accel_bad)[0]])
+            hint = " (accel in g?)" if 0.5 <= v <= 2.0 else " (accel in mg?)" if 500 <= v <= 2000 else ""
+            out.append(self._raise(
+                "accel_units", f"IMU accel magnitude at rest is {v:.4g}, expected gravity {GRAVITY_MPS2:.2f} m/s^2 "
+                f"(within {lo:g}-{hi:g} g){hint}: gun motion is unknown", v, GRAVITY_MPS2, host_t))
+        if np.any(gyro_bad):
+            j = int(np.flatnonzero(gyro_bad)[0])
+            what, val, bound = (("mean rate", rg[j], bias_max) if rg[j] > bias_max else ("noise", rs[j], GYRO_REST_STD_MAX_RPS))
+            out.append(self._raise(
+                "gyro_units", f"IMU gyro {what} at rest is {float(val):.4g}, expected at most {bound:.4g} rad/s "
+                f"(gyro in deg/s?): gun motion is unknown", float(val), bound, host_t))
         return out

@@ -238,11 +238,12 @@ class _Epoch:
             med = core.running_median(acc, val, h)[h:-h]
             pos = np.arange(self.e_end, e_new)
             blocks = pos // self.block
-            bias = np.zeros((pos.size, 3))
-            known = np.zeros(pos.size, bool)
-            for blk in np.unique(blocks).tolist():
-                m = blocks == blk
-                bias[m], known[m] = self.block_bias[blk]
+            # the bias of each sample's block, looked up in one table (a loop over the blocks
+            # with a mask each would be quadratic in a large batch)
+            b0 = int(blocks[0]) if blocks.size else 0
+            span = range(b0, int(blocks[-1]) + 1) if blocks.size else range(0)
+            bias = np.array([self.block_bias[b][0] for b in span]).reshape(-1, 3)[blocks - b0]
+            known = np.array([self.block_bias[b][1] for b in span], bool)[blocks - b0]
             ev = core.sample_evidence(acc[h:-h], gyr[h:-h], val[h:-h], med, bias, known, cfg.gyro_threshold_rps,
                                       cfg.accel_threshold_mps2, cfg.gyro_bias_max_rps)
             self.evidence[self._ix(self.e_end):self._ix(e_new)] = ev
@@ -572,12 +573,16 @@ def detect_gun_motion(t_s, accel_mps2, gyro_rps, rate_hz: float, cfg: MotionDete
     for name, a in (("accel_mps2", accel), ("gyro_rps", gyro)):
         if a.shape[0] != n:
             raise ValueError(f"{name}: must have {n} rows like t_s, got {a.shape[0]}")
+    far = np.flatnonzero(np.abs(t) > 1e12)
+    if far.size:  # beyond any clock in seconds (31 700 years), and squaring would overflow
+        raise ValueError(f"t_s: must be within +-1e12 s, t_s[{int(far[0])}] = {float(t[far[0]]):.6g}")
     if n > 1:
         step = np.diff(t)
         bad = np.flatnonzero(step <= 0)
         if bad.size:
             k = int(bad[0]) + 1
-            raise ValueError(f"t_s: must be strictly increasing, t_s[{k}] = {t[k]!r} after t_s[{k - 1}] = {t[k - 1]!r}")
+            raise ValueError(f"t_s: must be strictly increasing, t_s[{k}] = {float(t[k]):.9g} after "
+                             f"t_s[{k - 1}] = {float(t[k - 1]):.9g}")
     lo, hi = _RATE_BOUNDS_HZ
     for name, v, lo_v, hi_v in (("rate_hz", rate_hz, lo, hi), ("accel_range_g", accel_range_g, 0.5, 64.0),
                                 ("gyro_range_dps", gyro_range_dps, 10.0, 10000.0)):
@@ -587,7 +592,7 @@ def detect_gun_motion(t_s, accel_mps2, gyro_rps, rate_hz: float, cfg: MotionDete
         raise ValueError(f"cfg: must be a MotionDetectorConfig or None, got {type(cfg).__name__}")
     span = (t[-1] - t[0]) * float(rate_hz) if n else 0.0
     if span > 2.0 ** 52:
-        raise ValueError(f"t_s: spans {t[-1] - t[0]!r} s, more than 2^52 samples at {rate_hz} Hz")
+        raise ValueError(f"t_s: spans {float(t[-1] - t[0]):.6g} s, more than 2^52 samples at {rate_hz:g} Hz")
     imu = ImuConfig(sample_rate_hz=float(rate_hz), accel_range_g=float(accel_range_g),
                     gyro_range_dps=float(gyro_range_dps))
     det = GunMotionDetector(imu, cfg)

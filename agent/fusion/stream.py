@@ -30,6 +30,18 @@ from agent.fusion.config import MotionDetectorConfig
 from agent.records import ImuBatch
 
 
+#: no sensor reads this much in any unit (raw 16-bit counts, mg, mdeg/s are all far below), and
+#: squaring it stays far from overflow: a larger value is corrupt and treated like a NaN
+_MAX_ABS_VALUE = 1e9
+#: a monotonic or wall clock in seconds is far below this (1e12 s is 31 700 years)
+_MAX_ABS_TIME_S = 1e12
+
+_EMPTY = np.iinfo(np.int64).min
+
+#: the first stretch of samples checked at once against their predecessors (it doubles while
+#: all pass): short enough that a refused sample costs little, long runs go at array speed
+_SCAN_MIN = 64
+
 #: this many consecutive samples disagreeing with the last good board time mean the board clock
 #: jumped (or the last good one was the glitch): a new epoch starts, with its own clock fit
 _REANCHOR_AFTER = 10
@@ -47,6 +59,7 @@ class StreamStats:
     n_missing: int = 0  # holes in the counters (samples never received)
     n_gaps: int = 0  # runs of holes
     n_nonfinite: int = 0  # NaN / inf in a value or a time (dropped, so a hole)
+    n_implausible: int = 0  # a value beyond 1e9 or a time beyond 1e12 s (dropped, so a hole)
     n_bad_timestamps: int = 0  # board time not advancing with the counter (dropped)
     n_board_resets: int = 0  # counter fell back by more than reorder_limit_samples
     n_clock_jumps: int = 0  # board time jumped against the counter (a new epoch, own clock fit)
@@ -116,8 +129,9 @@ class ImuStream:
         self._n_bad_run = 0  # consecutive samples refused for their board time
         self._last_host_t: float | None = None
         self._max_jump = self.cfg.samples(self.cfg.history_s, self.imu.sample_rate_hz)
-        # counters accepted recently (ring): tells a duplicate from a late arrival
-        self._seen = np.full(self.cfg.reorder_limit_samples + 1, -1, np.int64)
+        # counters accepted recently (ring): tells a duplicate from a late arrival; an empty slot
+        # holds a value no board counts to (-1 would make counter -1 a duplicate)
+        self._seen = np.full(self.cfg.reorder_limit_samples + 1, _EMPTY, np.int64)
         self.checks = InputChecks(self.imu.sample_rate_hz, self.cfg, math.radians(self.imu.gyro_range_dps))
 
     @property
@@ -150,7 +164,12 @@ class ImuStream:
         finite = (np.isfinite(board_t) & np.isfinite(host_t) & np.all(np.isfinite(accel), 1)
                   & np.all(np.isfinite(gyro), 1))
         st.n_nonfinite += int(np.count_nonzero(~finite))
-        recv = np.sort(host_t[np.isfinite(host_t)])
+        with np.errstate(invalid="ignore"):
+            sane = ((np.abs(board_t) <= _MAX_ABS_TIME_S) & (np.abs(host_t) <= _MAX_ABS_TIME_S)
+                    & np.all(np.abs(accel) <= _MAX_ABS_VALUE, 1) & np.all(np.abs(gyro) <= _MAX_ABS_VALUE, 1))
+        st.n_implausible += int(np.count_nonzero(finite & ~sane))
+        finite &= sane
+        recv = np.sort(host_t[np.abs(host_t) <= _MAX_ABS_TIME_S])  # NaN compares False
         if recv.size:
             gaps = np.diff(recv)
             longest = float(gaps.max()) if gaps.size else 0.0
@@ -166,9 +185,22 @@ class ImuStream:
             return []
 
         out: list[AcceptedSamples] = []
+        fin = np.flatnonzero(finite)
+        if self._in_order(counter[fin]):
+            # the usual batch: counters rising, no step back or past the history, so no
+            # duplicate, no reordering and no new epoch after the first sample: the loop below
+            # would take every sample in turn
+            if self._last_counter is None:
+                self._new_epoch(int(counter[fin[0]]))
+            c = counter[fin]
+            slot = c[::-1] % self._seen.size
+            u, last = np.unique(slot, return_index=True)  # the newest counter of each slot
+            self._seen[u] = c[::-1][last]
+            self._flush(fin.tolist(), counter, board_t, host_t, accel, gyro, out)
+            return out
         cur: list[int] = []
         run_max = self._last_counter  # highest counter received so far in this epoch
-        for i in np.flatnonzero(finite).tolist():  # arrival order
+        for i in fin.tolist():  # arrival order
             ci = int(counter[i])
             if run_max is None or ci < run_max - self.cfg.reorder_limit_samples or ci > run_max + self._max_jump:
                 self._flush(cur, counter, board_t, host_t, accel, gyro, out)
@@ -194,6 +226,18 @@ class ImuStream:
             cur.append(i)
         self._flush(cur, counter, board_t, host_t, accel, gyro, out)
         return out
+
+    def _in_order(self, c: np.ndarray) -> bool:
+        """True when the arrival loop of :meth:`push` would put every one of counters ``c`` in
+        the current epoch in turn (rising, each step within the history; the first after the
+        epoch's highest, or starting an epoch)."""
+        if c.size == 0:
+            return False
+        d = np.diff(c)
+        if not (np.all(d > 0) and np.all(d <= self._max_jump)):
+            return False
+        last = self._last_counter
+        return last is None or last < int(c[0]) <= last + self._max_jump
 
     def _check(self, counter, board_t, host_t, accel, gyro, finite) -> None:
         """Run the whole-stream checks (rate, units) on the finite samples, in arrival order (a
@@ -223,18 +267,18 @@ class ImuStream:
         idx = np.asarray(cur)
         cur.clear()
         idx = idx[np.argsort(counter[idx], kind="stable")]
-        c_all = counter[idx]
-        cl, tl = c_all.tolist(), board_t[idx].tolist()
+        c_all, t_all = counter[idx], board_t[idx]
+        cl, tl = c_all.tolist(), t_all.tolist()
         start, rest = 0, None
         while start < idx.size:
-            start, jumped = self._accept(idx, c_all, cl, tl, start, counter, board_t, host_t, accel, gyro, out)
+            start, jumped = self._accept(idx, c_all, t_all, cl, tl, start, counter, board_t, host_t, accel, gyro, out)
             if jumped:
                 rest = idx[start:]
         if rest is not None:
             # the samples of the last epoch started here are the recently seen ones
             self._seen[counter[rest] % self._seen.size] = counter[rest]
 
-    def _accept(self, idx, c_all, cl, tl, start, counter, board_t, host_t, accel, gyro,
+    def _accept(self, idx, c_all, t_all, cl, tl, start, counter, board_t, host_t, accel, gyro,
                 out: list[AcceptedSamples]) -> tuple[int, bool]:
         """Accept samples ``idx[start:]`` (counter order) into the current epoch up to a
         board-clock jump; returns where the next epoch starts and whether one did."""
@@ -249,21 +293,39 @@ class ImuStream:
         last_c, last_t = self._last_good
         end = idx.size  # exclusive end of this epoch's samples
         bad: list[int] = []
-        for k in range(start, idx.size):
-            ck, tk = cl[k], tl[k]
-            if last_c is not None:
-                step = (ck - last_c) * period
-                if not lo * step <= tk - last_t <= hi * step:
-                    bad.append(k)
-                    self._n_bad_run += 1
-                    if self._n_bad_run >= _REANCHOR_AFTER:
-                        # the board clock jumped (or the last good stamp was the glitch): a new
-                        # epoch from the first refused sample of this run still in this batch
-                        end = max(start, k + 1 - self._n_bad_run)
-                        break
-                    continue
-            last_c, last_t = ck, tk
-            self._n_bad_run = 0
+        k, chunk = start, _SCAN_MIN
+        while k < idx.size:
+            if last_c is None:
+                last_c, last_t = cl[k], tl[k]
+                self._n_bad_run = 0
+                k += 1
+                continue
+            # the samples from k on, each checked against the one before it: the same test as
+            # one at a time as long as all pass, so the first failure is where that stops
+            e = min(idx.size, k + chunk)
+            cc, tt = c_all[k:e], t_all[k:e]
+            step = (cc - np.concatenate([[last_c], cc[:-1]])) * period
+            dt = tt - np.concatenate([[last_t], tt[:-1]])
+            fail = np.flatnonzero(~((lo * step <= dt) & (dt <= hi * step)))
+            f = int(fail[0]) if fail.size else e - k
+            if f:
+                last_c, last_t = cl[k + f - 1], tl[k + f - 1]
+                self._n_bad_run = 0
+                k += f
+            if not fail.size:
+                chunk *= 2
+                continue
+            chunk = _SCAN_MIN
+            # sample k fails against the last good one: refused, and the next is checked
+            # against that last good one again
+            bad.append(k)
+            self._n_bad_run += 1
+            if self._n_bad_run >= _REANCHOR_AFTER:
+                # the board clock jumped (or the last good stamp was the glitch): a new
+                # epoch from the first refused sample of this run still in this batch
+                end = max(start, k + 1 - self._n_bad_run)
+                break
+            k += 1
         self._last_good = (last_c, last_t)
         jumped = end < idx.size
         # holes up to this epoch's last sample (and up to the next epoch's first, if one starts)
@@ -295,4 +357,4 @@ class ImuStream:
         self._last_counter = None
         self._last_good = (None, 0.0)
         self._n_bad_run = 0
-        self._seen[:] = -1
+        self._seen[:] = _EMPTY

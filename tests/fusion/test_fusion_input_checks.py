@@ -52,6 +52,13 @@ def test_a_batch_of_100000_samples_in_one_push():
     assert np.all(det.sample_states()[1] == GunMotion.STILL)
 
 
+def test_a_million_samples_through_the_stream_in_one_push():
+    s = ImuStream()
+    out = s.push(rest_batch(1_000_000, 100.0))
+    assert s.stats.n_accepted == 1_000_000 and s.alarms == []
+    assert [(ch.epoch, ch.position[0], ch.position[-1]) for ch in out] == [(0, 0, 999_999)]
+
+
 def test_a_board_clock_jumping_every_15_samples_is_a_loop_not_a_recursion():
     # samples whose board clock changes its offset every 15 samples: each run has the right
     # period (no rate alarm), and each of the 2000 jumps starts a new epoch
@@ -215,7 +222,7 @@ def test_detect_gun_motion_on_nothing():
     (dict(accel_mps2=np.zeros((10, 2))), r"^accel_mps2: must have shape \(n, 3\), got \(10, 2\)$"),
     (dict(gyro_rps=np.zeros((9, 3))), r"^gyro_rps: must have 10 rows like t_s, got 9$"),
     (dict(t_s=np.zeros((10, 1))), r"^t_s: must have shape \(n,\), got \(10, 1\)$"),
-    (dict(t_s=np.r_[0.0, 0.01, 0.02, 0.02, np.arange(4, 10) / 100]), r"^t_s: must be strictly increasing, t_s\[3\]"),
+    (dict(t_s=np.r_[0.0, 0.01, 0.02, 0.02, np.arange(4, 10) / 100]), r"^t_s: must be strictly increasing, t_s\[3\] = 0.02 after t_s\[2\] = 0.02$"),
     (dict(accel_mps2=np.where(np.arange(30).reshape(10, 3) == 13, np.nan, 1.0)),
      r"^accel_mps2: must be finite, row 4 is \[1.0, nan, 1.0\] \(1 such rows\)$"),
     (dict(gyro_rps=[["a", "b", "c"]] * 10), r"^gyro_rps: must be an array of numbers, got list$"),
@@ -224,7 +231,8 @@ def test_detect_gun_motion_on_nothing():
     (dict(rate_hz=True), r"^rate_hz: must be a number within"),
     (dict(rate_hz="100"), r"^rate_hz: must be a number within"),
     (dict(cfg={"history_s": 1}), r"^cfg: must be a MotionDetectorConfig or None, got dict$"),
-    (dict(t_s=np.r_[0.0, 1e300, np.arange(2, 10) * 1e301]), r"^t_s: spans"),
+    (dict(t_s=np.r_[0.0, 1e300, np.arange(2, 10) * 1e301]), r"^t_s: must be within \+-1e12 s, t_s\[1\] = 1e\+300$"),
+    (dict(t_s=np.arange(10) * 1e11, rate_hz=8000.0), r"^t_s: spans 9e\+11 s, more than 2\^52 samples at 8000 Hz$"),
 ])
 def test_detect_gun_motion_refuses_bad_input_in_one_line(change, message):
     args = dict(t_s=np.arange(10) / 100.0, accel_mps2=np.tile([0.0, 0.0, G], (10, 1)), gyro_rps=np.zeros((10, 3)),
