@@ -211,22 +211,30 @@ class _Epoch:
                 self.stats.n_frozen += int(np.count_nonzero(present[new] & stuck[new]))
             self.valid[self._ix(self.v_end):self._ix(v_new)] = ok[self.v_end - lo:v_new - lo]
             self.v_end = v_new
-        # 2. bias blocks, in order, as soon as a block's validity is final
-        while (self.next_block + 1) * self.block <= self.v_end:
-            a = self.next_block * self.block
-            b = a + self.block
-            if a >= self.origin:
-                ia, ib = self._ix(a), self._ix(b)
-                acc, gyr, val = self.accel[ia:ib], self.gyro[ia:ib], self.valid[ia:ib]
-                if core.quiet_block(acc, gyr, val, cfg.bias_quiet_gyro_std_rps, cfg.bias_quiet_accel_std_mps2):
-                    mean = gyr.mean(axis=0)
-                    if not self.bias_known:
-                        self.bias, self.bias_known = mean, True
-                    else:
-                        k = min(1.0, self.block / (cfg.bias_time_constant_s * self.rate))
-                        self.bias = self.bias + k * (mean - self.bias)
-            self.next_block += 1
-            self.block_bias[self.next_block] = (self.bias.copy(), self.bias_known)
+        # 2. bias blocks, in order, as soon as a block's validity is final; only a block that is
+        # all valid can be quiet, so the others (a long hole is thousands) skip the test
+        nb0, nb1 = self.next_block, self.v_end // self.block
+        if nb1 > nb0:
+            first = max(nb0, -(-self.origin // self.block))  # the first block kept whole
+            whole = np.zeros(nb1 - nb0, bool)
+            if nb1 > first:
+                seg = self.valid[self._ix(first * self.block):self._ix(nb1 * self.block)]
+                whole[first - nb0:] = seg.reshape(-1, self.block).all(axis=1)
+            for j in range(nb1 - nb0):
+                if whole[j]:
+                    ia = self._ix((nb0 + j) * self.block)
+                    ib = ia + self.block
+                    acc, gyr, val = self.accel[ia:ib], self.gyro[ia:ib], self.valid[ia:ib]
+                    if core.quiet_block(acc, gyr, val, cfg.bias_quiet_gyro_std_rps, cfg.bias_quiet_accel_std_mps2):
+                        mean = gyr.mean(axis=0)
+                        if not self.bias_known:
+                            self.bias, self.bias_known = mean, True
+                        else:
+                            k = min(1.0, self.block / (cfg.bias_time_constant_s * self.rate))
+                            self.bias = self.bias + k * (mean - self.bias)
+                # self.bias is rebound, never changed in place: the entries can share it
+                self.block_bias[nb0 + j + 1] = (self.bias, self.bias_known)
+            self.next_block = nb1
         # 3. evidence (the running median looks h_med ahead)
         e_new = self.v_end if final else self.v_end - self.h_med
         if e_new > self.e_end:

@@ -90,18 +90,21 @@ def running_median(x: np.ndarray, ok: np.ndarray, half: int, chunk: int = 8192) 
     if n < w:
         return out
     xv = np.where(ok[:, None], x, np.nan)
-    for a in range(0, n - w + 1, chunk):
-        b = min(n - w + 1, a + chunk)  # window starts a..b-1 -> centres a+half..b-1+half
-        win = sliding_window_view(xv[a:b + w - 1], w, axis=0)  # (m, 3, w)
-        srt = np.sort(win, axis=2)  # NaN sort last
+    # only windows holding enough samples are sorted (a long hole holds none)
+    c = np.concatenate([[0], np.cumsum(np.isfinite(xv[:, 0]))])
+    starts = np.flatnonzero(c[w:] - c[:-w] >= half + 1)
+    view = sliding_window_view(xv, w, axis=0)  # (n - w + 1, 3, w), no copy
+    for a in range(0, starts.size, chunk):
+        s = starts[a:a + chunk]
+        srt = np.sort(view[s], axis=2)  # NaN sort last
+        m = s.size
         k = np.count_nonzero(np.isfinite(srt[:, 0, :]), axis=1)  # (m,) ok samples per window
         kk = np.maximum(k, 1)
         lo = ((kk - 1) // 2)[:, None, None]
         hi = (kk // 2)[:, None, None]
-        med = 0.5 * (np.take_along_axis(srt, np.broadcast_to(lo, (b - a, 3, 1)), 2)
-                     + np.take_along_axis(srt, np.broadcast_to(hi, (b - a, 3, 1)), 2))[:, :, 0]
-        med[k < half + 1] = np.nan
-        out[a + half:b + half] = med
+        med = 0.5 * (np.take_along_axis(srt, np.broadcast_to(lo, (m, 3, 1)), 2)
+                     + np.take_along_axis(srt, np.broadcast_to(hi, (m, 3, 1)), 2))[:, :, 0]
+        out[s + half] = med
     return out
 
 
