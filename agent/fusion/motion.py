@@ -34,7 +34,7 @@ from agent.fusion import motion_core as core
 from agent.fusion.clock import ClockMapper
 from agent.fusion.config import MotionDetectorConfig
 from agent.fusion.checks import ImuAlarm
-from agent.fusion.stream import AcceptedSamples, ImuStream, StreamStats
+from agent.fusion.stream import _MAX_ABS_VALUE, AcceptedSamples, ImuStream, StreamStats
 from agent.records import ImuBatch
 
 GRAVITY_MPS2 = 9.80665
@@ -545,6 +545,11 @@ def _as_array(name: str, value, ndim: int) -> np.ndarray:
     if bad.size:
         raise ValueError(f"{name}: must be finite, row {int(bad[0])} is {a[bad[0]].tolist()!r} "
                          f"({bad.size} such rows)")
+    if ndim == 2:
+        far = np.flatnonzero((np.abs(a) > _MAX_ABS_VALUE).any(axis=1))
+        if far.size:  # no sensor reads this in any unit; the stream would drop it
+            raise ValueError(f"{name}: must be within +-{_MAX_ABS_VALUE:g}, row {int(far[0])} is "
+                             f"{a[far[0]].tolist()!r} ({far.size} such rows)")
     return a
 
 

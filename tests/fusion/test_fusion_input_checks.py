@@ -152,6 +152,23 @@ def test_valid_sessions_raise_no_alarm_in_any_orientation(seed):
     assert st.gyro_rest_rps < 0.3 and st.gyro_rest_noise_rps < 0.005
 
 
+def test_absurd_values_and_times_are_dropped_and_counted_without_overflow():
+    b = rest_batch(1000, 100.0)
+    acc, gyr = np.array(b.accel_mps2, np.float64), np.array(b.gyro_rps, np.float64)
+    bt, ht = b.board_t.copy(), b.host_t.copy()
+    acc[100:110] = 1e300
+    gyr[200, 1] = -1.7e308
+    bt[300] = 1e300
+    ht[400:402] = -1.7e308
+    det = GunMotionDetector()
+    det.push(ImuBatch(bt, ht, b.counter, acc, gyr))  # filterwarnings = error: no overflow warning
+    det.close()
+    st = det.stats
+    assert (st.n_implausible, st.n_nonfinite, st.n_accepted) == (14, 0, 986)
+    assert det.alarms == [] and st.longest_receive_gap_s < 0.05
+    assert det.states_at(np.array([5.0]))[0] == GunMotion.STILL
+
+
 # --- saturation and frozen counts ---------------------------------------------------------------
 
 def test_saturated_and_frozen_samples_are_counted():
@@ -226,6 +243,8 @@ def test_detect_gun_motion_on_nothing():
     (dict(accel_mps2=np.where(np.arange(30).reshape(10, 3) == 13, np.nan, 1.0)),
      r"^accel_mps2: must be finite, row 4 is \[1.0, nan, 1.0\] \(1 such rows\)$"),
     (dict(gyro_rps=[["a", "b", "c"]] * 10), r"^gyro_rps: must be an array of numbers, got list$"),
+    (dict(gyro_rps=np.where(np.arange(30).reshape(10, 3) == 20, 1e300, 0.0)),
+     r"^gyro_rps: must be within \+-1e\+09, row 6 is \[0.0, 0.0, 1e\+300\] \(1 such rows\)$"),
     (dict(rate_hz=0.0), r"^rate_hz: must be a number within \[1, 8000\], got 0.0$"),
     (dict(rate_hz=float("nan")), r"^rate_hz: must be a number within"),
     (dict(rate_hz=True), r"^rate_hz: must be a number within"),
