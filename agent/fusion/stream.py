@@ -93,7 +93,13 @@ class AcceptedSamples:
 
 
 def check_batch(batch: ImuBatch) -> None:
-    """Raise ValueError naming the field when an :class:`ImuBatch` has the wrong shapes."""
+    """Raise ValueError naming the field when an :class:`ImuBatch` has the wrong shapes or types."""
+    for name in ("board_t", "host_t", "counter", "accel_mps2", "gyro_rps"):
+        v = getattr(batch, name)
+        dt = getattr(v, "dtype", None)
+        if dt is None or dt.kind not in "iuf":
+            kind = f"dtype {dt}" if dt is not None else type(v).__name__
+            raise ValueError(f"ImuBatch.{name} must be a real numeric array, got {kind}")
     n = batch.board_t.shape[0] if np.ndim(batch.board_t) == 1 else None
     if n is None:
         raise ValueError(f"ImuBatch.board_t must be (n,), got shape {np.shape(batch.board_t)}")

@@ -105,6 +105,13 @@ def test_bad_batches_are_refused_with_the_field_named():
         s.push(ImuBatch(b.board_t, b.host_t[:3], b.counter, b.accel_mps2, b.gyro_rps))
     with pytest.raises(ValueError, match="ImuBatch.counter"):
         s.push(ImuBatch(b.board_t, b.host_t, b.board_t, b.accel_mps2, b.gyro_rps))
+    with pytest.raises(ValueError, match=r"^ImuBatch.gyro_rps must be a real numeric array, got dtype <U1$"):
+        s.push(ImuBatch(b.board_t, b.host_t, b.counter, b.accel_mps2, np.full((5, 3), "x")))
+    with pytest.raises(ValueError, match=r"^ImuBatch.board_t must be a real numeric array, got dtype complex128$"):
+        s.push(ImuBatch(b.board_t + 0j, b.host_t, b.counter, b.accel_mps2, b.gyro_rps))
+    with pytest.raises(ValueError, match=r"^ImuBatch.host_t must be a real numeric array, got list$"):
+        s.push(ImuBatch(b.board_t, list(b.host_t), b.counter, b.accel_mps2, b.gyro_rps))
+    assert s.stats.n_received == 0  # a refused batch is not half taken
     assert s.push(ImuBatch.empty()) == []
 
 
