@@ -36,6 +36,7 @@ _MAX_ABS_VALUE = 1e9
 #: a monotonic or wall clock in seconds is far below this (1e12 s is 31 700 years)
 _MAX_ABS_TIME_S = 1e12
 
+#: an empty slot of the duplicate ring: no board counts to it
 _EMPTY = np.iinfo(np.int64).min
 
 #: the first stretch of samples checked at once against their predecessors (it doubles while
@@ -71,10 +72,10 @@ class StreamStats:
     n_rate_alarms: int = 0  # sample rate from the board timestamps off the configured one (0 or 1)
     n_accel_unit_alarms: int = 0  # |accel| at rest is not gravity in m/s^2 (0 or 1)
     n_gyro_unit_alarms: int = 0  # gyro at rest is not an MPU in rad/s (0 or 1)
-    measured_rate_hz: float = math.nan  # latest sample rate from the board timestamps
-    accel_rest_mps2: float = math.nan  # latest median |accel| at rest
-    gyro_rest_rps: float = math.nan  # latest median |mean gyro| at rest (the bias)
-    gyro_rest_noise_rps: float = math.nan  # latest median per-axis gyro std at rest
+    measured_rate_hz: float = math.nan  # latest sample rate from the board timestamps (NaN: not yet)
+    accel_rest_mps2: float = math.nan  # median |accel| of the latest 4 rest blocks
+    gyro_rest_rps: float = math.nan  # least |mean gyro| (the bias) of the latest 4 rest blocks
+    gyro_rest_noise_rps: float = math.nan  # least largest per-axis gyro std of those blocks
 
 
 @dataclass(frozen=True)
