@@ -149,6 +149,16 @@ def _summary(out: dict, log) -> None:
     if c.get("fused_depth_only") or c.get("frames_corrupt") or c.get("frames_out_of_order"):
         print(f"degraded: {c.get('fused_depth_only', 0)} gesture(s) decided without IMU, "
               f"{c.get('frames_corrupt', 0)} corrupt and {c.get('frames_out_of_order', 0)} out-of-order frame(s) dropped")
+    for alarm in getattr(agent.motion, "alarms", []):
+        print(f"gesture-agent: warning: gun IMU: {' '.join(alarm.message.split())[:300]}", file=sys.stderr)
+    if c.get("imu_batches_rejected"):
+        print(f"gesture-agent: warning: {c['imu_batches_rejected']} malformed IMU batch(es) rejected", file=sys.stderr)
+    stats = agent.board.stats() if hasattr(agent.board, "stats") else {}
+    shown = ("n_bad_frames", "n_rejected_frames", "n_lost_frames", "n_duplicate_frames", "n_arm_failures",
+             "n_port_errors", "n_internal_errors", "n_reconnects")
+    noisy = {k: v for k, v in stats.items() if v and k in shown}
+    if noisy:
+        print("board link: " + ", ".join(f"{v} {k[2:].replace('_', ' ')}" for k, v in noisy.items()))
     if log:
         print(f"events logged to {log}")
 

@@ -49,7 +49,8 @@ class FirmwareConstants:
     """The behavioural constants of ``firmware/arduino/config.h`` (a test keeps them equal)."""
 
     fw_version: tuple[int, int, int] = (1, 0, 0)
-    heartbeat_timeout_ms: int = 300
+    heartbeat_timeout_ms: int = 300  # the guarantee the banner reports
+    heartbeat_lapse_ms: int = 255  # what the core acts on: the guarantee less the worst latency to a closed pulse
     claw_hold_ms: int = 1500
     claw_closed_pulse_us: int = 1000
     claw_open_pulse_us: int = 2000
@@ -254,7 +255,7 @@ class BoardCore:
         """Apply the time-outs due at ``now_ms``: heartbeat lapse, claw hold time."""
         now_ms &= _U32
         self.now_ms = now_ms
-        if self.hb_fresh and _elapsed(now_ms, self.last_hb_ms) >= self.k.heartbeat_timeout_ms:
+        if self.hb_fresh and _elapsed(now_ms, self.last_hb_ms) >= self.k.heartbeat_lapse_ms:
             self.hb_fresh = False
             self.armed = False
             self._close_all()

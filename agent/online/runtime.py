@@ -160,9 +160,16 @@ class CellAgent:
 
     def _flush_imu(self, t: float) -> None:
         if self._imu_queue:
-            batch = self._imu_queue[0] if len(self._imu_queue) == 1 else ImuBatch.concat(self._imu_queue)
+            try:
+                batch = self._imu_queue[0] if len(self._imu_queue) == 1 else ImuBatch.concat(self._imu_queue)
+                self.motion.push(batch)
+            except ValueError as exc:  # a malformed batch is lost, never the agent
+                self.counters["imu_batches_rejected"] += 1
+                self.log.write({"kind": "imu_rejected", "t": round(float(t), 4), "reason": str(exc).splitlines()[0][:300]})
             self._imu_queue = []
-            self.motion.push(batch)
+            for alarm in self.motion.take_alarms():  # each input alarm once (rate, units)
+                self.counters["imu_alarms"] += 1
+                self.log.write({**alarm.as_event(), "t": round(float(t), 4)})
         self._imu_pushed_t = t
 
     def _emit(self, report: FrameReport, kind: str, **details) -> None:
@@ -175,6 +182,20 @@ class CellAgent:
             d = {"kind": ev.kind, "t": round(float(ev.t), 4), **ev.details}
             report.events.append(d)
             self.log.write(d)
+
+    def _log_board_events(self, report: FrameReport) -> None:
+        """The link's own events (arming, alarms, rejected frames, reconnects) into the event log."""
+        take = getattr(self.board, "take_events", None)
+        if take is None:
+            return
+        try:
+            events = take()
+        except Exception:  # noqa: BLE001 - the log is best effort; the link's state is what decides
+            self.counters["board_errors"] += 1
+            return
+        for t_link, kind, detail in events:
+            self.counters[f"board_{kind}"] += 1
+            self._emit(report, f"board_{kind}", detail=str(detail)[:300], link_t=round(float(t_link), 4))
 
     def _board_state(self) -> BoardState:
         b = self.board
@@ -207,6 +228,7 @@ class CellAgent:
                 self._emit(report, "board_error", error=str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
             if batch is not None and len(batch):
                 self._queue_imu(batch, t)
+            self._log_board_events(report)
         try:
             if posture is None:
                 posture = self.perceiver.process(frame)

@@ -93,6 +93,7 @@ def test_payload_layouts_match_their_lengths():
         ("FW_VERSION_MINOR", FIRMWARE.fw_version[1]),
         ("FW_VERSION_PATCH", FIRMWARE.fw_version[2]),
         ("HEARTBEAT_TIMEOUT_MS", FIRMWARE.heartbeat_timeout_ms),
+        ("HEARTBEAT_LAPSE_MS", FIRMWARE.heartbeat_lapse_ms),
         ("CLAW_HOLD_MS", FIRMWARE.claw_hold_ms),
         ("CLAW_CLOSED_PULSE_US", FIRMWARE.claw_closed_pulse_us),
         ("CLAW_OPEN_PULSE_US", FIRMWARE.claw_open_pulse_us),

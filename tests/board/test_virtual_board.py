@@ -90,7 +90,11 @@ def test_open_only_when_armed(board, clock):
 def test_heartbeat_timeout_closes_and_latches_link_lost(board, clock):
     h = armed_host(board, clock)
     h.send(Msg.CLAW, open_cmd(board))
-    clock.advance(0.299)
+    # the twin acts on the firmware's lapse, which leaves the servo frame's latency inside the
+    # guaranteed heartbeat_timeout_ms
+    lapse = FIRMWARE.heartbeat_lapse_ms / 1000
+    assert lapse < FIRMWARE.heartbeat_timeout_ms / 1000
+    clock.advance(lapse - 0.001)
     assert board.claw_state("right") == "open"
     clock.advance(0.002)
     assert board.claw_state("right") == "closed" and not board.armed

@@ -9,7 +9,6 @@ sent and its safety state must be identical.
 from __future__ import annotations
 
 import ctypes
-import dataclasses
 import re
 from pathlib import Path
 
@@ -33,19 +32,6 @@ def config_h(name: str) -> int:
 #: lapse plus the worst latency to a closed pulse) in its banner
 LAPSE_MS = config_h("HEARTBEAT_LAPSE_MS")
 TIMEOUT_MS = config_h("HEARTBEAT_TIMEOUT_MS")
-
-
-class LapseCore(BoardCore):
-    """The twin with the firmware's lapse: agent.board.core has one heartbeat_timeout_ms for
-    both the banner and the lapse, so the lapse is swapped in only while the time-outs run."""
-
-    def tick(self, now_ms: int) -> None:
-        k = self.k
-        self.k = dataclasses.replace(k, heartbeat_timeout_ms=LAPSE_MS)
-        try:
-            super().tick(now_ms)
-        finally:
-            self.k = k
 
 
 class CCore:
@@ -86,7 +72,7 @@ class PyCore:
     def __init__(self):
         self.out = bytearray()
         self.refuse = False
-        self.core = LapseCore(self._emit)
+        self.core = BoardCore(self._emit)
 
     def _emit(self, frame: bytes, droppable: bool) -> bool:
         if droppable and self.refuse:
