@@ -75,16 +75,23 @@ def _chunk_end(data, offset):
     return offset + 13 + n
 
 
-def test_corrupt_chunk_is_treated_like_a_truncation(rec_path, tmp_path):
+def test_a_corrupt_chunk_mid_file_is_skipped_and_reported(rec_path, tmp_path):
     data = bytearray(rec_path.read_bytes())
     with RecordingReader(rec_path) as full:
         offset = full._chunks[2][0]
+        reference = [full[k].frame.depth_mm for k in range(len(full))]
     data[offset + 40] ^= 0xFF
     p = tmp_path / "flip.garec"
     p.write_bytes(bytes(data))
-    with pytest.warns(RuntimeWarning, match="checksum"):
+    with pytest.warns(RuntimeWarning, match=f"chunk 5 at byte {offset}: chunk checksum mismatch; skipped it; "
+                                            "reading the 84 frames of the whole chunks \\(32 before"):
         with RecordingReader(p) as r:
-            assert len(r) == 32
+            assert len(r) == 84 and r.truncated
+            assert [(d.offset, d.chunk, d.frames_before) for d in r.damage] == [(offset, 5, 32)]
+            assert r.damage[0].resumed_at == _chunk_end(data, offset)
+            for k in (31, 32, 83):  # the frames either side of the gap are the original ones
+                src = k if k < 32 else k + 16
+                assert np.array_equal(r[k].frame.depth_mm, reference[src])
 
 
 def _with_meta(tmp_path, meta: dict, version=1) -> str:
@@ -111,7 +118,7 @@ def test_bad_files_are_refused_with_a_one_line_error(rec_path, tmp_path):
     with pytest.raises(RecordingError, match="missing key 'fps'"):
         RecordingReader(_with_meta(tmp_path, missing))
     bad_cam = dict(good, camera=dict(good["camera"], fx=-1.0))
-    with pytest.raises(RecordingError, match="camera.fx: must be > 0"):
+    with pytest.raises(RecordingError, match=r"metadata: camera.fx: must be a finite number in \(0, 100000\], got -1.0$"):
         RecordingReader(_with_meta(tmp_path, bad_cam))
     with pytest.raises(RecordingError, match="format_version"):
         RecordingReader(_with_meta(tmp_path, dict(good, format_version=2)))
