@@ -324,7 +324,6 @@ def _parse_meta(text_bytes: bytes) -> dict:
 
 _CAMERA_NUMBERS = {  # key: (low, high, low open); the config's own checks run after these
     "fx": (0.0, MAX_FOCAL_PX, True), "fy": (0.0, MAX_FOCAL_PX, True),
-    "cx": (-0.5, CAMERA_PIXELS[1], False), "cy": (-0.5, CAMERA_PIXELS[1], False),
     "tilt_deg": (-180.0, 180.0, False), "yaw_deg": (-180.0, 180.0, False),
     "fps": (0.0, MAX_FPS, True), "min_range_m": (0.0, MAX_RANGE_M, True), "max_range_m": (0.0, MAX_RANGE_M, True),
 }
@@ -339,6 +338,9 @@ def _check_camera(cam) -> CameraConfig:
     for key, (lo, hi, lo_open) in _CAMERA_NUMBERS.items():
         if key in cam:
             _num_in(f"camera.{key}", cam[key], lo, hi, lo_open)
+    for key in ("cx", "cy"):  # inside the image: checked once the size is known
+        if key in cam and not _is_num(cam[key]):
+            raise _Bad(f"camera.{key}", "must be a finite number", cam[key])
     if "position_m" in cam:
         pos = cam["position_m"]
         if not isinstance(pos, list) or len(pos) != 3:
