@@ -19,6 +19,7 @@ import bz2
 import io
 import math
 import os
+import re
 import reprlib
 import stat
 import struct
@@ -218,15 +219,32 @@ def _read_npz(payload: bytes) -> dict[str, np.ndarray]:
         return arrays
 
 
+# the header numpy's writer produces; anything else goes through numpy's own (slower) parser
+_NPY_HEADER = re.compile(r"\{'descr': '([<|][a-z]\d)', 'fortran_order': (True|False), 'shape': \(((?:\d+, ?)*\d*)\), \} *\n")
+
+
+def _npy_header(f, key: str) -> tuple[tuple, bool, np.dtype]:
+    version = np.lib.format.read_magic(f)
+    if version not in ((1, 0), (2, 0)):
+        raise _Bad(key, "unsupported .npy version", version)
+    size_field = f.read(2 if version == (1, 0) else 4)
+    n = int.from_bytes(size_field, "little")
+    if len(size_field) < (2 if version == (1, 0) else 4) or n > 10000:
+        raise _Bad(key, "invalid .npy header length", n)
+    text = f.read(n)
+    m = _NPY_HEADER.fullmatch(text.decode("latin1"))
+    if m is not None:
+        shape = tuple(int(x) for x in m.group(3).replace(" ", "").split(",") if x)
+        return shape, m.group(2) == "True", np.dtype(m.group(1))
+    raw = io.BytesIO(np.lib.format.magic(*version) + size_field + text)
+    np.lib.format.read_magic(raw)
+    reader = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+    return reader(raw, max_header_size=10000)
+
+
 def _read_npy(zf: zipfile.ZipFile, info: zipfile.ZipInfo, key: str) -> np.ndarray:
     with zf.open(info) as f:
-        version = np.lib.format.read_magic(f)
-        if version == (1, 0):
-            shape, fortran, dtype = np.lib.format.read_array_header_1_0(f, max_header_size=10000)
-        elif version == (2, 0):
-            shape, fortran, dtype = np.lib.format.read_array_header_2_0(f, max_header_size=10000)
-        else:
-            raise _Bad(key, "unsupported .npy version", version)
+        shape, fortran, dtype = _npy_header(f, key)
         if dtype not in _ARRAY_DTYPES or dtype.hasobject or dtype.names is not None:
             raise _Bad(key, "dtype is not a plain bool/int/float", str(dtype))
         if not all(isinstance(s, int) and s >= 0 for s in shape):
@@ -312,7 +330,7 @@ def _parse_meta(text_bytes: bytes) -> dict:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or type(exc).__name__
+        problem = getattr(exc, "problem", None) or (str(exc).splitlines() or [type(exc).__name__])[0]
         raise _Bad("", f"not valid YAML ({_one_line(problem)}{at})") from None
     if not isinstance(meta, dict):
         raise _Bad("", "must be a mapping", meta)
@@ -539,8 +557,11 @@ class RecordingWriter:
             raise RecordingError(
                 f"frame {item.frame.index}: depth must be uint16 of shape {(self.camera.height, self.camera.width)}, "
                 f"got {d.dtype} {d.shape}")
-        t = item.frame.t
-        if not _is_num(t) or not t > (self._frames[-1].frame.t if self._frames else self._t_last):
+        try:
+            t = float(item.frame.t)
+        except (TypeError, ValueError):
+            t = math.nan
+        if not math.isfinite(t) or not t > (self._frames[-1].frame.t if self._frames else self._t_last):
             raise RecordingError(f"frame {item.frame.index}: time must be finite and after the previous frame's, got {_show(t)}")
         self._frames.append(item)
         if len(item.imu):
@@ -557,7 +578,8 @@ class RecordingWriter:
 
     def _checked(self, check, arrays: dict, *args):
         try:
-            return check(arrays, *args)
+            with np.errstate(all="ignore"):  # extreme finite values may overflow a diff; the checks still hold
+                return check(arrays, *args)
         except _Bad as exc:
             raise RecordingError(f"{self.path.name}: {exc}") from None
 
@@ -722,51 +744,55 @@ class RecordingReader:
         self.fps = fps
 
     def _scan(self) -> None:
-        first = 0
+        self._first, self._t_last, self._host_t_last = 0, -math.inf, -math.inf
         chunk_no = 0
         offset = self._f.tell()
-        t_last, host_t_last = -math.inf, -math.inf
         budget = [2 * self._size + (1 << 20)]  # bytes the resynchronisation may checksum in all
         while offset < self._size:
             try:
-                arrays, kind, n, crc = self._chunk_at(offset)
-                if kind == KIND_FRAMES:
-                    count = _check_frames(arrays, self.camera_config, t_last)
-                    if self.verify_depth:
-                        try:
-                            _depth_planes(arrays["depth_data"], int(np.prod(arrays["depth_shape"])))
-                        except RecordingError as exc:
-                            raise _Bad("", str(exc)) from None
-                    self._chunk_t.append(arrays["t"])
-                    t_last = float(arrays["t"][-1])
-                    self._chunks.append((offset, first, count, chunk_no, crc))
-                    first += count
-                elif kind == KIND_IMU:
-                    _check_imu(arrays, host_t_last)
-                    self._imu_parts.append(arrays)
-                    if arrays["host_t"].size:
-                        host_t_last = float(arrays["host_t"][-1])
-                elif kind == KIND_SEGMENTS:
-                    if self._segments is not None:
-                        raise _Bad("", "a second segments chunk")
-                    _check_segments(arrays)
-                    self._segments = arrays
-                else:
-                    raise _Bad("kind", "unknown chunk kind", kind)
-                offset += _CHUNK.size + n
+                with np.errstate(all="ignore"):  # extreme finite values may overflow a diff; the checks still hold
+                    offset += _CHUNK.size + self._scan_chunk(offset, chunk_no)
             except _Bad as exc:
                 resume = None
                 if len(self.damage) + 1 < MAX_DAMAGE:
                     resume = self._resync(offset + 1, budget)
                 why = str(exc) if len(self.damage) + 1 < MAX_DAMAGE else f"{exc} (too much damage: stopped reading)"
-                self.damage.append(Damage(offset, chunk_no, why, first, resume))
+                self.damage.append(Damage(offset, chunk_no, why, self._first, resume))
                 if resume is None:
                     return
                 offset = resume
             except OSError as exc:
-                self.damage.append(Damage(offset, chunk_no, f"read error ({exc.strerror or exc})", first, None))
+                self.damage.append(Damage(offset, chunk_no, f"read error ({exc.strerror or exc})", self._first, None))
                 return
             chunk_no += 1
+
+    def _scan_chunk(self, offset: int, chunk_no: int) -> int:
+        """Check the chunk at ``offset`` and take it in; returns its payload length, or _Bad."""
+        arrays, kind, n, crc = self._chunk_at(offset)
+        if kind == KIND_FRAMES:
+            count = _check_frames(arrays, self.camera_config, self._t_last)
+            if self.verify_depth:
+                try:
+                    _depth_planes(arrays["depth_data"], math.prod(int(s) for s in arrays["depth_shape"]))
+                except RecordingError as exc:
+                    raise _Bad("", str(exc)) from None
+            self._chunk_t.append(arrays["t"])
+            self._t_last = float(arrays["t"][-1])
+            self._chunks.append((offset, self._first, count, chunk_no, crc))
+            self._first += count
+        elif kind == KIND_IMU:
+            _check_imu(arrays, self._host_t_last)
+            self._imu_parts.append(arrays)
+            if arrays["host_t"].size:
+                self._host_t_last = float(arrays["host_t"][-1])
+        elif kind == KIND_SEGMENTS:
+            if self._segments is not None:
+                raise _Bad("", "a second segments chunk")
+            _check_segments(arrays)
+            self._segments = arrays
+        else:
+            raise _Bad("kind", "unknown chunk kind", kind)
+        return n
 
     def _chunk_at(self, offset: int) -> tuple[dict, int, int, int]:
         """The arrays, kind, payload length and CRC of the chunk at ``offset``, or _Bad."""
