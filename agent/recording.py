@@ -350,6 +350,9 @@ _CAMERA_NUMBERS = {  # key: (low, high, low open); the config's own checks run a
 def _check_camera(cam) -> CameraConfig:
     if not isinstance(cam, dict):
         raise _Bad("camera", "must be a mapping", cam)
+    for key in cam:
+        if not isinstance(key, str):
+            raise _Bad("camera", "keys must be strings", key)
     for key in ("width", "height"):
         if key in cam:
             _int_in(f"camera.{key}", cam[key], *CAMERA_PIXELS)
@@ -773,7 +776,7 @@ class RecordingReader:
             count = _check_frames(arrays, self.camera_config, self._t_last)
             if self.verify_depth:
                 try:
-                    _depth_planes(arrays["depth_data"], math.prod(int(s) for s in arrays["depth_shape"]))
+                    _decode_depth(arrays["depth_data"], arrays["depth_shape"])
                 except RecordingError as exc:
                     raise _Bad("", str(exc)) from None
             self._chunk_t.append(arrays["t"])

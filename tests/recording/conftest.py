@@ -79,7 +79,7 @@ class Garec:
 
     @staticmethod
     def header(meta: dict | bytes, version: int = 1, length: int | None = None, crc: int | None = None) -> bytes:
-        text = meta if isinstance(meta, bytes) else yaml.safe_dump(meta).encode()
+        text = meta if isinstance(meta, bytes) else yaml.safe_dump(meta, sort_keys=False).encode()
         n = len(text) if length is None else length
         c = zlib.crc32(text) if crc is None else crc
         return struct.pack("<6sHI", MAGIC, version, n) + text + struct.pack("<I", c)

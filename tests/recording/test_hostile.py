@@ -74,6 +74,7 @@ def _meta_cases(g):
         "tilt out of the config's range": (g.meta(camera=dict(cam, tilt_deg=45.0)), r"camera.tilt_deg: "),
         "unknown camera key": (g.meta(camera=dict(cam, zoom=2)), r"camera.zoom: unknown key"),
         "camera is a string": (g.meta(camera="kinect"), r"metadata: camera: must be a mapping, got 'kinect'$"),
+        "camera key not a string": (g.meta(camera={**cam, 1: 2}), r"metadata: camera: keys must be strings, got 1$"),
         "camera key missing": (g.meta(camera={k: v for k, v in cam.items() if k != "fx"}), r"camera.fx: missing"),
         "format_version is a string": (g.meta(format_version="1"), r"format_version: must be 1, got '1'$"),
         "worker_id is a list": (g.meta(worker_id=["w", 1]), r"worker_id: must be a non-empty string"),
