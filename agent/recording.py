@@ -664,12 +664,13 @@ class RecordingReader:
     chunk whose checksum is right but whose content was not written by this writer); that
     chunk is added to ``damage`` before the error is raised.
 
-    ``verify_depth``: decompress every chunk's depth while opening, so a chunk that cannot
-    decode is skipped up front rather than met during replay (it costs one extra decompression
-    of the whole file: docs/recording-format.md gives the figure).
+    ``verify_depth``: decode every chunk's depth while opening, so a chunk that cannot decode
+    is skipped up front rather than met during replay (it costs one extra decoding of the
+    whole file: docs/recording-format.md gives the figure). ``warn=False``: no warning; the
+    caller reports ``damage_report()`` itself (the CLI, on one stderr line).
     """
 
-    def __init__(self, path: str | Path, verify_depth: bool = False):
+    def __init__(self, path: str | Path, verify_depth: bool = False, warn: bool = True):
         self.path = Path(path)
         self.name = self.path.name
         self.verify_depth = verify_depth
@@ -701,7 +702,7 @@ class RecordingReader:
         self.imu = ImuBatch.concat(imu)
         self._frame_t = np.concatenate(self._chunk_t) if self._chunk_t else np.zeros(0)
         self._starts = np.array([c[1] for c in self._chunks], np.int64)
-        if self.damage:
+        if self.damage and warn:
             warnings.warn(f"{self.name}: {self.damage_report()}", RuntimeWarning, stacklevel=2)
 
     @property

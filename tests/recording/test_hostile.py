@@ -260,3 +260,12 @@ def test_a_header_only_recording_opens_empty_without_a_warning(garec):
     p = garec.assemble()
     with RecordingReader(p) as r:
         assert len(r) == 0 and not r.damage and list(r) == []
+
+
+def test_warn_false_leaves_the_report_to_the_caller(garec):
+    good = garec.chunk("frames", garec.frame_arrays(8))
+    p = garec.assemble(good, good[:-10])
+    with RecordingReader(p, warn=False) as r:  # filterwarnings=error: any warning would fail here
+        assert len(r) == 8 and r.damage_report() == (
+            f"chunk 1 at byte {len(garec.header(garec.meta())) + len(good)}: incomplete chunk "
+            f"({len(good) - 13} bytes announced, {len(good) - 23} in the file); reading the 8 frames before it")
