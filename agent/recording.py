@@ -868,6 +868,14 @@ class RecordingReader:
                               f"(the {first} before them can)", offset, chunk_no, first)
 
     @property
+    def frame_times(self) -> np.ndarray:
+        """(n_frames,) capture times in seconds, increasing (read-only): time jumps can be found
+        before replaying."""
+        v = self._frame_t.view()
+        v.flags.writeable = False
+        return v
+
+    @property
     def segments(self) -> dict | None:
         """Ground-truth segments {'label', 't_start', 't_end'} if the recording has them."""
         return self._segments

@@ -269,3 +269,17 @@ def test_warn_false_leaves_the_report_to_the_caller(garec):
         assert len(r) == 8 and r.damage_report() == (
             f"chunk 1 at byte {len(garec.header(garec.meta())) + len(good)}: incomplete chunk "
             f"({len(good) - 13} bytes announced, {len(good) - 23} in the file); reading the 8 frames before it")
+
+
+def test_frame_times_are_the_readable_frames_and_read_only(garec):
+    good = garec.chunk("frames", garec.frame_arrays(8))
+    later = garec.chunk("frames", garec.frame_arrays(8, first=40))
+    p = garec.assemble(good, b"\0" * 100, later)
+    with pytest.warns(RuntimeWarning, match="no chunk magic"):
+        r = RecordingReader(p)
+    with r:
+        t = r.frame_times
+        np.testing.assert_array_equal(t, [item.frame.t for item in r])
+        assert np.diff(t).max() == pytest.approx(33 / 15)  # the jump over the lost frames is there to see
+        with pytest.raises(ValueError):
+            t[0] = 1.0
