@@ -198,6 +198,9 @@ def _read_npz(payload: bytes) -> dict[str, np.ndarray]:
         infos = zf.infolist()
         if len(infos) > MAX_NPZ_MEMBERS:
             raise _Bad("payload", f"more than {MAX_NPZ_MEMBERS} arrays", len(infos))
+        if sum(i.file_size for i in infos) > len(payload):  # members sharing bytes would multiply them
+            raise _Bad("payload", f"members hold more bytes than the payload's {len(payload)}",
+                       sum(i.file_size for i in infos))
         arrays: dict[str, np.ndarray] = {}
         for info in infos:
             name = info.filename
@@ -208,55 +211,71 @@ def _read_npz(payload: bytes) -> dict[str, np.ndarray]:
                 raise _Bad("payload", "duplicate array", key)
             if info.compress_type != zipfile.ZIP_STORED or info.flag_bits & 0x1:
                 raise _Bad(key, "compressed or encrypted archive member (the writer stores them plain)")
-            if info.file_size > len(payload):
-                raise _Bad(key, f"member claims more bytes than the payload's {len(payload)}", info.file_size)
             try:
-                arrays[key] = _read_npy(zf, info, key)
+                arrays[key] = _read_npy(_member(payload, info, key), key)
             except _Bad:
                 raise
-            except Exception as exc:  # same as above: any failure of zipfile or numpy's header parser
+            except Exception as exc:  # same as above: any failure of numpy's header parser
                 raise _Bad(key, f"unreadable array ({_one_line(exc)})") from None
         return arrays
 
 
+_LOCAL_HEADER = struct.Struct("<4s22xHH")  # signature, fixed fields, name length, extra length
+
+
+def _member(payload: bytes, info: zipfile.ZipInfo, key: str) -> memoryview:
+    """A stored member's bytes, straight from the payload (zipfile's own member reader costs
+    more than the whole check of a small chunk), with its CRC checked."""
+    off = info.header_offset
+    if not 0 <= off <= len(payload) - _LOCAL_HEADER.size:
+        raise _Bad(key, "archive member outside the payload", off)
+    sig, name_len, extra_len = _LOCAL_HEADER.unpack_from(payload, off)
+    if sig != b"PK\x03\x04":
+        raise _Bad(key, "archive member header is damaged")
+    start = off + _LOCAL_HEADER.size + name_len + extra_len
+    if info.compress_size != info.file_size or start + info.file_size > len(payload):
+        raise _Bad(key, "archive member does not fit the payload", info.file_size)
+    data = memoryview(payload)[start : start + info.file_size]
+    if zlib.crc32(data) != info.CRC:
+        raise _Bad(key, "archive member checksum mismatch")
+    return data
+
+
 # the header numpy's writer produces; anything else goes through numpy's own (slower) parser
 _NPY_HEADER = re.compile(r"\{'descr': '([<|][a-z]\d)', 'fortran_order': (True|False), 'shape': \(((?:\d+, ?)*\d*)\), \} *\n")
+_NPY_MAGIC = b"\x93NUMPY"
 
 
-def _npy_header(f, key: str) -> tuple[tuple, bool, np.dtype]:
-    version = np.lib.format.read_magic(f)
-    if version not in ((1, 0), (2, 0)):
-        raise _Bad(key, "unsupported .npy version", version)
-    size_field = f.read(2 if version == (1, 0) else 4)
-    n = int.from_bytes(size_field, "little")
-    if len(size_field) < (2 if version == (1, 0) else 4) or n > 10000:
+def _npy_header(data: memoryview, key: str) -> tuple[tuple, bool, np.dtype, int]:
+    """(shape, fortran order, dtype, offset of the array data) of an .npy member."""
+    if len(data) < 10 or bytes(data[:6]) != _NPY_MAGIC or (data[6], data[7]) not in ((1, 0), (2, 0)):
+        raise _Bad(key, "not an .npy array of version 1.0 or 2.0", bytes(data[:8]))
+    width = 2 if data[6] == 1 else 4
+    n = int.from_bytes(data[8 : 8 + width], "little")
+    start = 8 + width + n
+    if n > 10000 or start > len(data):
         raise _Bad(key, "invalid .npy header length", n)
-    text = f.read(n)
+    text = bytes(data[8 + width : start])
     m = _NPY_HEADER.fullmatch(text.decode("latin1"))
     if m is not None:
         shape = tuple(int(x) for x in m.group(3).replace(" ", "").split(",") if x)
-        return shape, m.group(2) == "True", np.dtype(m.group(1))
-    raw = io.BytesIO(np.lib.format.magic(*version) + size_field + text)
+        return shape, m.group(2) == "True", np.dtype(m.group(1)), start
+    raw = io.BytesIO(bytes(data[:start]))
     np.lib.format.read_magic(raw)
-    reader = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
-    return reader(raw, max_header_size=10000)
+    reader = np.lib.format.read_array_header_1_0 if width == 2 else np.lib.format.read_array_header_2_0
+    return (*reader(raw, max_header_size=10000), start)
 
 
-def _read_npy(zf: zipfile.ZipFile, info: zipfile.ZipInfo, key: str) -> np.ndarray:
-    with zf.open(info) as f:
-        shape, fortran, dtype = _npy_header(f, key)
-        if dtype not in _ARRAY_DTYPES or dtype.hasobject or dtype.names is not None:
-            raise _Bad(key, "dtype is not a plain bool/int/float", str(dtype))
-        if not all(isinstance(s, int) and s >= 0 for s in shape):
-            raise _Bad(key, "invalid shape", shape)
-        nbytes = math.prod(shape) * dtype.itemsize
-        left = info.file_size - f.tell()
-        if nbytes != left:
-            raise _Bad(key, f"shape does not fit the member's {left} data bytes", shape)
-        data = bytearray(f.read(nbytes + 1))  # reading to the end makes zipfile check the CRC
-        if len(data) != nbytes:
-            raise _Bad(key, f"array data is not the {nbytes} bytes its shape needs", len(data))
-    return np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C")
+def _read_npy(data: memoryview, key: str) -> np.ndarray:
+    shape, fortran, dtype, start = _npy_header(data, key)
+    if dtype not in _ARRAY_DTYPES or dtype.hasobject or dtype.names is not None:
+        raise _Bad(key, "dtype is not a plain bool/int/float", str(dtype))
+    if not all(isinstance(s, int) and s >= 0 for s in shape):
+        raise _Bad(key, "invalid shape", shape)
+    nbytes = math.prod(shape) * dtype.itemsize
+    if nbytes != len(data) - start:
+        raise _Bad(key, f"shape does not fit the member's {len(data) - start} data bytes", shape)
+    return np.frombuffer(bytearray(data[start:]), dtype=dtype).reshape(shape, order="F" if fortran else "C")
 
 
 # ---- validators: each raises _Bad naming the key or array, the problem and the value ----

@@ -7,8 +7,10 @@ from __future__ import annotations
 import bz2
 import io
 import re
+import struct
 import warnings
 import zipfile
+import zlib
 
 import numpy as np
 import pytest
@@ -37,6 +39,16 @@ def _zip(members: dict, compression=zipfile.ZIP_STORED) -> bytes:
         for name, data in members.items():
             z.writestr(name, data)
     return buf.getvalue()
+
+
+def _shared(member: bytes, names: list[str]) -> bytes:
+    """A stored zip whose central directory lists one member's bytes under every name."""
+    crc, n = zlib.crc32(member), len(member)
+    local = struct.pack("<4sHHHHHIIIHH", b"PK\x03\x04", 20, 0, 0, 0, 0, crc, n, n, len(names[0]), 0)
+    local += names[0].encode() + member
+    cd = b"".join(struct.pack("<4sHHHHHHIIIHHHHHII", b"PK\x01\x02", 20, 20, 0, 0, 0, 0, crc, n, n, len(name), 0, 0, 0, 0, 0, 0)
+                  + name.encode() for name in names)
+    return local + cd + struct.pack("<4sHHHHIIH", b"PK\x05\x06", 0, 0, len(names), len(names), len(cd), len(local), 0)
 
 
 def _members(arrays: dict) -> dict:
@@ -173,6 +185,7 @@ def _chunk_cases(g):
         "zip of deflated members": (g.chunk("frames", _zip(members, zipfile.ZIP_DEFLATED)), r"depth_data|index|t.*compressed or encrypted"),
         "npy header claims 200000x200000": (g.chunk("frames", _zip(huge_npy)), r"depth_data: shape does not fit the member's \d+ data bytes, got \(200000, 200000\)"),
         "object dtype (pickle)": (g.chunk("frames", _zip(pickled)), r"index: (dtype is not a plain|unreadable array)"),
+        "members sharing their bytes": (g.chunk("frames", _shared(members["depth_data.npy"], [f"a{k}.npy" for k in range(20)])), r"payload: members hold more bytes than the payload's"),
         "member not .npy": (g.chunk("frames", _zip(dict(members, **{"evil.txt": b"x"}))), r"member is not a named .npy array, got 'evil.txt'"),
         "missing t": (frames(t=None), r"t: missing array;"),
         "t is infinite": (frames(t=t_inf), r"t: must be finite, got inf"),
