@@ -18,6 +18,7 @@ from __future__ import annotations
 import bz2
 import io
 import math
+import operator
 import os
 import re
 import reprlib
@@ -544,8 +545,13 @@ class RecordingWriter:
     """
 
     def __init__(self, path: str | Path, camera: CameraConfig, meta: dict, chunk_frames: int = 32):
-        if not _is_int(chunk_frames) or not 1 <= chunk_frames <= MAX_CHUNK_FRAMES:
+        try:
+            n = operator.index(chunk_frames)
+        except TypeError:
+            n = None
+        if n is None or not 1 <= n <= MAX_CHUNK_FRAMES:
             raise RecordingError(f"chunk_frames: must be an integer in [1, {MAX_CHUNK_FRAMES}], got {_show(chunk_frames)}")
+        chunk_frames = n
         self.path = Path(path)
         self.camera = camera
         # a chunk's decoded depth stays under the reader's bound whatever the resolution

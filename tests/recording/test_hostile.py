@@ -296,3 +296,25 @@ def test_frame_times_are_the_readable_frames_and_read_only(garec):
         assert np.diff(t).max() == pytest.approx(33 / 15)  # the jump over the lost frames is there to see
         with pytest.raises(ValueError):
             t[0] = 1.0
+
+
+def test_the_writer_refuses_what_the_reader_would(garec):
+    from agent.recording import RecordingWriter
+    from agent.records import DepthFrame, SourceItem
+
+    for bad, rx in ((0, r"chunk_frames: must be an integer in \[1, 1024\], got 0$"), (2.5, r"got 2.5$"), (5000, r"got 5000$")):
+        with pytest.raises(RecordingError, match=rx):
+            RecordingWriter(garec.path(), garec.camera, garec.meta(), bad)
+    with pytest.raises(RecordingError, match=r"^metadata: fps: must be a finite number in \(0, 1000\], got 'fast'$"):
+        RecordingWriter(garec.path(), garec.camera, garec.meta(fps="fast"))
+    p = garec.path()
+    items = garec.items(3)
+    with RecordingWriter(p, garec.camera, garec.meta(), np.int64(2)) as w:
+        w.add(items[0])
+        for t in (items[0].frame.t, float("nan")):  # not after the previous frame, not finite
+            with pytest.raises(RecordingError, match=r"time must be finite and after the previous frame's"):
+                w.add(SourceItem(DepthFrame(1, t, items[1].frame.depth_mm)))
+        w.add(items[1])
+        w.add(items[2])
+    with RecordingReader(p) as r:
+        assert [i.frame.index for i in r] == [0, 1, 2] and not r.damage
