@@ -59,6 +59,7 @@ MAX_CHUNK_DEPTH_BYTES = 256 << 20  # one frames chunk's decoded depth
 MAX_CHUNK_FRAMES = 1024
 MAX_NPZ_MEMBERS = 32
 MAX_DAMAGE = 64  # damaged chunks before the reader stops looking for more
+MAX_SEARCH_BYTES = 256 << 20  # bytes searched for a chunk magic after damage, in all
 CAMERA_PIXELS = (16, 4096)  # width and height, each
 MAX_FOCAL_PX = 1e5
 MAX_POSITION_M = 100.0
@@ -705,8 +706,10 @@ class RecordingReader:
                 raise RecordingError(f"{self.path}: not a regular file")
             self._f = open(self.path, "rb")
             self._size = os.fstat(self._f.fileno()).st_size
-        except OSError as exc:
-            raise RecordingError(f"{self.path}: cannot open ({exc.strerror or exc})") from None
+        except (OSError, ValueError) as exc:  # ValueError: a NUL in the path
+            if isinstance(exc, RecordingError):
+                raise
+            raise RecordingError(f"{_show(str(self.path), 200)}: cannot open ({getattr(exc, 'strerror', None) or exc})") from None
         self.damage: list[Damage] = []
         self._chunks: list[tuple[int, int, int, int, int]] = []  # (offset, first frame, n frames, chunk no, crc)
         self._chunk_t: list[np.ndarray] = []  # frame times of each chunk
@@ -776,7 +779,9 @@ class RecordingReader:
         self._first, self._t_last, self._host_t_last = 0, -math.inf, -math.inf
         chunk_no = 0
         offset = self._f.tell()
-        budget = [2 * self._size + (1 << 20)]  # bytes the resynchronisation may checksum in all
+        # bytes the resynchronisation may checksum, and search, in all: a hostile file (many
+        # far-reaching magics, or a huge sparse tail) costs at most a few seconds
+        budget = [2 * self._size + (1 << 20), MAX_SEARCH_BYTES]
         while offset < self._size:
             try:
                 with np.errstate(all="ignore"):  # extreme finite values may overflow a diff; the checks still hold
@@ -846,10 +851,13 @@ class RecordingReader:
 
     def _resync(self, start: int, budget: list[int]) -> int | None:
         """Offset of the next whole chunk (magic, a length that fits, matching CRC) at or after
-        ``start``; None if there is none or the checksum budget is spent."""
+        ``start``; None if there is none or the budget is spent."""
         block = 1 << 20
         pos = start
         while pos <= self._size - _CHUNK.size:
+            if budget[1] <= 0:
+                return None
+            budget[1] -= block
             self._f.seek(pos)
             buf = self._f.read(block + len(CHUNK_MAGIC) - 1)
             i = buf.find(CHUNK_MAGIC)
