@@ -151,11 +151,15 @@ def _depth_planes(data: np.ndarray, n: int) -> np.ndarray:
         raw = dec.decompress(data.tobytes(), max_length=2 * n + 1)
     except (OSError, ValueError, EOFError) as exc:
         raise RecordingError(f"depth_data: not a valid bzip2 stream ({_one_line(exc)})") from None
-    if len(raw) != 2 * n or not dec.eof or dec.unused_data:
-        got = f"more than {2 * n}" if len(raw) > 2 * n else (
-            f"{len(raw)} and the stream is incomplete" if not dec.eof else
-            f"{len(raw)} followed by {len(dec.unused_data)} stray bytes" if dec.unused_data else str(len(raw)))
-        raise RecordingError(f"depth_data: decompresses to {got} bytes, the depth shape needs {2 * n}")
+    if len(raw) > 2 * n:
+        raise RecordingError(f"depth_data: decompresses to more than the {2 * n} bytes the depth shape needs")
+    if not dec.eof:
+        raise RecordingError(f"depth_data: the bzip2 stream ends early, after {len(raw)} of the {2 * n} bytes "
+                             "the depth shape needs")
+    if dec.unused_data:
+        raise RecordingError(f"depth_data: {len(dec.unused_data)} stray bytes after the bzip2 stream")
+    if len(raw) != 2 * n:
+        raise RecordingError(f"depth_data: decompresses to {len(raw)} bytes, the depth shape needs {2 * n}")
     return np.frombuffer(raw, dtype=np.uint8)
 
 
@@ -489,7 +493,11 @@ def _check_frames(arrays: dict, camera: CameraConfig, t_last: float) -> int:
         raise _Bad("depth_shape", f"must be ({n}, {camera.height}, {camera.width}) (frames, camera height, width)", shape)
     if 2 * math.prod(shape) > MAX_CHUNK_DEPTH_BYTES:
         raise _Bad("depth_shape", f"more than {MAX_CHUNK_DEPTH_BYTES} bytes of depth in one chunk", shape)
-    _array(arrays, "depth_data", np.uint8, (None,))
+    data = _array(arrays, "depth_data", np.uint8, (None,))
+    # a bzip2 stream header and first block magic: free to check, and catches a payload that
+    # is no bzip2 at all without decompressing it
+    if not (data.size > 10 and bytes(data[:3]) == b"BZh" and 0x31 <= data[3] <= 0x39 and bytes(data[4:10]) == b"1AY&SY"):
+        raise _Bad("depth_data", "does not start like a bzip2 stream", bytes(data[:10]))
     present = [k for k in TRUTH_KEYS if "truth_" + k in arrays]
     if present and len(present) != len(TRUTH_KEYS):
         missing = next(k for k in TRUTH_KEYS if k not in present)

@@ -197,6 +197,7 @@ def _chunk_cases(g):
         "depth_shape not the camera's": (frames(depth_shape=np.array([8, 48, 64], np.int64)), r"depth_shape: must be \(8, 24, 32\).*got \(8, 48, 64\)"),
         "depth_shape of 2 numbers": (frames(depth_shape=np.array([8, 24], np.int64)), r"depth_shape: shape must be \(3,\), got \(2,\)"),
         "depth_data missing": (frames(depth_data=None), r"depth_data: missing array"),
+        "depth_data no bzip2": (frames(depth_data=np.arange(64, dtype=np.uint8)), r"depth_data: does not start like a bzip2 stream, got b'\\x00\\x01"),
         "truth partly missing": (frames(truth_pixels=None), r"truth_pixels: missing array \(truth arrays come all or none\)"),
         "truth label 9": (frames(truth_label=np.full(8, 9)), r"truth_label: labels must be 0..5"),
         "truth points of wrong shape": (frames(truth_points_m=np.zeros((8, 3))), r"truth_points_m: must be float of shape \(8, 3, 3\)"),
@@ -211,7 +212,11 @@ def _chunk_cases(g):
         "segment ends before it starts": (g.chunk("segments", {"label": np.array([1], np.int8), "t_start": np.ones(1), "t_end": np.zeros(1)}),
                                           r"t_end: a segment must not end before it starts"),
         "unknown chunk kind": (g.chunk(7, fa), r"kind: unknown chunk kind, got 7"),
-        "bzip2 bomb, verified": (frames(depth_data=np.frombuffer(zeros_bomb, np.uint8)), r"depth_data: decompresses to more than 12288 bytes"),
+        "bzip2 bomb, verified": (frames(depth_data=np.frombuffer(zeros_bomb, np.uint8)), r"depth_data: decompresses to more than the 12288 bytes the depth shape needs"),
+        "depth too short, verified": (frames(depth_data=np.frombuffer(bz2.compress(bytes(100)), np.uint8)),
+                                      r"depth_data: decompresses to 100 bytes, the depth shape needs 12288"),
+        "stray bytes after the depth, verified": (frames(depth_data=np.concatenate([fa["depth_data"], np.ones(2, np.uint8)])),
+                                                  r"depth_data: 2 stray bytes after the bzip2 stream"),
         "garbage between chunks": (bytes(range(256)) * 3, r"no chunk magic"),
     }
 
@@ -252,20 +257,21 @@ def test_depth_that_fails_to_decode_on_reading_raises_with_its_offset(garec):
     """A checksum-valid chunk whose depth is no bzip2 stream passes the (cheap) open; reading
     its frames raises RecordingError naming the chunk, and the damage is recorded."""
     a = garec.frame_arrays(8, first=8)
-    bad = garec.chunk("frames", dict(a, depth_data=np.frombuffer(b"BZh9" + bytes(60), np.uint8)))
+    cut = a["depth_data"][: len(a["depth_data"]) // 2]  # a whole stream header, the rest cut short
+    bad = garec.chunk("frames", dict(a, depth_data=cut))
     good = garec.chunk("frames", garec.frame_arrays(8))
     p = garec.assemble(good, bad)
     offset = len(garec.header(garec.meta())) + len(good)
     with RecordingReader(p) as r:
         assert len(r) == 16 and not r.damage
         seen = []
-        with pytest.raises(RecordingError, match=rf"^{p.name}: chunk 1 at byte {offset}: depth_data: not a valid bzip2 "
-                                                 r"stream .*; frames 8 to 15 cannot be read \(the 8 before them can\)$") as info:
+        with pytest.raises(RecordingError, match=rf"^{p.name}: chunk 1 at byte {offset}: depth_data: the bzip2 stream ends early, "
+                                                 r"after \d+ of the 12288 bytes the depth shape needs; frames 8 to 15 cannot be read \(the 8 before them can\)$") as info:
             for item in r:
                 seen.append(item.frame.index)
         assert seen == list(range(8)) and info.value.offset == offset and info.value.frames_readable == 8
         assert [(d.chunk, d.offset) for d in r.damage] == [(1, offset)]
-    with pytest.warns(RuntimeWarning, match=r"not a valid bzip2 stream \(.*\); reading the 8 frames before it$"):
+    with pytest.warns(RuntimeWarning, match=r"the bzip2 stream ends early, after \d+ of the 12288 bytes the depth shape needs; reading the 8 frames before it$"):
         with RecordingReader(p, verify_depth=True) as r:
             assert len(r) == 8
 
