@@ -126,6 +126,11 @@ def _show(value, limit: int = 60) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+def _clean(text: str, limit: int = 200) -> str:
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split()) or type(exc).__name__
     return text if len(text) <= 120 else text[:117] + "..."
@@ -706,18 +711,19 @@ class RecordingReader:
 
     def __init__(self, path: str | Path, verify_depth: bool = False, warn: bool = True):
         self.path = Path(path)
-        self.name = self.path.name
+        self.name = _clean(self.path.name)  # a file name may hold a newline; messages stay one line
         self.verify_depth = verify_depth
+        self._lost = 0  # frames of chunks found undecodable after opening
         try:
             st = os.stat(self.path)
             if not stat.S_ISREG(st.st_mode):
-                raise RecordingError(f"{self.path}: not a regular file")
+                raise RecordingError(f"{_clean(str(self.path))}: not a regular file")
             self._f = open(self.path, "rb")
             self._size = os.fstat(self._f.fileno()).st_size
         except (OSError, ValueError) as exc:  # ValueError: a NUL in the path
             if isinstance(exc, RecordingError):
                 raise
-            raise RecordingError(f"{_show(str(self.path), 200)}: cannot open ({getattr(exc, 'strerror', None) or exc})") from None
+            raise RecordingError(f"{_clean(str(self.path))}: cannot open ({getattr(exc, 'strerror', None) or _one_line(exc)})") from None
         self.damage: list[Damage] = []
         self._chunks: list[tuple[int, int, int, int, int]] = []  # (offset, first frame, n frames, chunk no, crc)
         self._chunk_t: list[np.ndarray] = []  # frame times of each chunk
@@ -752,9 +758,9 @@ class RecordingReader:
             return None
         first = self.damage[0]
         if first.resumed_at is None and len(self.damage) == 1:
-            return f"{first}; reading the {self.n_frames} frames before it"
+            return f"{first}; reading the {first.frames_before} frames before it"
         more = f", {len(self.damage)} damaged chunks in all" if len(self.damage) > 1 else ""
-        return (f"{first}; skipped it{more}; reading the {self.n_frames} frames of the whole chunks "
+        return (f"{first}; skipped it{more}; reading the {self.n_frames - self._lost} frames of the whole chunks "
                 f"({first.frames_before} before the first damage)")
 
     def _read_header(self) -> None:
@@ -905,6 +911,7 @@ class RecordingReader:
         d = Damage(offset, chunk_no, why, first, None)
         if d not in self.damage:
             self.damage.append(d)
+            self._lost += count
         return RecordingError(f"{self.name}: {d}; frames {first} to {first + count - 1} cannot be read "
                               f"(the {first} before them can)", offset, chunk_no, first)
 

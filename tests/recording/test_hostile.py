@@ -271,6 +271,7 @@ def test_depth_that_fails_to_decode_on_reading_raises_with_its_offset(garec):
                 seen.append(item.frame.index)
         assert seen == list(range(8)) and info.value.offset == offset and info.value.frames_readable == 8
         assert [(d.chunk, d.offset) for d in r.damage] == [(1, offset)]
+        assert r.damage_report().endswith("; reading the 8 frames before it")
     with pytest.warns(RuntimeWarning, match=r"the bzip2 stream ends early, after \d+ of the 12288 bytes the depth shape needs; reading the 8 frames before it$"):
         with RecordingReader(p, verify_depth=True) as r:
             assert len(r) == 8
@@ -358,3 +359,10 @@ def test_a_huge_sparse_tail_is_searched_only_so_far(garec):
     p.unlink()
     with pytest.raises(RecordingError, match="cannot open"):
         RecordingReader(str(p) + "\0x")
+
+
+def test_a_file_name_with_a_newline_still_gives_one_line(garec, tmp_path):
+    p = tmp_path / "two\nlines.garec"
+    p.write_bytes(b"garbage")
+    with pytest.raises(RecordingError, match=r"^two lines.garec: not a gesture-agent recording \(bad magic\)$"):
+        RecordingReader(p)
