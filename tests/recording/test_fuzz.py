@@ -11,7 +11,6 @@ import warnings
 import zlib
 
 import numpy as np
-import pytest
 
 from agent.recording import RecordingError, RecordingReader
 
