@@ -107,18 +107,16 @@ def _load_model_or_exit(path):
 def _open_recording(path):
     from agent.recording import RecordingReader
 
-    rec = RecordingReader(path)
+    rec = RecordingReader(path, warn=False)
     for line in _recording_problems(rec):
         print(f"gesture-agent: warning: {line}", file=sys.stderr)
     return rec
 
 
 def _recording_problems(rec) -> list[str]:
-    """One line per damage the reader found (it reads the frames before a damaged chunk)."""
-    problems = getattr(rec, "problems", None)
-    if problems is None:
-        problems = [f"{rec.path.name}: damaged; {len(rec)} frames readable"] if getattr(rec, "truncated", False) else []
-    return [str(p) for p in problems]
+    """The reader's one line on the damage it found (it skips damaged chunks and reads on)."""
+    report = rec.damage_report() if hasattr(rec, "damage_report") else None
+    return [f"{rec.path.name}: {report}"] if report else []
 
 
 def _check_complete(res, source, what: str) -> None:

@@ -86,11 +86,12 @@ class CameraConfig:
 
     def __post_init__(self) -> None:
         # every reader of a camera (config, recording metadata, SDK) goes through these
-        if not (-0.5 <= self.cx <= self.width - 0.5 and -0.5 <= self.cy <= self.height - 0.5):
-            raise ValueError(f"cx, cy: the principal point must lie inside the {self.width}x{self.height} image, "
-                             f"got ({self.cx!r}, {self.cy!r})")
+        for name, v, size in (("cx", self.cx, self.width), ("cy", self.cy, self.height)):
+            if not -0.5 <= v <= size - 0.5:
+                raise ValueError(f"{name}: must be inside the image [-0.5, {size - 0.5}], got {v!r}")
         if not self.min_range_m < self.max_range_m:
-            raise ValueError(f"min_range_m: must be below max_range_m ({self.max_range_m!r}), got {self.min_range_m!r}")
+            raise ValueError(f"min_range_m: must be below camera.max_range_m ({self.max_range_m:g}), "
+                             f"got {self.min_range_m!r}")
         if not self.max_range_m * 1000 < 65535:
             raise ValueError(f"max_range_m: depth must fit uint16 millimetres (< 65.535 m), got {self.max_range_m!r}")
 
@@ -392,7 +393,11 @@ def _build(cls, data, prefix: str):
     try:
         return cls(**kwargs)
     except ValueError as exc:  # the section's own cross-field checks
-        raise ConfigError(f"{where}: {str(exc).splitlines()[0]}") from None
+        msg = str(exc).splitlines()[0]
+        field_name = msg.split(":", 1)[0]
+        if field_name in names:  # a message about one of the section's keys names it in full
+            raise ConfigError(_join(prefix, msg)) from None
+        raise ConfigError(f"{where}: {msg}") from None
 
 
 def _join(prefix: str, name: str) -> str:

@@ -41,7 +41,7 @@ def _line(event) -> int:
     return mark.line + 1 if mark is not None else 0
 
 
-def _check_events(text: str, aliases: bool = True) -> None:
+def _check_events(text: str, aliases: bool = True, max_nodes: int = MAX_NODES, max_depth: int = MAX_DEPTH) -> None:
     """One pass over the parser's events: depth, duplicate keys and the expanded size.
 
     The composer is never run on a document that fails here, so an alias bomb is refused
@@ -66,15 +66,15 @@ def _check_events(text: str, aliases: bool = True) -> None:
                 top[2].add(key_text)
             top[3] = not top[3]
         top[0] += size
-        if top[0] > MAX_NODES:
-            raise YamlLimitError(f"more than {MAX_NODES} values once its aliases are expanded")
+        if top[0] > max_nodes:
+            raise YamlLimitError(f"more than {max_nodes} values once its aliases are expanded")
 
     for ev in yaml.parse(text, Loader=_LOADER):
         if isinstance(ev, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
             if stack and stack[-1][2] is not None and stack[-1][3]:
                 raise YamlLimitError(f"line {_line(ev)}: a mapping key must be a plain value")
-            if len(stack) >= MAX_DEPTH:
-                raise YamlLimitError(f"line {_line(ev)}: nested more than {MAX_DEPTH} levels deep")
+            if len(stack) >= max_depth:
+                raise YamlLimitError(f"line {_line(ev)}: nested more than {max_depth} levels deep")
             if ev.anchor:
                 open_anchors.add(ev.anchor)
             stack.append([1, ev.anchor, set() if isinstance(ev, yaml.MappingStartEvent) else None, True])
@@ -98,11 +98,12 @@ def _check_events(text: str, aliases: bool = True) -> None:
             if ev.anchor in open_anchors:
                 raise YamlLimitError(f"line {_line(ev)}: alias *{short(ev.anchor, 30)} refers to a node that contains it")
             add(anchors.get(ev.anchor, 1), ev, None)
-        if total > MAX_NODES:
-            raise YamlLimitError(f"more than {MAX_NODES} values once its aliases are expanded")
+        if total > max_nodes:
+            raise YamlLimitError(f"more than {max_nodes} values once its aliases are expanded")
 
 
-def load(data: bytes | str, max_bytes: int = MAX_BYTES, aliases: bool = True):
+def load(data: bytes | str, max_bytes: int = MAX_BYTES, aliases: bool = True, max_nodes: int = MAX_NODES,
+         max_depth: int = MAX_DEPTH):
     """Parse one YAML document within the limits (``aliases=False``: refuse any alias).
 
     Raises :class:`YamlLimitError` (over a limit, not UTF-8, a value Python cannot hold) or
@@ -120,10 +121,10 @@ def load(data: bytes | str, max_bytes: int = MAX_BYTES, aliases: bool = True):
     if "\x00" in data:
         raise YamlLimitError("not text (it holds NUL characters)")
     try:
-        _check_events(data, aliases)
+        _check_events(data, aliases, max_nodes, max_depth)
         return yaml.load(data, Loader=_LOADER)
     except RecursionError:
-        raise YamlLimitError(f"nested more than {MAX_DEPTH} levels deep") from None
+        raise YamlLimitError(f"nested more than {max_depth} levels deep") from None
     except (ValueError, OverflowError) as exc:
         if isinstance(exc, YamlLimitError):
             raise
