@@ -418,7 +418,8 @@ def mutate_chunks(meta, chunks, rng: np.random.Generator):
         arrays["depth_shape"] = np.array(shapes[int(rng.integers(len(shapes)))], np.int64)
     elif op == 10 and a.size and a.dtype.kind == "f":
         b = a.copy().reshape(-1)
-        b[int(rng.integers(b.size))] = float(rng.choice([np.nan, np.inf, -np.inf, 1e300]))
+        with np.errstate(over="ignore"):  # 1e300 in a float32 array is inf: a hostile value all the same
+            b[int(rng.integers(b.size))] = float(rng.choice([np.nan, np.inf, -np.inf, 1e300]))
         arrays[key] = b.reshape(a.shape)
     else:
         arrays[key] = np.zeros((0,) + a.shape[1:], a.dtype) if a.ndim else a
