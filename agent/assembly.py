@@ -29,12 +29,12 @@ import numpy as np
 from transitions import Machine
 
 from agent import GESTURES
-from agent.records import N_GESTURES, NO_GESTURE
+from agent.config import AssemblyConfig
+from agent.records import CLAWS, N_GESTURES, NO_GESTURE
 
 #: Gestures in one complete cycle (both orders of the opening takes, both screwing variants).
 N_STEPS = 8
 
-CLAWS = ("right", "left")
 
 #: The states: name -> (gestures of the cycle done when in it, what it means).
 STATES: dict[str, tuple[int, str]] = {
@@ -100,33 +100,6 @@ EVENT_KINDS = ("progress", "cycle_complete", "anomaly", "cycle_timeout", "claw_e
 ANOMALY_CODES = ("out_of_order", "take_from_empty_claw", "unscrewed_part_boxed")
 
 
-@dataclass(frozen=True)
-class AssemblyTunables:
-    """Tunables of the assembly stage that are not (yet) in the cell config.
-
-    Parameters
-    ----------
-    cycle_timeout_s : float
-        A cycle with no progress for this long is abandoned: the machine returns to ``idle``
-        with a ``cycle_timeout`` event. Default 60 s, several times the longest pause between
-        two gestures of a worker who is still at the bench.
-    prior_floor : float
-        Prior weight of a gesture the table does not expect next, relative to an expected one
-        (weight 1; "no gesture" also has weight 1). In (0, 1]; 1 makes the prior flat. The
-        default 0.02 puts an unexpected gesture at most ln(50) = 3.9 nats behind an expected
-        one, far less than the log-likelihood margin of a clearly performed gesture, so
-        out-of-order gestures are still recognised (docs/assembly.md: why not 0.1).
-    """
-
-    cycle_timeout_s: float = 60.0
-    prior_floor: float = 0.02
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.cycle_timeout_s) and self.cycle_timeout_s > 0):
-            raise ValueError(f"cycle_timeout_s: must be a finite number > 0, got {self.cycle_timeout_s!r}")
-        if not (math.isfinite(self.prior_floor) and 0 < self.prior_floor <= 1):
-            raise ValueError(f"prior_floor: must be within (0, 1], got {self.prior_floor!r}")
-
 
 @dataclass(frozen=True)
 class AssemblyEvent:
@@ -163,7 +136,7 @@ class AssemblyMachine:
     ----------
     reload_s : float
         Time the robot needs to put a new part in an emptied claw (``cfg.robot.reload_s``).
-    tunables : AssemblyTunables, optional
+    tunables : agent.config.AssemblyConfig, optional
         Cycle timeout and prior floor.
     t0 : float
         Start time (host clock, seconds). Both claws hold a part at ``t0``.
@@ -178,12 +151,12 @@ class AssemblyMachine:
     state.
     """
 
-    def __init__(self, reload_s: float, tunables: AssemblyTunables | None = None, t0: float = 0.0) -> None:
+    def __init__(self, reload_s: float, tunables: AssemblyConfig | None = None, t0: float = 0.0) -> None:
         reload_s = _check_time("reload_s", reload_s)
         if reload_s <= 0:
             raise ValueError(f"reload_s: must be > 0, got {reload_s!r}")
         self.reload_s = reload_s
-        self.tunables = tunables if tunables is not None else AssemblyTunables()
+        self.tunables = tunables if tunables is not None else AssemblyConfig()
         self._t = _check_time("t0", t0)
         self._events: list[AssemblyEvent] = []
         self._loaded = {c: True for c in CLAWS}
@@ -204,10 +177,10 @@ class AssemblyMachine:
         )
 
     @classmethod
-    def from_config(cls, cfg, tunables: AssemblyTunables | None = None, t0: float = 0.0) -> "AssemblyMachine":
+    def from_config(cls, cfg, tunables: AssemblyConfig | None = None, t0: float = 0.0) -> "AssemblyMachine":
         """Build from a :class:`agent.config.CellConfig` (``robot.reload_s``, ``assembly``)."""
         if tunables is None:
-            tunables = AssemblyTunables(cfg.assembly.cycle_timeout_s, cfg.assembly.prior_floor)
+            tunables = cfg.assembly
         return cls(cfg.robot.reload_s, tunables, t0)
 
     # ------------------------------------------------------------------ queries

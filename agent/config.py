@@ -62,6 +62,23 @@ def _ordered(v: tuple[float, float]) -> str | None:
     return None if v[0] < v[1] else f"must be [low, high] with low < high, got {list(v)!r}"
 
 
+class _Section:
+    """A config section that checks its own fields when built, from a file or in code: each
+    field's ``check`` (its metadata) runs on the value, and a problem is a ValueError naming it."""
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            check = f.metadata.get("check")
+            v = getattr(self, f.name)
+            if check is None or isinstance(v, bool) or not isinstance(v, (int, float, tuple)):
+                continue
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"{f.name}: must be a finite number, got {v!r}")
+            problem = check(v)
+            if problem:
+                raise ValueError(f"{f.name}: {problem}")
+
+
 def _f(default=dataclasses.MISSING, check=None, doc: str = ""):
     md = {"check": check, "doc": doc}
     if default is dataclasses.MISSING:
@@ -70,7 +87,7 @@ def _f(default=dataclasses.MISSING, check=None, doc: str = ""):
 
 
 @dataclass(frozen=True)
-class CameraConfig:
+class CameraConfig(_Section):
     width: int = _f(check=_pixels)
     height: int = _f(check=_pixels)
     fx: float = _f(check=_positive)
@@ -85,6 +102,7 @@ class CameraConfig:
     max_range_m: float = _f(4.5, _positive)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         # every reader of a camera (config, recording metadata, SDK) goes through these
         for name, v, size in (("cx", self.cx, self.width), ("cy", self.cy, self.height)):
             if not -0.5 <= v <= size - 0.5:
@@ -110,14 +128,14 @@ class CameraConfig:
 
 
 @dataclass(frozen=True)
-class BenchConfig:
+class BenchConfig(_Section):
     top_height_m: float = _f(check=_range(0.5, 1.3))
     x_range_m: tuple[float, float] = _f(check=_ordered)
     y_range_m: tuple[float, float] = _f(check=_ordered)
 
 
 @dataclass(frozen=True)
-class RobotConfig:
+class RobotConfig(_Section):
     right_claw_m: tuple[float, float, float] = _f()
     left_claw_m: tuple[float, float, float] = _f()
     base_xy_m: tuple[float, float] = _f()
@@ -125,13 +143,13 @@ class RobotConfig:
 
 
 @dataclass(frozen=True)
-class BoxConfig:
+class BoxConfig(_Section):
     centre_m: tuple[float, float, float] = _f()
     size_m: tuple[float, float, float] = _f()
 
 
 @dataclass(frozen=True)
-class WorkspaceConfig:
+class WorkspaceConfig(_Section):
     x_range_m: tuple[float, float] = _f(check=_ordered)
     y_range_m: tuple[float, float] = _f(check=_ordered)
     min_height_above_bench_m: float = _f(0.04, _non_negative)
@@ -139,7 +157,7 @@ class WorkspaceConfig:
 
 
 @dataclass(frozen=True)
-class PerceptionConfig:
+class PerceptionConfig(_Section):
     jump_limit_mm: int = _f(60, _positive)
     head_top_fraction: float = _f(0.10, _probability)
     hand_far_fraction: float = _f(0.06, _probability)
@@ -148,14 +166,14 @@ class PerceptionConfig:
 
 
 @dataclass(frozen=True)
-class ImuConfig:
+class ImuConfig(_Section):
     sample_rate_hz: float = _f(100.0, _positive)
     accel_range_g: float = _f(4.0, _positive)
     gyro_range_dps: float = _f(500.0, _positive)
 
 
 @dataclass(frozen=True)
-class InterlockConfig:
+class InterlockConfig(_Section):
     interlock_radius_m: float = _f(0.12, _positive)
     max_frame_age_s: float = _f(0.15, _positive)
     min_take_confidence: float = _f(0.5, _range(1e-9, 1.0))
@@ -163,13 +181,25 @@ class InterlockConfig:
 
 
 @dataclass(frozen=True)
-class AssemblyConfig:
+class AssemblyConfig(_Section):
+    """The assembly stage's tunables.
+
+    cycle_timeout_s : a cycle with no progress for this long is abandoned: the machine returns
+        to ``idle`` with a ``cycle_timeout`` event; several times the longest pause between two
+        gestures of a worker who is still at the bench.
+    prior_floor : prior weight of a gesture the table does not expect next, relative to an
+        expected one (weight 1; "no gesture" also has weight 1); 1 makes the prior flat. 0.02
+        puts an unexpected gesture at most ln(50) = 3.9 nats behind an expected one, far less
+        than the log-likelihood margin of a clearly performed gesture, so out-of-order gestures
+        are still recognised (docs/assembly.md).
+    """
+
     cycle_timeout_s: float = _f(60.0, _positive)
     prior_floor: float = _f(0.02, _range(1e-9, 1.0))
 
 
 @dataclass(frozen=True)
-class BoardConfig:
+class BoardConfig(_Section):
     port: str = _f("")
     baudrate: int = _f(115200, _positive)
     heartbeat_period_s: float = _f(0.1, _positive)
@@ -183,7 +213,7 @@ class BoardConfig:
 
 
 @dataclass(frozen=True)
-class DepthNoiseConfig:
+class DepthNoiseConfig(_Section):
     axial_a_m: float = _f(0.0012, _non_negative)
     axial_b_per_m: float = _f(0.0019, _non_negative)
     axial_c_m: float = _f(0.4, _non_negative)
@@ -196,7 +226,7 @@ class DepthNoiseConfig:
 
 
 @dataclass(frozen=True)
-class ImuNoiseConfig:
+class ImuNoiseConfig(_Section):
     accel_sigma_mps2: float = _f(0.04, _non_negative)
     gyro_sigma_rps: float = _f(0.0015, _non_negative)
     accel_bias_sigma_mps2: float = _f(0.25, _non_negative)
@@ -207,7 +237,7 @@ class ImuNoiseConfig:
 
 
 @dataclass(frozen=True)
-class SessionConfig:
+class SessionConfig(_Section):
     nominal_share: float = _f(0.55, _probability)
     swapped_share_of_nominal: float = _f(0.45, _probability)
     case2_gun_move_share: float = _f(0.15, _probability)

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from agent.records import NO_GESTURE
+from agent.records import CLAWS, NO_GESTURE
 from agent.safety import POSITION_MARGIN_MIN_M, TAKE_CONFIDENCE_MIN, interlock_problem
 
 #: The conditions, in the order they are reported.
@@ -58,7 +58,6 @@ CONDITIONS = (
     "claw_closed",
 )
 
-CLAWS = ("right", "left")
 
 #: The take gesture that may open each claw (G1 right, G2 left).
 TAKE_LABEL = {"right": 1, "left": 2}
@@ -224,25 +223,6 @@ class InterlockDecision:
         return {"t": self.t, "right": self.right.to_dict(), "left": self.left.to_dict()}
 
 
-@dataclass(frozen=True)
-class InterlockTunables:
-    """Tunables of the interlock that are not (yet) in the cell config.
-
-    Parameters
-    ----------
-    min_take_confidence : float
-        Lowest confidence of a G1/G2 hypothesis that may open a claw, in
-        [:data:`agent.safety.TAKE_CONFIDENCE_MIN`, 1]. Default 0.5.
-    """
-
-    min_take_confidence: float = 0.5
-
-    def __post_init__(self) -> None:
-        v = self.min_take_confidence
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and TAKE_CONFIDENCE_MIN <= v <= 1):
-            raise ValueError(f"min_take_confidence: must be within [{TAKE_CONFIDENCE_MIN}, 1] (safety envelope), got {v!r}")
-
-
 class Interlock:
     """Default-deny claw-open decision.
 
@@ -254,8 +234,12 @@ class Interlock:
         A hand farther than this from the claw point denies (``cfg.interlock``).
     max_frame_age_s : float
         Older perception or gesture results deny (``cfg.interlock``).
-    tunables : InterlockTunables, optional
-        ``min_take_confidence``.
+    position_margin_m : float
+        The perceived hand must lie this much inside the radius (``cfg.interlock``).
+    min_take_confidence : float
+        Lowest confidence of a G1/G2 hypothesis that may open a claw (``cfg.interlock``).
+
+    Every value must lie inside the safety envelope (:mod:`agent.safety`), whoever builds it.
     """
 
     def __init__(
@@ -264,21 +248,20 @@ class Interlock:
         left_claw_m,
         interlock_radius_m: float,
         max_frame_age_s: float,
-        tunables: InterlockTunables | None = None,
         position_margin_m: float = POSITION_MARGIN_MIN_M,
+        min_take_confidence: float = TAKE_CONFIDENCE_MIN,
     ) -> None:
         self.claw_m = {"right": _point("right_claw_m", right_claw_m), "left": _point("left_claw_m", left_claw_m)}
         for claw, p in self.claw_m.items():
             if not np.all(np.isfinite(p)):
                 raise ValueError(f"{claw}_claw_m: must be finite, got {p.tolist()}")
-        self.tunables = tunables if tunables is not None else InterlockTunables()
         # the envelope is enforced here too, so no caller builds an interlock wider than it
         for name, v in (("interlock_radius_m", interlock_radius_m), ("max_frame_age_s", max_frame_age_s),
-                        ("position_margin_m", position_margin_m)):
+                        ("position_margin_m", position_margin_m), ("min_take_confidence", min_take_confidence)):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"{name}: must be a finite number, got {v!r}")
         problem = interlock_problem(float(interlock_radius_m), float(position_margin_m), float(max_frame_age_s),
-                                    self.tunables.min_take_confidence)
+                                    float(min_take_confidence))
         if problem:
             raise ValueError(problem)
         separation = math.dist(self.claw_m["right"].tolist(), self.claw_m["left"].tolist())
@@ -289,20 +272,14 @@ class Interlock:
         #: perception is not exact: the perceived hand must be this much inside the radius
         self.open_radius_m = self.interlock_radius_m - float(position_margin_m)
         self.max_frame_age_s = float(max_frame_age_s)
+        self.min_take_confidence = float(min_take_confidence)
 
     @classmethod
-    def from_config(cls, cfg, tunables: InterlockTunables | None = None) -> "Interlock":
+    def from_config(cls, cfg) -> "Interlock":
         """From an :class:`agent.config.CellConfig` (``robot`` claw points, ``interlock``)."""
-        if tunables is None:
-            tunables = InterlockTunables(cfg.interlock.min_take_confidence)
-        return cls(
-            cfg.robot.right_claw_m,
-            cfg.robot.left_claw_m,
-            cfg.interlock.interlock_radius_m,
-            cfg.interlock.max_frame_age_s,
-            tunables,
-            cfg.interlock.position_margin_m,
-        )
+        il = cfg.interlock
+        return cls(cfg.robot.right_claw_m, cfg.robot.left_claw_m, il.interlock_radius_m, il.max_frame_age_s,
+                   il.position_margin_m, il.min_take_confidence)
 
     def decide(
         self,
@@ -336,7 +313,7 @@ class Interlock:
         conf = gesture.confidence
         holds = {
             "gesture": gesture.label == TAKE_LABEL[claw]
-            and bool(conf >= self.tunables.min_take_confidence and conf <= 1.0),
+            and bool(conf >= self.min_take_confidence and conf <= 1.0),
             "gesture_current": self._fresh(now, gesture.t),
             "frame_current": self._fresh(now, hands.t),
             "hand_found": found and bool(np.all(np.isfinite(hand))),

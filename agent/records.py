@@ -13,6 +13,8 @@ import numpy as np
 #: Label value meaning "no gesture" (idle, fidget, between gestures).
 NO_GESTURE = 0
 N_GESTURES = 5
+#: The robot's claws, named from the worker's side: the right claw is taken with the right hand (G1).
+CLAWS = ("right", "left")
 
 
 @dataclass(frozen=True)

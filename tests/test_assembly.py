@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from agent.config import AssemblyConfig
 from agent.assembly import (
     ANOMALY_CODES,
     CLAWS,
@@ -19,7 +20,6 @@ from agent.assembly import (
     TRANSITIONS,
     TRIGGER_OF_LABEL,
     AssemblyMachine,
-    AssemblyTunables,
 )
 from agent.config import load_config
 
@@ -40,7 +40,7 @@ def expected_after(prefix: tuple[int, ...]) -> set[int]:
 
 
 def machine(**tunables) -> AssemblyMachine:
-    return AssemblyMachine(RELOAD_S, AssemblyTunables(**tunables))
+    return AssemblyMachine(RELOAD_S, AssemblyConfig(**tunables))
 
 
 def feed(m: AssemblyMachine, labels, t0: float = 0.0, gap: float = GAP_S) -> list:
@@ -374,11 +374,11 @@ def test_a_bad_time_is_a_clear_error(t):
 
 def test_bad_tunables_and_claws_are_clear_errors():
     with pytest.raises(ValueError, match="^cycle_timeout_s: "):
-        AssemblyTunables(cycle_timeout_s=0.0)
+        AssemblyConfig(cycle_timeout_s=0.0)
     with pytest.raises(ValueError, match="^prior_floor: "):
-        AssemblyTunables(prior_floor=0.0)
+        AssemblyConfig(prior_floor=0.0)
     with pytest.raises(ValueError, match="^prior_floor: "):
-        AssemblyTunables(prior_floor=1.5)
+        AssemblyConfig(prior_floor=1.5)
     with pytest.raises(ValueError, match="^reload_s: "):
         AssemblyMachine(reload_s=-1.0)
     with pytest.raises(ValueError, match="^claw: "):
@@ -415,7 +415,7 @@ _ops = st.lists(
 @settings(max_examples=300, deadline=None)
 @given(ops=_ops)
 def test_random_inputs_never_raise_and_keep_the_machine_consistent(ops):
-    m = AssemblyMachine(reload_s=RELOAD_S, tunables=AssemblyTunables(cycle_timeout_s=60.0))
+    m = AssemblyMachine(reload_s=RELOAD_S, tunables=AssemblyConfig(cycle_timeout_s=60.0))
     t = 0.0
     events = []
     for op, arg, dt in ops:

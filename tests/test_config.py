@@ -70,3 +70,20 @@ def test_files_that_cannot_be_read(tmp_path):
     p.write_text("format_version: 1\nname: x\n")
     with pytest.raises(ConfigError, match=r"broken.yaml: camera: missing"):
         load_config(p)
+
+
+def test_sections_built_in_code_check_themselves():
+    """The config dataclasses are used directly by the stages: built in code, they refuse what
+    the file loader refuses, naming the field."""
+    from agent.config import AssemblyConfig, CameraConfig, InterlockConfig
+
+    with pytest.raises(ValueError, match="^interlock_radius_m: must be > 0"):
+        InterlockConfig(interlock_radius_m=-1.0)
+    with pytest.raises(ValueError, match="^prior_floor: must be within"):
+        AssemblyConfig(prior_floor=2.0)
+    with pytest.raises(ValueError, match="^cycle_timeout_s: must be a finite number"):
+        AssemblyConfig(cycle_timeout_s=float("inf"))
+    cam = load_config().camera
+    with pytest.raises(ValueError, match="^cx: must be inside the image"):
+        CameraConfig(**{**cam.__dict__, "cx": 1000.0})
+    assert AssemblyConfig() == load_config().assembly

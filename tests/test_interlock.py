@@ -19,7 +19,6 @@ from agent.interlock import (
     BoardState,
     HandsObservation,
     Interlock,
-    InterlockTunables,
     TakeHypothesis,
 )
 from agent.records import Posture
@@ -290,7 +289,7 @@ def test_the_other_claw_being_open_does_not_matter(claw):
 
 
 def test_min_take_confidence_is_tunable():
-    il = Interlock.from_config(CFG, InterlockTunables(min_take_confidence=0.95))
+    il = Interlock.from_config(dataclasses.replace(CFG, interlock=dataclasses.replace(CFG.interlock, min_take_confidence=0.95)))
     kw = inputs("right")
     assert il.decide(**kw).right.failed == ("gesture",)
     assert il.decide(**replace(kw, gesture={"confidence": 0.95})).open_claws == ("right",)
@@ -342,7 +341,7 @@ def test_malformed_inputs_are_clear_errors():
     with pytest.raises(ValueError, match="^left_claw_m: must be finite"):
         Interlock(CLAW_M["right"], [0.0, math.nan, 1.0], RADIUS, MAX_AGE)
     with pytest.raises(ValueError, match="^min_take_confidence: "):
-        InterlockTunables(min_take_confidence=0.0)
+        Interlock(CLAW_M["right"], CLAW_M["left"], RADIUS, MAX_AGE, min_take_confidence=0.0)
 
 
 def test_numpy_flags_are_accepted():
@@ -454,4 +453,4 @@ def test_the_perception_margin_tightens_the_radius():
         d = getattr(decide(**replace(inputs(claw), hands={f"{claw}_hand_m": hand})), claw)
         assert not d.open and "hand_at_claw" in d.failed
     with pytest.raises(ValueError, match="position_margin_m"):
-        Interlock(CFG.robot.right_claw_m, CFG.robot.left_claw_m, 0.1, 0.1, None, 0.1)
+        Interlock(CFG.robot.right_claw_m, CFG.robot.left_claw_m, 0.1, 0.1, 0.1)

@@ -42,13 +42,13 @@ from agent.board import BoardLink, VirtualBoard
 from agent.board.frames import Frame, FrameParser, encode_frame
 from agent.board.protocol import PROTO_VERSION, Action, Claw, ClawState, Msg, ResetCause
 from agent.config import BoardConfig
+from agent.records import CLAWS
 
 MUTATION_S = 1.5  # fake seconds of hostile channel per case
 RECOVERY_S = 6.0  # then clean: long enough for a silent-board reopen (3 s) and back-off
 SETTLE_S = 0.3  # armed this long on the clean channel ends the case
 POLL_PERIODS_S = (0.02, 0.033, 0.066, 0.066)
 IMU_RATE_HZ = 100.0
-CLAWS = ("right", "left")
 KINDS = (
     "bitflip", "truncate", "insert", "garbage", "drop", "duplicate", "reorder", "delay",
     "field", "seq", "retype", "relength", "never", "silence", "reset", "unplug", "port",

@@ -11,8 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from agent.board.protocol import Ack, Claw, Reason
+from agent.records import CLAWS
 
-CLAW_NAMES = ("right", "left")
+CLAW_NAMES = CLAWS  # the claw codes below follow this order
 CLAW_CODES = {"right": Claw.RIGHT, "left": Claw.LEFT}
 #: Answered commands kept for :meth:`CommandBook.get` (older ones are forgotten).
 _KEEP_ANSWERED = 256

@@ -37,7 +37,6 @@ FUSION_EXTRA_WAIT_S = 0.4
 IMU_PUSH_INTERVAL_S = 1.0
 #: frames a segment waits for the gun's states beyond the detector's lag and the push interval
 GUN_WAIT_MARGIN_FRAMES = 2
-CLAWS = ("right", "left")
 
 
 @dataclass
