@@ -97,6 +97,7 @@ class CameraConfig(_Section):
     position_m: tuple[float, float, float] = _f()
     tilt_deg: float = _f(0.0, _range(-10.0, 10.0))
     yaw_deg: float = _f(0.0, _range(-180.0, 180.0))
+    roll_deg: float = _f(0.0, _range(-10.0, 10.0))
     fps: float = _f(15.0, _range(1.0, CAMERA_FPS_MAX))
     min_range_m: float = _f(0.5, _positive)
     max_range_m: float = _f(4.5, _positive)

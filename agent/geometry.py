@@ -39,7 +39,7 @@ class Camera:
             cfg.fy,
             cfg.cx,
             cfg.cy,
-            camera_rotation(cfg.tilt_deg, cfg.yaw_deg),
+            camera_rotation(cfg.tilt_deg, cfg.yaw_deg, cfg.roll_deg),
             np.asarray(cfg.position_m, dtype=np.float64),
         )
 
@@ -70,7 +70,7 @@ class Camera:
         return np.stack([(u - self.cx) / self.fx, (v - self.cy) / self.fy, np.ones_like(u)], axis=-1)
 
 
-def camera_rotation(tilt_deg: float, yaw_deg: float) -> np.ndarray:
+def camera_rotation(tilt_deg: float, yaw_deg: float, roll_deg: float = 0.0) -> np.ndarray:
     """Rotation whose columns are the camera axes in the cell frame (see module doc)."""
     down = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
     t = np.radians(tilt_deg)
@@ -78,7 +78,12 @@ def camera_rotation(tilt_deg: float, yaw_deg: float) -> np.ndarray:
     rx = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(t), -np.sin(t)], [0.0, np.sin(t), np.cos(t)]])
     y = np.radians(yaw_deg)
     rz = np.array([[np.cos(y), -np.sin(y), 0.0], [np.sin(y), np.cos(y), 0.0], [0.0, 0.0, 1.0]])
-    return rz @ rx @ down
+    if roll_deg == 0.0:  # the product without the identity factor: poses without roll stay bit for bit
+        return rz @ rx @ down
+    r = np.radians(roll_deg)
+    # Roll about the cell y axis: the optical axis swings towards +x (the worker's right).
+    ry = np.array([[np.cos(r), 0.0, -np.sin(r)], [0.0, 1.0, 0.0], [np.sin(r), 0.0, np.cos(r)]])
+    return rz @ ry @ rx @ down
 
 
 def bench_plane_depth_mm(camera: Camera, bench_top_m: float) -> np.ndarray:

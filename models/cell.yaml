@@ -21,6 +21,7 @@ camera:
   position_m: [0.0, 0.20, 2.80]
   tilt_deg: 0.0      # optical axis tipped towards +y (the robot) by this angle
   yaw_deg: 0.0       # image rotated about the optical axis
+  roll_deg: 0.0      # optical axis tipped towards +x (the worker's right) by this angle
   fps: 15.0
   min_range_m: 0.5
   max_range_m: 4.5
