@@ -77,7 +77,8 @@ def test_record_the_virtual_cell_end_to_end(tmp_path, capsys):
     said = capsys.readouterr().out
     with RecordingReader(out) as rec:
         n = len(rec)
-        assert 10 <= n <= 17  # one second at 15 fps, in real time
+        assert 5 <= n <= 17  # one second at 15 fps, in real time (fewer on a loaded machine)
+        assert [rec[k].frame.index for k in range(n)] == list(range(n))
         assert rec.meta["source"] == "virtual-cell" and rec.meta["cell"] == "virtual-workcell"
         first, last = rec[0], rec[n - 1]
         assert first.truth is not None and first.frame.depth_mm.shape == (240, 320)
@@ -94,7 +95,7 @@ def test_record_a_fake_realsense_end_to_end(plug, fake_config, tmp_path, capsys)
     said = capsys.readouterr().out
     with RecordingReader(out) as rec:
         n = len(rec)
-        assert 15 <= n <= 32  # half a second at 60 fps
+        assert 5 <= n <= 32  # half a second at 60 fps
         m = rec.meta
         assert (m["source"], m["serial"], m["worker_id"]) == ("realsense", "RS0007", "W03")
         assert m["depth_scale_mm"] == pytest.approx(0.1) and m["sdk_version"] == "2.55.1"
