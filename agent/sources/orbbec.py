@@ -18,7 +18,12 @@ HOW = "pip install --no-deps pyorbbecsdk2 (see docs/cameras.md: its own dependen
 
 
 def _sdk():
-    return require_sdk("pyorbbecsdk", "orbbec", PACKAGE, HOW)
+    ob = require_sdk("pyorbbecsdk", "orbbec", PACKAGE, HOW)
+    # the SDK otherwise writes ./Log/OrbbecSDK.log.txt wherever the agent was started, and
+    # prints each of its warnings; its errors reach the source as OBError anyway
+    ob.Context.set_logger_to_file(ob.OBLogLevel.NONE, "")
+    ob.Context.set_logger_to_console(ob.OBLogLevel.ERROR)
+    return ob
 
 
 class OrbbecSource(LiveSource):

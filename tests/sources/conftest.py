@@ -34,6 +34,7 @@ def fake_sdks(monkeypatch):
     monkeypatch.setitem(sys.modules, "openni.utils", fake_openni_utils)
     for mod in (fake_pyrealsense2, fake_pyorbbecsdk, fake_openni2):
         monkeypatch.setattr(mod, "DEVICES", [])
+    monkeypatch.setattr(fake_pyorbbecsdk, "LOGGING", {"file": 1, "console": 1})
     monkeypatch.setattr(fake_openni2, "LIBRARY_PRESENT", True)
     monkeypatch.setattr(fake_openni2, "_initialized", False)
     return {"realsense": fake_pyrealsense2, "orbbec": fake_pyorbbecsdk, "openni": fake_openni2}

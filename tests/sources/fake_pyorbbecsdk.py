@@ -26,6 +26,9 @@ class OBError(Exception):
     pass
 
 
+OBLogLevel = types.SimpleNamespace(DEBUG=0, INFO=1, WARNING=2, ERROR=3, FATAL=4, NONE=5)
+LOGGING = {"file": OBLogLevel.INFO, "console": OBLogLevel.INFO}  # the SDK's defaults: a ./Log file
+
 OBSensorType = types.SimpleNamespace(DEPTH_SENSOR="depth", COLOR_SENSOR="color")
 OBFormat = types.SimpleNamespace(Y16="Y16", Y11="Y11", RGB="RGB")
 
@@ -76,6 +79,14 @@ class DeviceList:
 
 
 class Context:
+    @staticmethod
+    def set_logger_to_file(level, directory):
+        LOGGING["file"] = level
+
+    @staticmethod
+    def set_logger_to_console(level):
+        LOGGING["console"] = level
+
     def query_devices(self):
         return DeviceList([d for d in DEVICES if d.plugged])
 

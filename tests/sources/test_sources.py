@@ -270,3 +270,10 @@ def test_the_former_opencv_camera_names_still_import(plug, camera_cfg, opened):
     cam = DepthCamera(camera_cfg, 1)
     opened.append(cam)
     assert cam.meta["serial"].endswith("second")
+
+
+def test_the_orbbec_sdk_writes_no_log_file(plug, camera_cfg, opened, fake_sdks):
+    plug("orbbec")
+    _open("orbbec", camera_cfg, opened)
+    ob = fake_sdks["orbbec"]
+    assert ob.LOGGING == {"file": ob.OBLogLevel.NONE, "console": ob.OBLogLevel.ERROR}
