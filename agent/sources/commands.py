@@ -223,8 +223,9 @@ def cmd_record(args) -> int:
             # record listens only: never armed, so no claw can open while the worker is filmed
             link = BoardLink(port, cfg.board, auto_arm=False)
         cam = source.camera_config
-        print(f"recording {kind} camera {source.meta.get('serial', '') or ''} {cam.width}x{cam.height} at "
-              f"{cam.fps:g} fps{' with the IMU of ' + str(port) if port else ''} to {out}; "
+        serial = source.meta.get("serial") if kind != "virtual" else None
+        print(f"recording the {kind} camera{f' {serial}' if serial else ''} at {cam.width}x{cam.height}, "
+              f"{cam.fps:g} fps{f', with the IMU of {port}' if port else ''}, to {out}; "
               f"{f'{seconds:g} s' if seconds else 'Ctrl-C stops'}")
         meta = {"cell": cfg.name, "recorded_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
                 "worker_id": getattr(args, "worker_id", None) or source.meta.get("worker_id", "")}
