@@ -167,12 +167,15 @@ class LiveSource:
         self._clock = clock
         self.stats = SourceStats()
         self._sdk = self._import_sdk()
-        info = self._open_device()
         try:
+            info = self._open_device()
             self._camera_config = self._camera_from(camera, info, take_sdk_intrinsics, tolerance)
-        except Exception:
+        except CameraError:
             self._close_quietly()
             raise
+        except Exception as exc:  # noqa: BLE001 - the SDK's own error type (busy, firmware, USB)
+            self._close_quietly()
+            raise CameraError(f"{self.kind}: cannot open the camera ({one_line(exc)})") from None
         self._info = info
         self._cond = threading.Condition()
         self._latest: SourceItem | None = None

@@ -29,6 +29,8 @@ class FakeDevice:
         self.device_offset_s, self.drift_ppm = device_offset_s, drift_ppm
         self.modes = modes if modes is not None else [(width, height, int(fps))]
         self.plugged = True
+        self.busy = False  # another process has it: the SDK refuses to open it
+        self.reported_size = None  # (w, h) the SDK's intrinsics claim instead of the stream's
         self.stalled = False
         self.streaming = False
         self.opens = 0
@@ -55,6 +57,9 @@ class FakeDevice:
     def raw(self) -> np.ndarray:
         return np.rint(self.truth_mm / self.unit_mm).astype(np.uint16)
 
+    def intrinsics_size(self):
+        return self.reported_size or (self.width, self.height)
+
     def device_time(self, host_t: float) -> float:
         return self.device_offset_s + (host_t - self._t0) * (1 + self.drift_ppm * 1e-6)
 
@@ -62,6 +67,8 @@ class FakeDevice:
     def start(self, width, height, fps):
         if not self.plugged:
             raise Unplugged("No device connected")
+        if self.busy:
+            raise PermissionError("Device or resource busy")
         if (width, height, int(fps)) not in self.modes:
             raise ValueError(f"no mode {width}x{height}@{fps}")
         self.width, self.height, self.fps = width, height, fps

@@ -94,7 +94,7 @@ class Context:
 class OBCameraIntrinsic:
     def __init__(self, fake):
         self.fx, self.fy, self.cx, self.cy = fake.fx, fake.fy, fake.cx, fake.cy
-        self.width, self.height = fake.width, fake.height
+        self.width, self.height = fake.intrinsics_size()
 
 
 class VideoStreamProfile:
@@ -178,6 +178,8 @@ class Pipeline:
             self._fake.start(*config.profile.mode)
         except Unplugged:
             raise OBError("device is deactivated/disconnected") from None
+        except PermissionError as exc:
+            raise OBError(f"uvc_open failed: {exc}") from None
         self._started = True
 
     def wait_for_frames(self, timeout_ms):

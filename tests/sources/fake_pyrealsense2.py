@@ -54,7 +54,7 @@ class config:  # noqa: N801
 
 class _Intrinsics:
     def __init__(self, d):
-        self.width, self.height = d.width, d.height
+        self.width, self.height = d.intrinsics_size()
         self.fx, self.fy, self.ppx, self.ppy = d.fx, d.fy, d.cx, d.cy
         self.model, self.coeffs = "brown_conrady", [0.0] * 5
 
@@ -115,6 +115,8 @@ class pipeline:  # noqa: N801
             fakes[0].start(*cfg.depth)
         except (Unplugged, ValueError):
             raise RuntimeError("Couldn't resolve requests") from None
+        except PermissionError as exc:
+            raise RuntimeError(f"xioctl(VIDIOC_S_FMT) failed, errno=16 Last Error: {exc}") from None
         self._fake = fakes[0]
         return _Profile(self._fake)
 

@@ -100,6 +100,9 @@ def test_record_a_fake_realsense_end_to_end(plug, fake_config, tmp_path, capsys)
         assert (m["source"], m["serial"], m["worker_id"]) == ("realsense", "RS0007", "W03")
         assert m["depth_scale_mm"] == pytest.approx(0.1) and m["sdk_version"] == "2.55.1"
         assert rec.camera_config.fx == 57.0 and rec.camera_config.width == 64
+        from agent.config import config_from_dict
+
+        assert config_from_dict(m["cell_config"]).camera.width == 64  # the whole cell, loadable
         assert np.array_equal(rec[n // 2].frame.depth_mm, np.rint(dev.raw() * 0.1).astype(np.uint16))
         t = np.array([rec[k].frame.t for k in range(n)])
         assert (np.diff(t) > 0).all()

@@ -277,3 +277,42 @@ def test_the_orbbec_sdk_writes_no_log_file(plug, camera_cfg, opened, fake_sdks):
     _open("orbbec", camera_cfg, opened)
     ob = fake_sdks["orbbec"]
     assert ob.LOGGING == {"file": ob.OBLogLevel.NONE, "console": ob.OBLogLevel.ERROR}
+
+
+@pytest.mark.parametrize("kind,text", [
+    ("orbbec", "^orbbec: cannot open the camera \\(uvc_open failed: Device or resource busy\\)$"),
+    ("realsense", "^realsense: camera FAKE0001 cannot stream depth z16 64x48 at 60 fps \\(xioctl.*busy\\)$"),
+])
+def test_a_busy_camera_is_one_camera_error_whatever_the_sdk_raises(kind, text, plug, camera_cfg, opened):
+    dev = plug(kind)
+    dev.busy = True
+    with pytest.raises(CameraError, match=text):
+        _open(kind, camera_cfg, opened)
+
+
+@pytest.mark.parametrize("kind", ("realsense", "orbbec"))
+def test_intrinsics_of_another_resolution_are_refused(kind, plug, camera_cfg, opened):
+    dev = plug(kind)
+    dev.reported_size = (128, 96)
+    with pytest.raises(CameraError, match="delivers 128x96, asked for 64x48"):
+        _open(kind, camera_cfg, opened)
+    assert not dev.streaming
+
+
+def test_a_reopened_camera_must_be_the_same_camera(plug, camera_cfg, opened):
+    dev = plug("realsense")
+    src = _open("realsense", camera_cfg, opened, backoff_s=(0.05, 0.05), timeout_s=0.3)
+    next(src)
+    dev.fail_after = dev.n_read  # unplugged at the next read
+    dev.fx = 60.0  # what comes back reports another calibration
+    errors = []
+    deadline = time.monotonic() + 3.0
+    while not any("other intrinsics" in e for e in errors) and time.monotonic() < deadline:
+        if errors:
+            dev.replug()
+        try:
+            next(src)
+        except CameraError as exc:
+            errors.append(str(exc))
+    assert any("reconnection attempt" in e and "reports other intrinsics" in e for e in errors), errors
+    assert src.stats.reconnects == 0 and dev.opens >= 2  # it was opened again, then let go
