@@ -223,7 +223,9 @@ def test_host_time_fit_follows_offset_and_drift_and_survives_a_clock_restart(plu
     mapped = np.array([src._host_time(d, r) for d, r in zip(device, received)])
     assert (np.diff(mapped) > 0).all() and (mapped <= received).all()
     err = mapped - (host + 0.004)
-    assert np.abs(err[300:]).max() < 0.002  # after 10 s the envelope is within 2 ms of the true delay floor
+    # the first frames carry their own delay until less-delayed ones come; then the envelope
+    # settles on the true delay floor
+    assert np.abs(err[30:]).max() < 0.002 and np.abs(err[300:]).max() < 0.0005
     # the device restarts its clock: mapping carries on, still increasing
     t_next = src._host_time(1.0, received[-1] + 0.05)
     assert mapped[-1] < t_next <= received[-1] + 0.05
