@@ -5,59 +5,41 @@ Every source is iterable, yielding :class:`agent.records.SourceItem`, and has
 Live cameras (:class:`LiveSource`: RealSense, Orbbec, OpenNI2) import their SDK only when
 opened; a missing SDK, a missing device or intrinsics that do not match the config are one-line
 :class:`CameraError` s at open. See docs/cameras.md.
+
+The names below load on first use, so that :mod:`agent.config` can import
+:mod:`agent.sources.config` for a ``source:`` section without pulling in the sources.
 """
 
 from __future__ import annotations
 
-from agent.sources.base import (CameraError, DeviceInfo, Intrinsics, IntrinsicsMismatch, IntrinsicsTolerance,
-                                LiveSource, SourceStats, check_intrinsics)
-from agent.sources.config import KINDS, LIVE_KINDS, SourceConfig, source_config_from_dict
+import importlib
 
-__all__ = ["CameraError", "DeviceInfo", "Intrinsics", "IntrinsicsMismatch", "IntrinsicsTolerance", "KINDS",
-           "LIVE_KINDS", "LiveSource", "SourceConfig", "SourceStats", "backend", "check_intrinsics", "open_source",
-           "source_config_from_dict"]
-
-
-def backend(kind: str) -> type[LiveSource]:
-    """The LiveSource class of a camera kind (``realsense``, ``orbbec``, ``openni``)."""
-    if kind == "realsense":
-        from agent.sources.realsense import RealSenseSource
-
-        return RealSenseSource
-    if kind == "orbbec":
-        from agent.sources.orbbec import OrbbecSource
-
-        return OrbbecSource
-    if kind == "openni":
-        from agent.sources.openni import OpenNISource
-
-        return OpenNISource
-    raise ValueError(f"kind: must be one of {', '.join(LIVE_KINDS)}, got {kind!r}")
+_HOMES = {
+    "CameraError": "agent.camera",
+    "DeviceInfo": "agent.sources.base",
+    "Intrinsics": "agent.sources.base",
+    "IntrinsicsMismatch": "agent.sources.base",
+    "IntrinsicsTolerance": "agent.sources.base",
+    "LiveSource": "agent.sources.base",
+    "SourceStats": "agent.sources.base",
+    "check_intrinsics": "agent.sources.base",
+    "KINDS": "agent.sources.config",
+    "LIVE_KINDS": "agent.sources.config",
+    "SourceConfig": "agent.sources.config",
+    "source_config_from_dict": "agent.sources.config",
+    "backend": "agent.sources.factory",
+    "open_source": "agent.sources.factory",
+}
+__all__ = sorted(_HOMES)
 
 
-def open_source(source_cfg: SourceConfig, camera_cfg, *, cell=None, take_sdk_intrinsics: bool = False, **kw):
-    """Open the FrameSource the ``source:`` section names.
-
-    ``camera_cfg`` is the config's camera section; ``cell`` the whole CellConfig (needed by
-    ``kind: virtual``); ``take_sdk_intrinsics`` skips the intrinsics check (``calibrate``); other
-    keywords go to the live source (:class:`LiveSource`) or to the virtual cell.
-    """
-    kind = source_cfg.kind
-    if kind in LIVE_KINDS:
-        return backend(kind)(camera_cfg, source_cfg.serial, source_cfg.width, source_cfg.height, source_cfg.fps,
-                             timeout_s=source_cfg.timeout_s, take_sdk_intrinsics=take_sdk_intrinsics, **kw)
-    if kind == "recording":
-        from agent.recording import RecordingReader
-
-        return RecordingReader(source_cfg.path)
-    if kind == "virtual":
-        if cell is None:
-            raise ValueError("open_source: kind virtual needs the cell config (cell=...)")
-        from agent.sources.virtual import virtual_camera
-
-        return virtual_camera(cell, source_cfg.width, source_cfg.height, **kw)
-    raise ValueError(f"kind: must be one of {', '.join(KINDS)}, got {kind!r}")  # SourceConfig checks it first
+def __getattr__(name: str):
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = globals()[name] = getattr(importlib.import_module(home), name)
+    return value
 
 
-# the command line recognises a camera fault by agent.camera's CameraError, the same class
-import agent.camera  # noqa: E402,F401
+def __dir__():
+    return __all__

@@ -26,14 +26,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agent.camera import CameraError
 from agent.config import CameraConfig
 from agent.fusion.clock import ClockMapper
 from agent.geometry import Camera
 from agent.records import DepthFrame, SourceItem
-
-
-class CameraError(RuntimeError):
-    """A camera that cannot deliver frames (missing SDK, no device, fault, stall); one line."""
 
 
 class IntrinsicsMismatch(CameraError):

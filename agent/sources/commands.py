@@ -113,7 +113,7 @@ def record_live(source, path, seconds: float | None = None, link=None, meta: dic
                 warn=None, clock=time.monotonic) -> RecordResult:
     """Write ``source``'s frames (with ``link.poll()``'s IMU samples) to ``path`` as they come.
 
-    Stops after ``seconds`` (None: when the source ends or a signal comes). A camera error is
+    Stops ``seconds`` after the first frame (None: when the source ends or a signal comes). A camera error is
     warned about and waited out (the live sources reconnect by themselves);
     :data:`MAX_CONSECUTIVE_ERRORS` in a row end the recording with that error, after the frames
     so far are safely written.
@@ -124,7 +124,7 @@ def record_live(source, path, seconds: float | None = None, link=None, meta: dic
     res = RecordResult()
     it = iter(source)
     t0 = clock()
-    deadline = t0 + seconds if seconds is not None else math.inf
+    deadline = math.inf  # counted from the first frame: opening and warming up are not recorded time
     errors_in_row = 0
     last_index, last_t = None, -math.inf
     writer = None
@@ -145,6 +145,9 @@ def record_live(source, path, seconds: float | None = None, link=None, meta: dic
                     continue
                 errors_in_row = 0
                 if writer is None:
+                    t0 = clock()
+                    if seconds is not None:
+                        deadline = t0 + seconds
                     # opened on the first frame: some SDKs report the depth scale with frames only
                     full = {"worker_id": "", "seed": None}
                     full.update(source.meta)

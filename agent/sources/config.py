@@ -16,12 +16,19 @@ Validated with the rest of the config (:func:`agent.config._build`), errors nami
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-from agent.config import CAMERA_FPS_MAX, CAMERA_PIXELS_MAX, CAMERA_PIXELS_MIN, _build, _f, _range
+# agent.config imports this module for CellConfig's ``source:`` section, so nothing here may
+# import agent.config while the module loads: the field helper below writes the metadata that
+# agent.config._build reads (as its own ``_f`` does), and the checks look the bounds up when
+# they run
 
 KINDS = ("virtual", "recording", "realsense", "orbbec", "openni")
 LIVE_KINDS = ("realsense", "orbbec", "openni")
+
+
+def _f(default, check=None, doc: str = ""):
+    return field(default=default, metadata={"check": check, "doc": doc})
 
 
 def _kind(v: str) -> str | None:
@@ -29,13 +36,21 @@ def _kind(v: str) -> str | None:
 
 
 def _pixels_or_zero(v: int) -> str | None:
+    from agent.config import CAMERA_PIXELS_MAX, CAMERA_PIXELS_MIN
+
     ok = v == 0 or CAMERA_PIXELS_MIN <= v <= CAMERA_PIXELS_MAX
     return None if ok else f"must be 0 (the camera section's) or within [{CAMERA_PIXELS_MIN}, {CAMERA_PIXELS_MAX}] pixels, got {v!r}"
 
 
 def _fps_or_zero(v: float) -> str | None:
+    from agent.config import CAMERA_FPS_MAX
+
     ok = v == 0 or 1.0 <= v <= CAMERA_FPS_MAX
     return None if ok else f"must be 0 (the camera section's) or within [1.0, {CAMERA_FPS_MAX}], got {v!r}"
+
+
+def _timeout(v: float) -> str | None:
+    return None if 0.05 <= v <= 10.0 else f"must be within [0.05, 10.0] s, got {v!r}"
 
 
 @dataclass(frozen=True)
@@ -46,7 +61,7 @@ class SourceConfig:
     height: int = _f(0, _pixels_or_zero, "depth stream height; 0 = camera.height")
     fps: float = _f(0.0, _fps_or_zero, "depth stream rate; 0 = camera.fps")
     path: str = _f("", None, "kind recording: the .garec file")
-    timeout_s: float = _f(1.0, _range(0.05, 10.0), "no frame for this long is a stall")
+    timeout_s: float = _f(1.0, _timeout, "no frame for this long is a stall")
 
     def __post_init__(self) -> None:
         if (self.width == 0) != (self.height == 0):
@@ -57,4 +72,6 @@ class SourceConfig:
 
 def source_config_from_dict(data, prefix: str = "source") -> SourceConfig:
     """Validate a parsed ``source:`` mapping; raises :class:`agent.config.ConfigError` naming the key."""
+    from agent.config import _build
+
     return _build(SourceConfig, data, prefix)

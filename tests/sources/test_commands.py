@@ -212,3 +212,18 @@ def test_record_a_missing_camera_is_a_camera_error(fake_sdks, fake_config, tmp_p
     with pytest.raises(CameraError, match="^realsense: no RealSense camera found"):
         cmd_record(_args(config=str(fake_config), out=str(tmp_path / "x.garec"), seconds=1.0, source="realsense"))
     assert not (tmp_path / "x.garec").exists()
+
+
+def test_record_seconds_count_from_the_first_frame(tmp_path, camera_cfg):
+    now = [0.0]
+
+    def after(dt, k):
+        def step():
+            now[0] += dt
+            return _item(k, camera_cfg)
+        return step
+
+    # the camera takes 5 s to deliver its first frame (warm-up), then one every 0.125 s
+    script = [after(5.0, 1)] + [after(0.125, k) for k in range(2, 40)]
+    res = record_live(_Listed(script, camera_cfg), tmp_path / "e.garec", seconds=1.0, clock=lambda: now[0])
+    assert res.frames == 9 and res.wall_s == 1.0

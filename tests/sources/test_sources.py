@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -318,3 +321,13 @@ def test_a_reopened_camera_must_be_the_same_camera(plug, camera_cfg, opened):
             errors.append(str(exc))
     assert any("reconnection attempt" in e and "reports other intrinsics" in e for e in errors), errors
     assert src.stats.reconnects == 0 and dev.opens >= 2  # it was opened again, then let go
+
+
+def test_the_source_section_loads_without_agent_config_or_any_source():
+    # agent.config imports agent.sources.config for CellConfig's section: the other way round
+    # at import time would be a cycle
+    code = ("import sys, agent.sources.config; "
+            "print(sorted(m for m in sys.modules if m.startswith('agent.') and m != 'agent.sources.config'))")
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
+    assert out.stdout.strip() == "['agent.sources']"
