@@ -144,7 +144,8 @@ class LiveSource:
     camera : the config's camera section (its pose is kept; its intrinsics are checked).
     serial : the device to open ("" = the first one found).
     width, height, fps : the depth stream to ask for (0 = the camera section's).
-    timeout_s : the longest ``next()`` waits for a frame before raising :class:`CameraError`.
+    timeout_s : the longest ``next()`` waits for a frame before raising :class:`CameraError`
+        (0.5 s: the frame loop's stall bound, ``agent.online.loop.STALL_S``).
     take_sdk_intrinsics : skip the intrinsics check (``calibrate`` takes the camera's).
     tolerance : of the intrinsics check.
     backoff_s : (first, largest) delay between reconnection attempts, doubling.
@@ -154,7 +155,7 @@ class LiveSource:
     kind = "live"
 
     def __init__(self, camera: CameraConfig, serial: str = "", width: int = 0, height: int = 0, fps: float = 0.0, *,
-                 timeout_s: float = 1.0, take_sdk_intrinsics: bool = False,
+                 timeout_s: float = 0.5, take_sdk_intrinsics: bool = False,
                  tolerance: IntrinsicsTolerance = IntrinsicsTolerance(), backoff_s: tuple[float, float] = (0.25, 2.0),
                  reopen_after_s: float = 3.0, clock=time.monotonic):
         if not (math.isfinite(timeout_s) and timeout_s > 0):

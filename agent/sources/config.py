@@ -9,7 +9,7 @@
       height: 0
       fps: 0              # 0 = the camera section's
       path: ""            # kind recording: the .garec file
-      timeout_s: 1.0      # no frame for this long: the source reports a stall
+      timeout_s: 0.5      # no frame for this long: the source reports a stall
 
 Validated with the rest of the config (:func:`agent.config._build`), errors naming the key.
 """
@@ -61,7 +61,9 @@ class SourceConfig:
     height: int = _f(0, _pixels_or_zero, "depth stream height; 0 = camera.height")
     fps: float = _f(0.0, _fps_or_zero, "depth stream rate; 0 = camera.fps")
     path: str = _f("", None, "kind recording: the .garec file")
-    timeout_s: float = _f(1.0, _timeout, "no frame for this long is a stall")
+    # the frame loop's own stall bound (agent.online.loop.STALL_S): a silent camera closes the
+    # claws no later than a late one would
+    timeout_s: float = _f(0.5, _timeout, "no frame for this long is a stall")
 
     def __post_init__(self) -> None:
         if (self.width == 0) != (self.height == 0):

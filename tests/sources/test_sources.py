@@ -254,9 +254,9 @@ def test_to_millimetres_rejects_what_is_not_depth():
 
 def test_open_source_builds_each_kind(plug, camera_cfg, opened, tmp_path):
     plug("realsense", serial="RS42")
-    src = open_source(SourceConfig(kind="realsense", serial="RS42", timeout_s=0.5), camera_cfg)
+    src = open_source(SourceConfig(kind="realsense", serial="RS42", timeout_s=0.7), camera_cfg)
     opened.append(src)
-    assert src.kind == "realsense" and src.timeout_s == 0.5 and src.meta["serial"] == "RS42"
+    assert src.kind == "realsense" and src.timeout_s == 0.7 and src.meta["serial"] == "RS42"
     with pytest.raises(ValueError, match="needs the cell config"):
         open_source(SourceConfig(kind="virtual"), camera_cfg)
     from agent.recording import RecordingError
