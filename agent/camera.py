@@ -8,7 +8,7 @@ by position (``gesture-agent run --camera N``), with the config's resolution.
 
 from __future__ import annotations
 
-__all__ = ["CameraError", "DepthCamera"]
+__all__ = ["CameraError", "DepthCamera"]  # noqa: F822 - DepthCamera comes from __getattr__
 
 
 class CameraError(RuntimeError):

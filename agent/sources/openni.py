@@ -14,7 +14,14 @@ import sysconfig
 
 import numpy as np
 
-from agent.sources.base import CameraError, DeviceInfo, Intrinsics, LiveSource, one_line, require_sdk
+from agent.sources.base import (
+    CameraError,
+    DeviceInfo,
+    Intrinsics,
+    LiveSource,
+    one_line,
+    require_sdk,
+)
 
 PACKAGE = "openni"
 HOW = "pip install 'gesture-agent[openni]' and apt-get install libopenni2-0 libopenni2-dev"
@@ -78,7 +85,7 @@ class OpenNISource(LiveSource):
         stream = dev.create_depth_stream()
         if stream is None:
             raise CameraError(f"openni: camera {uri} has no depth sensor")
-        fps = int(round(self.fps))
+        fps = round(self.fps)
         try:
             stream.set_video_mode(openni2.VideoMode(pixelFormat=openni2.PIXEL_FORMAT_DEPTH_1_MM,
                                                     resolutionX=self.width, resolutionY=self.height, fps=fps))

@@ -11,7 +11,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent.sources.base import CameraError, DeviceInfo, Intrinsics, LiveSource, one_line, require_sdk
+from agent.sources.base import (
+    CameraError,
+    DeviceInfo,
+    Intrinsics,
+    LiveSource,
+    one_line,
+    require_sdk,
+)
 
 PACKAGE = "pyorbbecsdk2"
 HOW = "pip install --no-deps pyorbbecsdk2 (see docs/cameras.md: its own dependencies clash with the agent's)"
@@ -46,7 +53,7 @@ class OrbbecSource(LiveSource):
         info = dev.get_device_info()
         serial = str(info.get_serial_number())
         pipe = ob.Pipeline(dev)
-        fps = int(round(self.fps))
+        fps = round(self.fps)
         try:
             profile = pipe.get_stream_profile_list(ob.OBSensorType.DEPTH_SENSOR).get_video_stream_profile(
                 self.width, self.height, ob.OBFormat.Y16, fps)

@@ -10,7 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from agent.sources.base import CameraError, DeviceInfo, Intrinsics, LiveSource, one_line, require_sdk
+from agent.sources.base import (
+    CameraError,
+    DeviceInfo,
+    Intrinsics,
+    LiveSource,
+    one_line,
+    require_sdk,
+)
 
 PACKAGE = "pyrealsense2"
 HOW = "pip install 'gesture-agent[realsense]' (and apt-get install libusb-1.0-0)"
@@ -47,7 +54,7 @@ class RealSenseSource(LiveSource):
         serial = _info(dev, rs, "serial_number")
         cfg = rs.config()
         cfg.enable_device(serial)
-        cfg.enable_stream(rs.stream.depth, self.width, self.height, rs.format.z16, int(round(self.fps)))
+        cfg.enable_stream(rs.stream.depth, self.width, self.height, rs.format.z16, round(self.fps))
         pipe = rs.pipeline(ctx)
         try:
             profile = pipe.start(cfg)

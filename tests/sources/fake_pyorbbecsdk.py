@@ -192,7 +192,7 @@ class Pipeline:
         if got is None:
             return None
         raw, t_dev, number = got
-        return FrameSet(DepthFrame(np.ascontiguousarray(raw), int(round(t_dev * 1e6)), number, self._fake.unit_mm))
+        return FrameSet(DepthFrame(np.ascontiguousarray(raw), round(t_dev * 1e6), number, self._fake.unit_mm))
 
     def stop(self):
         self._fake.stop()

@@ -18,11 +18,17 @@ from agent.errors import InputError
 from agent.recording import RecordingReader
 from agent.records import DepthFrame, ImuBatch, SourceItem
 from agent.sources import CameraError
-from agent.sources.commands import MAX_CONSECUTIVE_ERRORS, cmd_devices, cmd_record, record_live
+from agent.sources.commands import (
+    MAX_CONSECUTIVE_ERRORS,
+    cmd_devices,
+    cmd_record,
+    record_live,
+)
 
 
 def _args(**kw):
-    base = dict(config=None, out=None, seconds=None, source=None, serial=None, port=None, worker_id=None)
+    base = {"config": None, "out": None, "seconds": None, "source": None, "serial": None, "port": None,
+            "worker_id": None}
     base.update(kw)
     return argparse.Namespace(**base)
 
@@ -65,7 +71,7 @@ def test_devices_lists_cameras_missing_sdks_and_boards(plug, monkeypatch, capsys
 def test_devices_says_when_nothing_is_there(fake_sdks, monkeypatch, capsys):
     from serial.tools import list_ports
 
-    monkeypatch.setattr(list_ports, "comports", lambda: [])
+    monkeypatch.setattr(list_ports, "comports", list)
     assert cmd_devices(argparse.Namespace()) == 0
     out = capsys.readouterr().out
     assert "camera: none found" in out and "board: no serial port looks like a board" in out
@@ -190,10 +196,10 @@ def test_record_live_with_no_frame_at_all_is_an_error(tmp_path, camera_cfg):
 
 
 @pytest.mark.parametrize("kw,match", [
-    (dict(seconds=0.0), r"^--seconds: must be within \(0, 86400\], got 0.0$"),
-    (dict(seconds=float("nan")), r"^--seconds: must be within"),
-    (dict(source="recording"), r"^source.kind: recording; record reads a camera"),
-    (dict(source="virtual", port="/dev/ttyACM0"), r"^--port: the virtual cell brings its own IMU"),
+    ({"seconds": 0.0}, r"^--seconds: must be within \(0, 86400\], got 0.0$"),
+    ({"seconds": float("nan")}, r"^--seconds: must be within"),
+    ({"source": "recording"}, r"^source.kind: recording; record reads a camera"),
+    ({"source": "virtual", "port": "/dev/ttyACM0"}, r"^--port: the virtual cell brings its own IMU"),
 ])
 def test_record_refuses_bad_arguments_in_one_line(kw, match, tmp_path):
     with pytest.raises(InputError, match=match):

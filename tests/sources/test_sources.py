@@ -11,7 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.sources import CameraError, IntrinsicsMismatch, SourceConfig, backend, check_intrinsics, open_source
+from agent.sources import (
+    CameraError,
+    IntrinsicsMismatch,
+    SourceConfig,
+    backend,
+    check_intrinsics,
+    open_source,
+)
 from agent.sources.base import Intrinsics, IntrinsicsTolerance, to_millimetres
 
 KINDS = ("realsense", "orbbec", "openni")

@@ -102,7 +102,7 @@ class VideoStream:
     def read_frame(self):
         raw, t_dev, number = self._pending
         self._pending = None
-        return _Frame(raw, int(round(t_dev * 1e6)), number)
+        return _Frame(raw, round(t_dev * 1e6), number)
 
     def stop(self):
         self._fake.stop()
