@@ -30,7 +30,11 @@ _HOMES = {
     "backend": "agent.sources.factory",
     "open_source": "agent.sources.factory",
 }
-__all__ = ["KINDS", "LIVE_KINDS", "CameraError", "DeviceInfo", "Intrinsics", "IntrinsicsMismatch", "IntrinsicsTolerance", "LiveSource", "SourceConfig", "SourceStats", "backend", "check_intrinsics", "open_source", "source_config_from_dict"]
+__all__ = [
+    "KINDS", "LIVE_KINDS", "CameraError", "DeviceInfo", "Intrinsics", "IntrinsicsMismatch",
+    "IntrinsicsTolerance", "LiveSource", "SourceConfig", "SourceStats", "backend", "check_intrinsics",
+    "open_source", "source_config_from_dict",
+]
 
 
 def __getattr__(name: str):

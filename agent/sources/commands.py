@@ -230,7 +230,8 @@ def cmd_record(args) -> int:
         print(f"recording the {kind} camera{f' {serial}' if serial else ''} at {cam.width}x{cam.height}, "
               f"{cam.fps:g} fps{f', with the IMU of {port}' if port else ''}, to {out}; "
               f"{f'{seconds:g} s' if seconds else 'Ctrl-C stops'}")
-        meta = {"cell": cfg.name, "cell_config": cfg.to_dict(), "recorded_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+        meta = {"cell": cfg.name, "cell_config": cfg.to_dict(),
+                "recorded_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
                 "worker_id": getattr(args, "worker_id", None) or source.meta.get("worker_id", "")}
         res = record_live(source, out, seconds, link, meta)
     finally:

@@ -39,7 +39,8 @@ def _pixels_or_zero(v: int) -> str | None:
     from agent.config import CAMERA_PIXELS_MAX, CAMERA_PIXELS_MIN
 
     ok = v == 0 or CAMERA_PIXELS_MIN <= v <= CAMERA_PIXELS_MAX
-    return None if ok else f"must be 0 (the camera section's) or within [{CAMERA_PIXELS_MIN}, {CAMERA_PIXELS_MAX}] pixels, got {v!r}"
+    bounds = f"[{CAMERA_PIXELS_MIN}, {CAMERA_PIXELS_MAX}]"
+    return None if ok else f"must be 0 (the camera section's) or within {bounds} pixels, got {v!r}"
 
 
 def _fps_or_zero(v: float) -> str | None:
