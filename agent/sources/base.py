@@ -186,6 +186,7 @@ class LiveSource:
         self._latest: SourceItem | None = None
         self._errors: deque[str] = deque(maxlen=16)
         self._closed = False
+        self._gone = False  # the reader has closed the device and is reopening it
         self._stop = threading.Event()
         self._mapper = self._new_mapper()
         self._last_dev_t = -math.inf
@@ -245,6 +246,7 @@ class LiveSource:
 
     def __next__(self) -> SourceItem:
         deadline = self._clock() + self.timeout_s
+        hard_deadline = deadline + self.backoff_s[1]
         with self._cond:
             while True:
                 if self._closed:
@@ -256,7 +258,12 @@ class LiveSource:
                     self.stats.delivered += 1
                     return item
                 left = deadline - self._clock()
+                if left <= 0 and self._gone and self._clock() < hard_deadline:
+                    # the device is gone: its reconnection attempt reports (once), not a stall
+                    left = min(hard_deadline - self._clock(), 0.1)
                 if left <= 0:
+                    if self._gone:
+                        raise CameraError(f"{self.name}: gone; still reconnecting")
                     self.stats.stalls += 1
                     self.stats.last_error = f"{self.name}: no frame for {self.timeout_s:g} s (stream stalled)"
                     raise CameraError(self.stats.last_error)
@@ -347,6 +354,7 @@ class LiveSource:
                         delay = min(2 * delay, self.backoff_s[1])
                         continue
                     is_open = True
+                    self._gone = False
                     self.stats.reconnects += 1
                     self._mapper = self._new_mapper()  # a reopened device may restart its clock
                     self._last_dev_t = -math.inf
@@ -358,7 +366,7 @@ class LiveSource:
                 except Exception as exc:  # noqa: BLE001 - an unplug shows as the SDK's own error type
                     self.stats.faults += 1
                     self._close_quietly()
-                    is_open = False
+                    is_open, self._gone = False, True
                     next_attempt = self._clock() + delay
                     self._post(f"{self.name}: device fault ({one_line(exc)}); reconnecting")
                     continue
@@ -366,7 +374,7 @@ class LiveSource:
                 if got is None:
                     if now - last_frame > self.reopen_after_s:
                         self._close_quietly()
-                        is_open = False
+                        is_open, self._gone = False, True
                         next_attempt = now
                         self._post(f"{self.name}: no frame for {now - last_frame:.1f} s; reopening the device")
                     continue

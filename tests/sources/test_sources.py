@@ -143,7 +143,8 @@ def test_unplug_raises_then_the_source_reconnects(kind, plug, camera_cfg, opened
             errors.append(str(exc))
     assert len(errors) >= 3, errors
     assert "device fault" in errors[0] and "reconnecting" in errors[0]
-    assert any("reconnection attempt" in e and "failed" in e for e in errors[1:])
+    # while the device is gone, each reconnection attempt reports once (no stall errors between)
+    assert all("reconnection attempt" in e and "failed" in e for e in errors[1:])
     assert all("\n" not in e for e in errors)
     assert src.stats.reconnects == 0 and src.stats.faults == 1
     dev.replug()
@@ -338,3 +339,21 @@ def test_the_source_section_loads_without_agent_config_or_any_source():
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
     assert out.stdout.strip() == "['agent.sources']"
+
+
+def test_a_gone_camera_reports_once_per_attempt_not_per_timeout(plug, camera_cfg, opened):
+    dev = plug("orbbec")
+    src = _open("orbbec", camera_cfg, opened, backoff_s=(0.4, 0.4), timeout_s=0.1)
+    next(src)
+    dev.fail_after = dev.n_read
+    errors = []
+    t0 = time.monotonic()
+    while len(errors) < 3:
+        try:
+            next(src)
+        except CameraError as exc:
+            errors.append(str(exc))
+    assert "device fault" in errors[0]
+    assert all("reconnection attempt" in e for e in errors[1:]), errors
+    assert time.monotonic() - t0 >= 0.7  # two attempts 0.4 s apart, not a stall every 0.1 s
+    assert src.stats.stalls == 0
