@@ -11,10 +11,10 @@ import sys
 import pytest
 
 from agent.config import CameraConfig
-from tests.sources import fake_openni, fake_pyorbbecsdk, fake_pyrealsense2
-from tests.sources.fake_device import FakeDevice
-from tests.sources.fake_openni import openni2 as fake_openni2
-from tests.sources.fake_openni import utils as fake_openni_utils
+from . import fake_openni, fake_pyorbbecsdk, fake_pyrealsense2
+from .fake_device import FakeDevice
+from .fake_openni import openni2 as fake_openni2
+from .fake_openni import utils as fake_openni_utils
 
 
 @pytest.fixture

@@ -13,7 +13,7 @@ import types
 
 import numpy as np
 
-from tests.sources.fake_device import Unplugged
+from .fake_device import Unplugged
 
 DEVICES = []
 

@@ -12,7 +12,7 @@ import types
 
 import numpy as np
 
-from tests.sources.fake_device import Unplugged
+from .fake_device import Unplugged
 
 __version__ = "2.55.1"
 DEVICES = []  # FakeDevice, set by the test

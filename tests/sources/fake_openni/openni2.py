@@ -14,8 +14,8 @@ import types
 
 import numpy as np
 
-from tests.sources.fake_device import Unplugged
-from tests.sources.fake_openni.utils import InitializationError, OpenNIError
+from ..fake_device import Unplugged
+from .utils import InitializationError, OpenNIError
 
 DEVICES = []
 LIBRARY_PRESENT = True
