@@ -307,10 +307,14 @@ class LiveSource:
         # minute of them follows a camera crystal's drift (tens of ppm) to well under 1 ms
         return ClockMapper(window_s=60.0, bucket_s=0.5)
 
-    def _post(self, message: str) -> None:
+    def _post(self, message: str, drop_pending: bool = False) -> None:
         with self._cond:
             self.stats.last_error = message
             self._errors.append(message)
+            if drop_pending and self._latest is not None:
+                # a frame from before the device failed would end the degraded state it starts
+                self._latest = None
+                self.stats.dropped += 1
             self._cond.notify_all()
 
     def _close_quietly(self) -> None:
@@ -368,7 +372,7 @@ class LiveSource:
                     self._close_quietly()
                     is_open, self._gone = False, True
                     next_attempt = self._clock() + delay
-                    self._post(f"{self.name}: device fault ({one_line(exc)}); reconnecting")
+                    self._post(f"{self.name}: device fault ({one_line(exc)}); reconnecting", drop_pending=True)
                     continue
                 now = self._clock()
                 if got is None:
@@ -376,7 +380,8 @@ class LiveSource:
                         self._close_quietly()
                         is_open, self._gone = False, True
                         next_attempt = now
-                        self._post(f"{self.name}: no frame for {now - last_frame:.1f} s; reopening the device")
+                        self._post(f"{self.name}: no frame for {now - last_frame:.1f} s; reopening the device",
+                                   drop_pending=True)
                     continue
                 raw, scale_mm, dev_t = got
                 raw = np.asarray(raw)
