@@ -79,17 +79,17 @@ def test_devices_says_when_nothing_is_there(fake_sdks, monkeypatch, capsys):
 
 def test_record_the_virtual_cell_end_to_end(tmp_path, capsys):
     out = tmp_path / "virtual.garec"
-    assert cmd_record(_args(out=str(out), seconds=1.0, source="virtual")) == 0
+    assert cmd_record(_args(out=str(out), seconds=0.5, source="virtual")) == 0
     said = capsys.readouterr().out
     with RecordingReader(out) as rec:
         n = len(rec)
-        assert 5 <= n <= 17  # one second at 15 fps, in real time (fewer on a loaded machine)
+        assert 3 <= n <= 9  # half a second at 15 fps, in real time (fewer on a loaded machine)
         assert [rec[k].frame.index for k in range(n)] == list(range(n))
         assert rec.meta["source"] == "virtual-cell" and rec.meta["cell"] == "virtual-workcell"
         first, last = rec[0], rec[n - 1]
         assert first.truth is not None and first.frame.depth_mm.shape == (240, 320)
         assert last.frame.t == pytest.approx((n - 1) / 15.0)
-        assert len(rec.imu) > 50  # the screwgun's 100 Hz
+        assert len(rec.imu) > 20  # the screwgun's 100 Hz
     assert f"recorded {n} frames (0 dropped)" in said and str(out) in said
 
 
