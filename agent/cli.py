@@ -279,13 +279,23 @@ def cmd_run(args) -> int:
         raise InputError("board.port: empty (give --port or set it in the config)")
     if args.recording:
         source = _open_recording(args.recording)
-        cfg = cfg.with_camera(source.camera_config)
         realtime = True
-    else:
+    elif args.camera is not None:
         from agent.camera import DepthCamera
 
         source = DepthCamera(cfg.camera, args.camera)
         realtime = False
+    else:
+        from agent.config import LIVE_SOURCE_KINDS
+        from agent.sources import open_source
+
+        if cfg.source.kind not in LIVE_SOURCE_KINDS:
+            # a real board is never driven by virtual frames or by a recording the config names
+            raise InputError(f"source.kind: run drives a real board from a live camera "
+                             f"({', '.join(LIVE_SOURCE_KINDS)}), got {cfg.source.kind!r}; use --recording to play one")
+        source = open_source(cfg.source, cfg.camera)
+        realtime = False
+    cfg = cfg.with_camera(source.camera_config)
     link = BoardLink(port, cfg.board)
     log = EventLog(args.log)
     try:
@@ -389,6 +399,20 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def cmd_devices(args) -> int:
+    """The depth cameras each installed SDK finds and the serial ports that look like boards."""
+    from agent.sources.commands import cmd_devices as devices
+
+    return devices(args)
+
+
+def cmd_record(args) -> int:
+    """The live camera (or the virtual cell) and the board's IMU into a recording, in real time."""
+    from agent.sources.commands import cmd_record as record
+
+    return record(args)
+
+
 def _agent_options(p, demo: bool = False, top: bool = False) -> None:
     """Options of the agent's commands. Given before the command (``top``) they are the defaults;
     given after it, they win: ``gesture-agent run --config cell.yaml`` and
@@ -419,7 +443,8 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="the real cell: board on a serial port, depth camera or recording")
     run.add_argument("--port", default=None, help="serial port of the board (default: board.port of the config)")
     run.add_argument("--recording", default=None, help="play a recording instead of the camera")
-    run.add_argument("--camera", type=int, default=0, help="OpenNI2 device index")
+    run.add_argument("--camera", type=int, default=None,
+                     help="OpenNI2 device index (default: the camera of the config's source: section)")
     _agent_options(run)
     run.set_defaults(func=cmd_run)
 
@@ -444,6 +469,20 @@ def build_parser() -> argparse.ArgumentParser:
     check.add_argument("--port", default=None, help="serial port of the board (default: board.port of the config)")
     check.add_argument("--timeout", type=float, default=4.0, help="seconds to wait for the board")
     check.set_defaults(func=cmd_check)
+
+    dev = sub.add_parser("devices", help="list the depth cameras and boards this PC sees")
+    dev.set_defaults(func=cmd_devices)
+
+    rec = sub.add_parser("record", help="record the live camera (and the board's IMU) or the virtual cell")
+    rec.add_argument("--config", default=argparse.SUPPRESS, help="cell config YAML (its source: section)")
+    rec.add_argument("--out", required=True, help="the new recording (.garec); never overwritten")
+    rec.add_argument("--seconds", type=float, default=None, help="stop after this long (default: Ctrl-C)")
+    rec.add_argument("--source", choices=("virtual", "realsense", "orbbec", "openni"), default=None,
+                     help="the camera (default: the config's source.kind)")
+    rec.add_argument("--serial", default=None, help="the camera's serial (default: the config's, or the first)")
+    rec.add_argument("--port", default=None, help="the board's serial port, for its IMU (default: board.port)")
+    rec.add_argument("--worker-id", dest="worker_id", default=None, help="who is recorded (metadata)")
+    rec.set_defaults(func=cmd_record)
 
     cal = sub.add_parser("calibrate", help="fit the bench plane to frames of the empty cell; write the config")
     cal.add_argument("--config", default=argparse.SUPPRESS, help="cell config YAML to start from")

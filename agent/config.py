@@ -329,6 +329,48 @@ _FRACTIONS = {"board_period_tolerance", "saturation_fraction", "on_fraction", "o
 _NON_NEGATIVE = {"clock_latency_s"}
 
 
+#: where frames come from (agent.sources): the virtual cell, a recording or a live camera
+SOURCE_KINDS = ("virtual", "recording", "realsense", "orbbec", "openni")
+LIVE_SOURCE_KINDS = ("realsense", "orbbec", "openni")
+
+
+def _source_kind(v: str) -> str | None:
+    return None if v in SOURCE_KINDS else f"must be one of {', '.join(SOURCE_KINDS)}, got {v!r}"
+
+
+def _pixels_or_zero(v: int) -> str | None:
+    ok = v == 0 or CAMERA_PIXELS_MIN <= v <= CAMERA_PIXELS_MAX
+    return None if ok else (f"must be 0 (the camera section's) or within [{CAMERA_PIXELS_MIN}, {CAMERA_PIXELS_MAX}] "
+                            f"pixels, got {v!r}")
+
+
+def _fps_or_zero(v: float) -> str | None:
+    ok = v == 0 or 1.0 <= v <= CAMERA_FPS_MAX
+    return None if ok else f"must be 0 (the camera section's) or within [1.0, {CAMERA_FPS_MAX}], got {v!r}"
+
+
+@dataclass(frozen=True)
+class SourceConfig(_Section):
+    """The ``source:`` section: which frame source the agent opens (docs/cameras.md)."""
+
+    kind: str = _f("virtual", _source_kind, "where frames come from")
+    serial: str = _f("", None, "the device: RealSense/Orbbec serial number, OpenNI URI; empty = the first found")
+    width: int = _f(0, _pixels_or_zero, "depth stream width; 0 = camera.width")
+    height: int = _f(0, _pixels_or_zero, "depth stream height; 0 = camera.height")
+    fps: float = _f(0.0, _fps_or_zero, "depth stream rate; 0 = camera.fps")
+    path: str = _f("", None, "kind recording: the .garec file")
+    # the frame loop's own stall bound (agent.online.loop.STALL_S): a silent camera closes the
+    # claws no later than a late one would
+    timeout_s: float = _f(0.5, _range(0.05, 10.0), "no frame for this long is a stall")
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if (self.width == 0) != (self.height == 0):
+            raise ValueError(f"width: give width and height both or neither, got {self.width}x{self.height}")
+        if self.kind == "recording" and not self.path:
+            raise ValueError("path: kind recording needs the recording's path")
+
+
 @dataclass(frozen=True)
 class CellConfig:
     format_version: int = _f()
@@ -345,6 +387,7 @@ class CellConfig:
     interlock: InterlockConfig = _f(InterlockConfig())
     assembly: AssemblyConfig = _f(AssemblyConfig())
     board: BoardConfig = _f(BoardConfig())
+    source: SourceConfig = _f(SourceConfig())
     virtual_cell: VirtualCellConfig = _f(VirtualCellConfig())
 
     def with_camera(self, camera: CameraConfig) -> "CellConfig":

@@ -25,7 +25,7 @@ STALL_S = 0.5
 MAX_PACING_WAIT_S = 1.0
 #: pacing sleeps in slices this long so that a signal stops the loop at once
 SLEEP_SLICE_S = 0.05
-#: a live source failing this many times in a row ends the run
+#: a live source failing this many times in a row (no frame between) ends the run
 MAX_SOURCE_ERRORS = 50
 
 
@@ -37,6 +37,7 @@ class LoopResult:
     source_errors: list = field(default_factory=list)
     stopped_by_signal: bool = False
     stop_reason: str = ""  # why the run ended before its source did ("" = it did not)
+    source_errors_total: int = 0
     time_jumps: int = 0  # gaps in the source's clock that pacing skipped
     truths: list = field(default_factory=list)  # (t, FrameTruth) when the source has truth
 
@@ -93,6 +94,7 @@ def run(agent: CellAgent, source, realtime: bool = False, status: bool = False, 
     last_status = 0.0
     degraded = False
     last_frame_wall = time.perf_counter()
+    errors_in_row = 0
     report = None
     with _Stop() as stop:
         while not stop.flag:
@@ -103,6 +105,9 @@ def run(agent: CellAgent, source, realtime: bool = False, status: bool = False, 
             except StopIteration:
                 break
             except Exception as exc:  # the source failed: close the claws and try again
+                res.source_errors_total += 1
+                if len(res.source_errors) >= 100:  # a long shift keeps the latest, counts them all
+                    del res.source_errors[0]
                 res.source_errors.append(f"{type(exc).__name__}: {_first_line(exc)}")
                 if not degraded:
                     degraded = True
@@ -112,11 +117,13 @@ def run(agent: CellAgent, source, realtime: bool = False, status: bool = False, 
                 if finite:
                     res.stop_reason = f"the source failed: {res.source_errors[-1]}"
                     break
-                if len(res.source_errors) > MAX_SOURCE_ERRORS:
-                    res.stop_reason = f"the source failed {len(res.source_errors)} times: {res.source_errors[-1]}"
+                errors_in_row += 1
+                if errors_in_row > MAX_SOURCE_ERRORS:
+                    res.stop_reason = f"the source failed {errors_in_row} times in a row: {res.source_errors[-1]}"
                     break
                 time.sleep(SLEEP_SLICE_S)
                 continue
+            errors_in_row = 0
             now = time.perf_counter()
             if now - last_frame_wall > STALL_S and res.n_frames:
                 if not degraded:

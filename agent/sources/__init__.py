@@ -6,8 +6,7 @@ Live cameras (:class:`LiveSource`: RealSense, Orbbec, OpenNI2) import their SDK 
 opened; a missing SDK, a missing device or intrinsics that do not match the config are one-line
 :class:`CameraError` s at open. See docs/cameras.md.
 
-The names below load on first use, so that :mod:`agent.config` can import
-:mod:`agent.sources.config` for a ``source:`` section without pulling in the sources.
+The names below load on first use: importing the package costs nothing until a source is used.
 """
 
 from __future__ import annotations

@@ -149,7 +149,8 @@ def record_live(source, path, seconds: float | None = None, link=None, meta: dic
                     if seconds is not None:
                         deadline = t0 + seconds
                     # opened on the first frame: some SDKs report the depth scale with frames only
-                    full = {"worker_id": "", "seed": None}
+                    # a live recording names no worker unless told: the reader wants a non-empty id
+                    full = {"worker_id": "unknown", "seed": None}
                     full.update(source.meta)
                     full.update(meta or {})
                     writer = RecordingWriter(path, source.camera_config, full)
@@ -232,7 +233,7 @@ def cmd_record(args) -> int:
               f"{f'{seconds:g} s' if seconds else 'Ctrl-C stops'}")
         meta = {"cell": cfg.name, "cell_config": cfg.to_dict(),
                 "recorded_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
-                "worker_id": getattr(args, "worker_id", None) or source.meta.get("worker_id", "")}
+                "worker_id": getattr(args, "worker_id", None) or source.meta.get("worker_id") or "unknown"}
         res = record_live(source, out, seconds, link, meta)
     finally:
         if link is not None:

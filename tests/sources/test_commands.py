@@ -165,7 +165,7 @@ def test_record_live_takes_the_board_imu_and_waits_out_camera_errors(tmp_path, c
     with RecordingReader(tmp_path / "a.garec") as rec:
         assert len(rec) == 3 and [rec[k].frame.index for k in range(3)] == [1, 2, 5]
         assert len(rec.imu) == 9 and rec.imu.counter.tolist() == list(range(9))
-        assert rec.meta["worker_id"] == "" and rec.meta["source"] == "scripted"
+        assert rec.meta["worker_id"] == "unknown" and rec.meta["source"] == "scripted"
 
 
 def test_record_live_gives_up_after_consecutive_errors_keeping_the_frames(tmp_path, camera_cfg):

@@ -331,14 +331,20 @@ def test_a_reopened_camera_must_be_the_same_camera(plug, camera_cfg, opened):
     assert src.stats.reconnects == 0 and dev.opens >= 2  # it was opened again, then let go
 
 
-def test_the_source_section_loads_without_agent_config_or_any_source():
-    # agent.config imports agent.sources.config for CellConfig's section: the other way round
-    # at import time would be a cycle
-    code = ("import sys, agent.sources.config; "
-            "print(sorted(m for m in sys.modules if m.startswith('agent.') and m != 'agent.sources.config'))")
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[2])}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env)
-    assert out.stdout.strip() == "['agent.sources']"
+def test_the_source_section_is_part_of_the_cell_config():
+    from agent.config import ConfigError, config_from_dict, load_config
+
+    cfg = load_config()
+    assert cfg.source.kind == "virtual"
+    raw = cfg.to_dict()
+    raw["source"] = {"kind": "realsense", "serial": "123", "width": 640, "height": 480, "fps": 30}
+    assert config_from_dict(raw).source.serial == "123"
+    raw["source"]["width"] = 0
+    with pytest.raises(ConfigError, match="^source.width: give width and height both or neither"):
+        config_from_dict(raw)
+    raw["source"] = {"kind": "kinect"}
+    with pytest.raises(ConfigError, match="^source.kind: must be one of"):
+        config_from_dict(raw)
 
 
 def test_a_gone_camera_reports_once_per_attempt_not_per_timeout(plug, camera_cfg, opened):
