@@ -10,13 +10,13 @@ keeps failing) ends the run with :attr:`LoopResult.stop_reason` set, never silen
 from __future__ import annotations
 
 import math
-import signal
 import sys
 import time
 from dataclasses import dataclass, field
 
 from agent import GESTURES
 from agent.online.runtime import CellAgent
+from agent.stop import StopOnSignal
 
 #: no frame for this long = the source has stalled: claws are closed and the state is degraded
 STALL_S = 0.5
@@ -44,27 +44,6 @@ class LoopResult:
     @property
     def fps(self) -> float:
         return self.n_frames / self.wall_s if self.wall_s > 0 else 0.0
-
-
-class _Stop:
-    def __init__(self):
-        self.flag = False
-        self._old = {}
-
-    def __enter__(self):
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
-                self._old[sig] = signal.signal(sig, self._handler)
-            except ValueError:  # not the main thread
-                pass
-        return self
-
-    def _handler(self, signum, frame):
-        self.flag = True
-
-    def __exit__(self, *exc):
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
 
 
 def status_line(agent: CellAgent, report, fps: float) -> str:
@@ -96,7 +75,7 @@ def run(agent: CellAgent, source, realtime: bool = False, status: bool = False, 
     last_frame_wall = time.perf_counter()
     errors_in_row = 0
     report = None
-    with _Stop() as stop:
+    with StopOnSignal() as stop:
         while not stop.flag:
             if max_frames is not None and res.n_frames >= max_frames:
                 break
@@ -158,7 +137,7 @@ def run(agent: CellAgent, source, realtime: bool = False, status: bool = False, 
     return res
 
 
-def _pace(agent: CellAgent, res: LoopResult, stop: "_Stop", t_frame: float, t_src0, t_wall0: float):
+def _pace(agent: CellAgent, res: LoopResult, stop: StopOnSignal, t_frame: float, t_src0, t_wall0: float):
     """Wait until the frame's time on the wall clock; returns the (possibly re-anchored) origin."""
     now = time.perf_counter() - t_wall0
     if not math.isfinite(t_frame):

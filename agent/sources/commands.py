@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -15,6 +14,7 @@ from agent.errors import InputError
 from agent.records import ImuBatch, SourceItem
 from agent.sources import LIVE_KINDS, CameraError, SourceConfig, backend, open_source
 from agent.sources.base import one_line
+from agent.stop import StopOnSignal
 
 #: USB vendor ids of the boards the agent drives (an Uno, a Nano or a clone's USB-serial chip)
 BOARD_VIDS = {0x2341: "Arduino", 0x2A03: "Arduino", 0x1A86: "CH340 USB-serial (Arduino clone)",
@@ -86,29 +86,6 @@ class RecordResult:
     stopped_by_signal: bool = False
 
 
-class _StopFlag:
-    """SIGINT/SIGTERM set a flag instead of interrupting a write: the file ends on a whole chunk."""
-
-    def __init__(self):
-        self.flag = False
-        self._old = {}
-
-    def __enter__(self):
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
-                self._old[sig] = signal.signal(sig, self._handler)
-            except ValueError:  # not the main thread
-                pass
-        return self
-
-    def _handler(self, signum, frame):
-        self.flag = True
-
-    def __exit__(self, *exc):
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-
-
 def record_live(source, path, seconds: float | None = None, link=None, meta: dict | None = None,
                 warn=None, clock=time.monotonic) -> RecordResult:
     """Write ``source``'s frames (with ``link.poll()``'s IMU samples) to ``path`` as they come.
@@ -128,7 +105,7 @@ def record_live(source, path, seconds: float | None = None, link=None, meta: dic
     errors_in_row = 0
     last_index, last_t = None, -math.inf
     writer = None
-    with _StopFlag() as stop:
+    with StopOnSignal() as stop:
         try:
             while not stop.flag and clock() < deadline:
                 try:
