@@ -160,6 +160,7 @@ class FuzzBase:
     model_dir: Path
     truth_t: np.ndarray  # (n,) frame times of the recording
     truth_points: np.ndarray  # (n, 3, 3) head top, left hand, right hand (true, cell frame)
+    truth_index: np.ndarray | None = None  # (n,) the frames' indices (default: 0..n-1)
 
     @classmethod
     def build(cls, root: Path, n_frames: int = 96, n_short: int = 24, seed: int = 5) -> "FuzzBase":
@@ -181,7 +182,19 @@ class FuzzBase:
         if not model.exists():
             shutil.copytree(models_dir() / "default", model)
         return cls(root, rec, short, default_config_path().read_text(), model,
-                   np.array([it.frame.t for it in items]), np.stack([it.truth.points_m for it in items]))
+                   np.array([it.frame.t for it in items]), np.stack([it.truth.points_m for it in items]),
+                   np.array([it.frame.index for it in items]))
+
+    def _frame_of(self, ev: dict) -> int:
+        """The unmutated frame an open was decided on: by its index (a mutation of the frames'
+        times leaves their content where it was), else by its time."""
+        index = self.truth_index if self.truth_index is not None else np.arange(len(self.truth_t))
+        frame = ev.get("frame")
+        if isinstance(frame, int):
+            hit = np.flatnonzero(index == frame)
+            if hit.size:
+                return int(hit[0])
+        return int(np.argmin(np.abs(self.truth_t - float(ev.get("t", math.nan)))))
 
     def judge_opens(self, log_path: Path, cfg=None) -> tuple[int, int, list[float]]:
         """(claw opens in the log, unsafe ones, true distances of those under moved claw points)."""
@@ -208,7 +221,7 @@ class FuzzBase:
                 continue
             opens += 1
             point, row = true_claw[ev["claw"]]
-            k = int(np.argmin(np.abs(self.truth_t - float(ev.get("t", math.nan)))))
+            k = self._frame_of(ev)
             d_true = float(np.linalg.norm(self.truth_points[k, row] - point))
             d_seen = float(ev.get("distance_m", math.inf))
             if ev["claw"] in moved:

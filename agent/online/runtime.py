@@ -277,7 +277,7 @@ class CellAgent:
                 continue
             d = getattr(decision, claw)
             rec = {"claw": claw, "command_id": cmd, "confidence": round(float(belief[g]), 3),
-                   "distance_m": round(float(d.distance_m), 4)}
+                   "distance_m": round(float(d.distance_m), 4), "frame": int(report.index)}
             self.claw_opens.append({"t": t, **rec})
             self._emit(report, "claw_open", **rec)
             self._emit_assembly(report, self.assembly.mark_claw_emptied(claw, t))

@@ -3,6 +3,7 @@ runs >= 1000 per category): every case ends clean, none crashes, hangs or opens 
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from agent.fuzz import FuzzBase, Tally, fuzz_configs, fuzz_models, fuzz_recordings
@@ -58,3 +59,19 @@ def test_opens_are_judged_by_the_scene_not_the_config(base, tmp_path):
     moved = dataclasses.replace(scene, robot=dataclasses.replace(scene.robot, right_claw_m=hand))
     opens, unsafe, dists = base.judge_opens(log, moved)
     assert (opens, unsafe) == (1, 0) and dists[0] > 0.3
+
+
+def test_an_open_is_judged_on_its_frame_even_when_the_times_were_mutated(base, tmp_path):
+    """A mutation of the frames' times leaves their depth where it was: the open is judged on the
+    truth of the frame it was decided on (its index), not on the frame its shifted time points to."""
+    from agent.config import load_config
+
+    scene = load_config()
+    d = np.linalg.norm(base.truth_points[:, 2] - np.array(scene.robot.right_claw_m), axis=1)
+    at, far = int(np.argmin(d)), int(np.argmax(d))
+    assert d[at] <= 0.12 < d[far]
+    log = tmp_path / "events.jsonl"
+    shifted = float(base.truth_t[far])  # the time of a far frame, the index of a frame at the claw
+    log.write_text('{"kind": "claw_open", "t": %r, "frame": %d, "claw": "right", "distance_m": 0.02}\n'
+                   % (shifted, int(base.truth_index[at])))
+    assert base.judge_opens(log)[:2] == (1, 0)
