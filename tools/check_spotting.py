@@ -147,7 +147,7 @@ def _compare(ref: dict, got: dict) -> list[str]:
                 problems.append(f"{key}[{bad[0]}]: {got[key][bad[0]]} != reference {ref[key][bad[0]]}")
         elif not np.array_equal(ref[key], got[key], equal_nan=True):
             bad = np.argwhere(~((ref[key] == got[key]) | (np.isnan(ref[key]) & np.isnan(got[key]))))[0]
-            problems.append(f"{key}{list(bad)}: {got[key][tuple(bad)]!r} != reference {ref[key][tuple(bad)]!r}")
+            problems.append(f"{key}{[int(i) for i in bad]}: {got[key][tuple(bad)]!r} != reference {ref[key][tuple(bad)]!r}")
     return problems
 
 

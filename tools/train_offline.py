@@ -35,8 +35,12 @@ import wc7  # noqa: E402
 from agent.feature_stream import check_feature_set  # noqa: E402
 from agent.fusion import GradedBayesLateFusion, NaiveBayesLateFusion, PaperLateFusion  # noqa: E402
 from agent.online.evaluate import OnlineScore, match_events  # noqa: E402
-from agent.online.segmental import (SegmentalSpotter, boundary_bias, decode_symbols, fit_gun_model, fit_segment_model,  # noqa: E402
-                                    fit_motion_model, hand_motion_states, NULL_HOLD, is_hold_gap, last_state_stay, null_hmm_to_manifest, spotter_from_manifest)
+from agent.spotting.evaluation import boundary_bias, decode_symbols  # noqa: E402
+from agent.spotting.fitting import (fit_gun_model, fit_motion_model, fit_segment_model, is_hold_gap,  # noqa: E402
+                                    last_state_stay)
+from agent.spotting.hand_motion import hand_motion_states  # noqa: E402
+from agent.spotting.models import NULL_HOLD, null_hmm_to_manifest  # noqa: E402
+from agent.spotting.segmental import SegmentalSpotter, spotter_from_manifest  # noqa: E402
 from agent.recognition.hmm import fit_hmm  # noqa: E402
 from agent.recognition.classifier import SequenceClassifier  # noqa: E402
 

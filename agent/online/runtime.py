@@ -23,11 +23,10 @@ from agent.fusion import GunMotionDetector, fusion_from_manifest
 from agent.fusion.motion import GunMotion
 from agent.interlock import BoardState, HandsObservation, Interlock, TakeHypothesis
 from agent.online import DEFAULT_SPOTTER
-from agent.online.segmental import HandMotion, spotter_from_manifest
-from agent.online.spotting import GestureEvent, NetworkSpotter, WindowSpotter
 from agent.perception import Perceiver
 from agent.records import NO_GESTURE, ImuBatch, Posture, SourceItem
 from agent.recognition.classifier import OnlineScorer
+from agent.spotting import GestureEvent, HandMotion, NetworkSpotter, WindowSpotter, spotter_from_manifest
 
 #: how long past the detector's own lag a finished gesture may wait for the IMU verdict (s)
 FUSION_EXTRA_WAIT_S = 0.4
@@ -212,7 +211,7 @@ class CellAgent:
         replay cached perception; the live agent always perceives)."""
         frame = item.frame
         t = float(frame.t)
-        report = FrameReport(t, int(frame.index), None, self.spotter.runs.current, np.zeros(6))
+        report = FrameReport(t, int(frame.index), None, self.spotter.current, np.zeros(6))
         if frame.index <= self.last_index or t <= self.last_t:
             self.counters["frames_out_of_order"] += 1
             report.dropped = "out of order or duplicated"
@@ -257,7 +256,7 @@ class CellAgent:
             belief = step.posterior
             self._pending.extend(step.events)
         report.belief = belief
-        report.label = self.spotter.runs.current
+        report.label = self.spotter.current
         self._fuse_ready(report, t, final=False)
         self._emit_assembly(report, self.assembly.tick(t))
         self._interlock(report, t, posture, belief)

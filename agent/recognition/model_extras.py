@@ -32,7 +32,7 @@ from .model_files import ModelFileError
 #: the classifier's classes the online agent needs: the null class 0 and every gesture 1..5
 #: (beliefs, fusion and the interlock are indexed by them)
 ONLINE_CLASSES = tuple(range(N_GESTURES + 1))
-#: the pseudo-label of the segmental spotter's hold filler (agent.online.segmental.NULL_HOLD)
+#: the pseudo-label of the segmental spotter's hold filler (agent.spotting.models.NULL_HOLD)
 HOLD_LABEL = -1
 #: frame rate of the features (frames/s)
 FPS_RANGE = (1.0, 120.0)
@@ -264,12 +264,12 @@ def _threshold(path: str, v) -> float:
 
 
 def _spotter_params_fields() -> dict:
-    from agent.online.spotting import SpotterParams
+    from agent.spotting.interface import SpotterParams
 
     return {f.name: f.default for f in fields(SpotterParams)}
 
 
-#: bounds of ``extras.spotting.params`` (agent.online.spotting.SpotterParams); kind, lo, hi
+#: bounds of ``extras.spotting.params`` (agent.spotting.interface.SpotterParams); kind, lo, hi
 _PARAM_BOUNDS = {
     "switch_posterior": ("float", 0.0, 1.0),  # (0, 1]
     "confirm_frames": ("int", 1, 100),
@@ -298,10 +298,10 @@ def _spotter_params(path: str, d) -> dict:
 
 @dataclass(frozen=True)
 class SegmentalExtras:
-    """``extras.spotting.segmental``: the segmental spotter's tables (agent.online.segmental).
+    """``extras.spotting.segmental``: the segmental spotter's tables (agent.spotting.segmental).
 
     ``manifest`` is the validated section as plain values (what
-    :func:`agent.online.segmental.spotter_from_manifest` takes); the other fields are read from it.
+    :func:`agent.spotting.segmental.spotter_from_manifest` takes); the other fields are read from it.
     """
 
     manifest: dict
@@ -429,7 +429,8 @@ def _motion(path: str, d, n_classes: int) -> dict:
 def _check_durations(path: str, seg: dict) -> None:
     """Every class's duration pmf is a distribution, also at the fastest and slowest pace the
     spotter adapts to (a mean far outside a narrow support underflows to all zeros)."""
-    from agent.online.segmental import PACE_STRETCH_MAX, SegmentModel
+    from agent.spotting.models import SegmentModel
+    from agent.spotting.segmental import PACE_STRETCH_MAX
 
     try:
         model = SegmentModel.from_manifest(seg)
@@ -478,8 +479,8 @@ class SpottingExtras:
         return cls(thresholds, mean_frames, params, seg, tuple(d))
 
     def spotter_params(self):
-        """The :class:`agent.online.spotting.SpotterParams` (defaults where the manifest is silent)."""
-        from agent.online.spotting import SpotterParams
+        """The :class:`agent.spotting.interface.SpotterParams` (defaults where the manifest is silent)."""
+        from agent.spotting.interface import SpotterParams
 
         return SpotterParams(**(self.params or {}))
 
@@ -690,8 +691,7 @@ def check_constructs(extras: Extras, classifier) -> None:
         One line naming the section a component refused.
     """
     from agent.feature_stream import FeatureStream
-    from agent.online.segmental import HandMotion, spotter_from_manifest
-    from agent.online.spotting import NetworkSpotter, WindowSpotter
+    from agent.spotting import HandMotion, NetworkSpotter, WindowSpotter, spotter_from_manifest
 
     classes = classifier.classes_.astype(int)
     sp = extras.spotting

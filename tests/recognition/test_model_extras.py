@@ -111,7 +111,7 @@ def test_bundled_extras_round_trip_identically(model, manifest):
 
 
 def test_values_the_runtime_defaulted_keep_their_defaults(model, manifest, small_cfg, stream):
-    from agent.online.spotting import SpotterParams
+    from agent.spotting.interface import SpotterParams
 
     extras = copy.deepcopy(manifest["extras"])
     del extras["features"]["fps"], extras["fusion"]["use"], extras["spotting"]["segmental"]["commit_lag_frames"]

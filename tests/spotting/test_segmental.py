@@ -6,11 +6,16 @@ import math
 import numpy as np
 import pytest
 
-from agent.online.segmental import (SegmentalSpotter, SegmentModel, boundary_bias, decode_symbols, fit_segment_model,
-                                    NULL_HOLD, _class_pieces, is_hold_gap, last_state_stay, null_hmm_from_manifest,
-                                    null_hmm_to_manifest)
-import agent.online.segmental as seg_mod
+import agent.spotting.fitting as fitting
 from agent.recognition.hmm import DiscreteHMM, HMMBank
+from agent.spotting.evaluation import boundary_bias, decode_symbols
+from agent.spotting.fitting import (_class_pieces, fit_gun_model, fit_motion_model, fit_segment_model, is_hold_gap,
+                                    last_state_stay)
+from agent.spotting.hand_motion import HandMotion, hand_motion_states
+from agent.spotting.interface import GestureEvent
+from agent.spotting.models import (DURATION_MIN_LOG_STD, NULL_HOLD, GunModel, MotionModel, SegmentModel,
+                                   null_hmm_from_manifest, null_hmm_to_manifest)
+from agent.spotting.segmental import PACE_PRIOR_EVENTS, SegmentalSpotter
 
 
 def _random_bank(rng, n_models, n_states, n_symbols, zeros=False):
@@ -87,10 +92,10 @@ def _brute(bank, sm, x, prior, d_max, extra=None):
 
 def _assert_equal_to_brute(sp, n, best, total, best_open, belief):
     row = (n - 1) % sp.ring
-    assert sp.v[row].max() == pytest.approx(best, abs=1e-9)
-    assert np.logaddexp.reduce(sp.f[row]) == pytest.approx(total, abs=1e-9)
-    np.testing.assert_allclose(sp.belief, belief, atol=1e-9)
-    assert sp.open_v.max() == pytest.approx(best_open, abs=1e-9)
+    assert sp.lattice.best[row].max() == pytest.approx(best, abs=1e-9)
+    assert np.logaddexp.reduce(sp.lattice.summed[row]) == pytest.approx(total, abs=1e-9)
+    np.testing.assert_allclose(sp.lattice.belief, belief, atol=1e-9)
+    assert sp.lattice.open_best.max() == pytest.approx(best_open, abs=1e-9)
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -225,7 +230,7 @@ def test_a_long_run_keeps_decoding_and_reset_starts_over():
     n += len(sp.flush())
     assert n == 60
     sp.reset()
-    assert sp.e == -1 and sp.lo == 0 and sp.flush() == []
+    assert sp.last_frame == -1 and sp.lo == 0 and sp.flush() == []
 
 
 def test_fit_segment_model_learns_durations_and_transitions():
@@ -274,8 +279,6 @@ def test_classes_must_match_and_include_null():
 
 
 def _event(label, a, b):
-    from agent.online.spotting import GestureEvent
-
     return GestureEvent(label, a, b, -1.0, 1.0, np.zeros(3), 10)
 
 
@@ -320,7 +323,7 @@ def test_last_state_stay_is_learned_from_the_frames_the_last_state_emits():
     sm = SegmentModel((0, 1), (math.log(5), math.log(10)), (0.4, 0.2), (1, 3), (20, 30),
                       ((0.1, 0.9), (0.99, 0.01)), stay)
     sp = SegmentalSpotter(bank, [0, 1], sm, {}, 15.0)
-    assert sp.transmats[1, 1, 1] == pytest.approx(stay[1])
+    assert sp.hmms.transmats[1, 1, 1] == pytest.approx(stay[1])
     assert bank.transmats[1, 1, 1] == 1.0
     assert SegmentModel.from_manifest(sm.to_manifest()) == sm
     bad = sm.to_manifest()
@@ -333,15 +336,15 @@ def test_the_stream_filler_replaces_the_banks_null_model_padded():
     bank = _clean_bank(n_states=2)
     filler = DiscreteHMM(np.array([1.0]), np.array([[1.0]]), np.array([[0.8, 0.1, 0.1]]))
     sp = SegmentalSpotter(bank, [0, 1, 2], _clean_model(), {}, 15.0, null_hmm=filler)
-    np.testing.assert_allclose(sp.startprobs[0], [1.0, 0.0])
-    np.testing.assert_allclose(sp.transmats[0], np.eye(2))
-    np.testing.assert_allclose(sp.emissionprobs[0, 0], [0.8, 0.1, 0.1])
-    np.testing.assert_allclose(sp.emissionprobs[1], bank.emissionprobs[1])  # gestures untouched
+    np.testing.assert_allclose(sp.hmms.startprobs[0], [1.0, 0.0])
+    np.testing.assert_allclose(sp.hmms.transmats[0], np.eye(2))
+    np.testing.assert_allclose(sp.hmms.emissionprobs[0, 0], [0.8, 0.1, 0.1])
+    np.testing.assert_allclose(sp.hmms.emissionprobs[1], bank.emissionprobs[1])  # gestures untouched
     # a null segment's score is the filler's likelihood
     x = np.array([0, 0, 1, 0])
     for k, s in enumerate(x):
         sp.step(int(s), k / 15.0)
-    assert sp.seg_any[3 % sp.ring, 0, 4] == pytest.approx(filler.log_likelihood(x))
+    assert sp.scores.in_progress[3 % sp.ring, 0, 4] == pytest.approx(filler.log_likelihood(x))
     with pytest.raises(ValueError, match="null_hmm"):
         SegmentalSpotter(bank, [0, 1, 2], _clean_model(), {}, 15.0,
                          null_hmm=DiscreteHMM(np.full(3, 1 / 3), np.full((3, 3), 1 / 3), np.full((3, 3), 1 / 3)))
@@ -394,8 +397,6 @@ def test_the_hold_is_entered_only_after_a_take(monkeypatch):
     are at HOLD_ENTRY_FLOOR, so a pause after a join that the hold explains better than the
     null filler is still decoded as the null filler (it once took the pause before a screwing
     and the screwing's start); with the old floor the same stream goes to the hold."""
-    import agent.online.segmental as seg
-
     fps = 15.0
     # sessions: take (1), pause, join (3), pause, ...: 20-frame gestures, 8-frame pauses
     spans, t = [], 8 / fps
@@ -407,8 +408,8 @@ def test_the_hold_is_entered_only_after_a_take(monkeypatch):
     model = fit_segment_model([(segs, t)] * 3, classes, fps)
     tr = np.array(model.transitions)
     assert tr[1, 3] > 0.9  # a take into the hold
-    assert tr[0, 3] <= seg.HOLD_ENTRY_FLOOR and tr[2, 3] <= seg.HOLD_ENTRY_FLOOR  # nothing else does
-    assert tr[3, 0] >= seg.TRANSITION_FLOOR * 0.9 and tr[3, 2] > 0.9  # the hold into the join, or the null
+    assert tr[0, 3] <= fitting.HOLD_ENTRY_FLOOR and tr[2, 3] <= fitting.HOLD_ENTRY_FLOOR  # nothing else does
+    assert tr[3, 0] >= fitting.TRANSITION_FLOOR * 0.9 and tr[3, 2] > 0.9  # the hold into the join, or the null
 
     def lr(symbol):  # a 2-state left-right gesture emitting ``symbol``
         em = np.full((2, 3), 0.05)
@@ -434,7 +435,7 @@ def test_the_hold_is_entered_only_after_a_take(monkeypatch):
         return {(a, b) for a, b in zip(path, path[1:]) if a > 0}
 
     assert fillers_after(model) == {(1, NULL_HOLD), (3, 0)}
-    monkeypatch.setattr(seg, "HOLD_ENTRY_FLOOR", seg.TRANSITION_FLOOR)
+    monkeypatch.setattr(fitting, "HOLD_ENTRY_FLOOR", fitting.TRANSITION_FLOOR)
     assert (3, NULL_HOLD) in fillers_after(fit_segment_model([(segs, t)] * 3, classes, fps))
 
 
@@ -467,7 +468,7 @@ def test_paced_durations_shift_stretch_and_narrow_gestures_only():
     assert fast.min_frames[1] == 8 and fast.max_frames[1] == 40  # support stretched towards the pace
     after = sm.paced(p, 3)
     # narrowed to the within-worker spread, at least DURATION_MIN_LOG_STD, never widened
-    assert after.log_std == (0.4, pytest.approx(seg_mod.DURATION_MIN_LOG_STD), 0.15)
+    assert after.log_std == (0.4, pytest.approx(DURATION_MIN_LOG_STD), 0.15)
     assert sm.paced(math.log(1.25), 1).max_frames[1] == 50
 
 
@@ -478,17 +479,17 @@ def test_online_pace_follows_a_fast_worker_and_reset_forgets_it():
     rng = np.random.default_rng(5)
     sm = dataclasses.replace(_clean_model(), within_log_std=(0.0, 0.03, 0.03))
     sp = SegmentalSpotter(_clean_bank(), [0, 1, 2], sm, {}, 15.0, commit_lag_frames=10)
-    base_pmf = sp.log_pmf.copy()
+    base_pmf = sp.durations.log_pmf.copy()
     spans = [(0, 6)] + [(c, n) for _ in range(3) for c, n in ((1, 16), (0, 6), (2, 16), (0, 6))]
     events = decode_symbols_keep(sp, _stream(spans, rng, flip=0.0))
     assert [e.label for e in events] == [1, 2] * 3
     n = len(sp.pace_ratios)
     assert n == 6
-    assert sp.pace == pytest.approx(n / (n + seg_mod.PACE_PRIOR_EVENTS) * math.log(16 / 20), abs=0.03)
-    assert int(np.argmax(sp.log_pmf[1])) in (15, 16, 17) and int(np.argmax(base_pmf[1])) in (19, 20)
+    assert sp.pace == pytest.approx(n / (n + PACE_PRIOR_EVENTS) * math.log(16 / 20), abs=0.03)
+    assert int(np.argmax(sp.durations.log_pmf[1])) in (15, 16, 17) and int(np.argmax(base_pmf[1])) in (19, 20)
     sp.reset()
     assert sp.pace == 0.0 and not sp.pace_ratios
-    np.testing.assert_array_equal(sp.log_pmf, base_pmf)
+    np.testing.assert_array_equal(sp.durations.log_pmf, base_pmf)
 
 
 def decode_symbols_keep(sp, x):
@@ -515,7 +516,7 @@ def _gun_term(states, s, e, zone_len, lead, tail, lr, finished):
     return out
 
 
-_GUN = seg_mod.GunModel(0.2, 0.15, ((1.0, -0.1), (4.0, -3.0), (1.5, -0.2)))
+_GUN = GunModel(0.2, 0.15, ((1.0, -0.1), (4.0, -3.0), (1.5, -0.2)))
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -532,7 +533,7 @@ def test_the_gun_term_of_screwings_equals_brute_force_over_every_segmentation(se
         step_prior = np.zeros(6)
         step_prior[[0, 4, 2]] = prior
         sp.step(int(x[k]), k / 15.0, step_prior, gun_state=int(states[k]))
-    expect = sp.gun_expect
+    expect = sp.durations.expected_frames[1]
 
     def gun(m, a, b, finished):  # the screwing (class index 1) sizes a segment going on by its expected length
         if m != 1:
@@ -631,7 +632,7 @@ def test_fit_gun_model_learns_where_a_screwing_runs_the_gun():
         segs.append((4, a, a + 3.95))
         st[int(round((a + 0.8) * 10)):int(round((a + 3.5) * 10))] = 1
     segs.append((3, 30.0, 32.0))
-    g = seg_mod.fit_gun_model([(np.array(segs), t, st)])
+    g = fit_gun_model([(np.array(segs), t, st)])
     assert g.lead_frac == pytest.approx(0.2)
     assert g.tail_frac == pytest.approx(0.125)
     lr = np.array(g.log_ratio)
@@ -639,7 +640,7 @@ def test_fit_gun_model_learns_where_a_screwing_runs_the_gun():
     assert lr[0, 1] > -0.5 and lr[2, 1] > -0.5  # the lead and the tail need not
     st[:] = 0
     with pytest.raises(ValueError, match="gun model"):
-        seg_mod.fit_gun_model([(np.array(segs), t, st)])
+        fit_gun_model([(np.array(segs), t, st)])
 
 
 @pytest.mark.parametrize("change, message", [
@@ -650,17 +651,17 @@ def test_fit_gun_model_learns_where_a_screwing_runs_the_gun():
 ])
 def test_a_bad_gun_model_in_the_manifest_is_refused_naming_it(change, message):
     good = _GUN.to_manifest()
-    assert seg_mod.GunModel.from_manifest(good) == _GUN
+    assert GunModel.from_manifest(good) == _GUN
     with pytest.raises(ValueError, match=message):
-        seg_mod.GunModel.from_manifest({**good, **change})
+        GunModel.from_manifest({**good, **change})
     with pytest.raises(ValueError, match="spotting.segmental.gun"):
-        seg_mod.GunModel.from_manifest({"lead_frac": 0.1})
+        GunModel.from_manifest({"lead_frac": 0.1})
 
 
 # --------------------------------------------------------------------------- the hands' speed
 def _motion_model(rng, m_n, n_bins=3, delay=0):
     lr = rng.normal(0.0, 1.5, (m_n, 3, n_bins))
-    return seg_mod.MotionModel(5, tuple(0.05 * (1 + np.arange(n_bins - 1))), (0.25, 0.2),
+    return MotionModel(5, tuple(0.05 * (1 + np.arange(n_bins - 1))), (0.25, 0.2),
                                tuple(tuple(tuple(float(x) for x in row) for row in zone) for zone in lr), delay_frames=delay)
 
 
@@ -683,7 +684,7 @@ def test_the_motion_term_of_every_class_equals_brute_force_over_every_segmentati
         step_prior = np.zeros(6)
         step_prior[[0, 4, 2]] = prior
         sp.step(int(x[k]), k / 15.0, step_prior, gun_state=int(gun[k]), motion_state=int(pushed[k]))
-    expect = sp.mot_expect.copy()
+    expect = sp.durations.expected_frames.copy()
     lr = np.array(mm.log_ratio)
 
     def extra(m, a, b, finished):
@@ -699,7 +700,7 @@ def test_the_motion_term_of_every_class_equals_brute_force_over_every_segmentati
         if m == 1:  # the screwing also sees the gun
             total += _gun_term(gun, a, b, zone_len if not finished else d, _GUN.lead_frac, _GUN.tail_frac,
                                _GUN.log_ratio, finished) if finished else _gun_term(
-                gun, a, b, max(d, sp.gun_expect), _GUN.lead_frac, _GUN.tail_frac, _GUN.log_ratio, finished)
+                gun, a, b, max(d, sp.durations.expected_frames[1]), _GUN.lead_frac, _GUN.tail_frac, _GUN.log_ratio, finished)
         return total
 
     best, total, best_open, belief = _brute(bank, sm, x, prior, d_max, extra=extra)
@@ -714,7 +715,7 @@ def test_hand_motion_states_are_the_faster_hands_speed_bin_over_the_window():
     left[40:45] = np.nan  # not found: the last position holds
     right[:3] = np.nan  # not seen yet: no state
     edges = (0.03, 0.06, 0.12)
-    st = seg_mod.hand_motion_states(left, right, fps, w, edges, per_hand=False)
+    st = hand_motion_states(left, right, fps, w, edges, per_hand=False)
 
     def held(x):
         x = x.copy()
@@ -729,10 +730,10 @@ def test_hand_motion_states_are_the_faster_hands_speed_bin_over_the_window():
         v = max(np.linalg.norm(hl[k, :2] - hl[k - w, :2]), np.linalg.norm(hr[k, :2] - hr[k - w, :2])) * fps / w
         assert st[k] == int(np.searchsorted(edges, v, side="right"))
     assert len(set(st[3 + w:].tolist())) >= 3
-    online = seg_mod.HandMotion(w, edges, fps)
+    online = HandMotion(w, edges, fps)
     assert [online.push(a, b) for a, b in zip(left, right)] == st.tolist()
     # per hand: a state per pair of bins, left bin * 4 + right bin
-    ph = seg_mod.hand_motion_states(left, right, fps, w, edges, per_hand=True)
+    ph = hand_motion_states(left, right, fps, w, edges, per_hand=True)
     assert np.all(ph[:3 + w] == -1)
     for k in range(3 + w, n):
         bl, br = (int(np.searchsorted(edges, np.linalg.norm(h[k, :2] - h[k - w, :2]) * fps / w, side="right")) for h in (hl, hr))
@@ -751,14 +752,14 @@ def test_fit_motion_model_learns_that_pauses_are_still_and_gestures_move():
         st[k0:k0 + 9] = 2
         st[k1 - 8:k1 + 1] = 2
     st[300:310] = -1
-    mm = seg_mod.fit_motion_model([(np.array(segs), t, st)], [0, 3], 5, (0.03, 0.1), (0.2, 0.2), delay=0, per_hand=False)
+    mm = fit_motion_model([(np.array(segs), t, st)], [0, 3], 5, (0.03, 0.1), (0.2, 0.2), delay=0, per_hand=False)
     lr = np.array(mm.log_ratio)  # classes 0, 3 x lead, middle, tail x bins
     assert lr.shape == (2, 3, 3)
     assert np.all(lr[0, :, 0] > 0.15) and np.all(lr[0, :, 2] < -2.0)  # the null class rests
     assert lr[1, 0, 2] > 1.0 and lr[1, 2, 2] > 1.0 and lr[1, 1, 1] > 1.0 and lr[1, 1, 2] < 0.0
-    assert seg_mod.MotionModel.from_manifest(mm.to_manifest(), 2) == mm
+    assert MotionModel.from_manifest(mm.to_manifest(), 2) == mm
     with pytest.raises(ValueError, match="hand-motion"):
-        seg_mod.fit_motion_model([(np.array(segs), t, np.full(t.size, -1))], [0, 3])
+        fit_motion_model([(np.array(segs), t, np.full(t.size, -1))], [0, 3])
 
 
 def test_hand_motion_tells_a_pause_from_a_gesture_that_looks_the_same():
@@ -770,7 +771,7 @@ def test_hand_motion_tells_a_pause_from_a_gesture_that_looks_the_same():
     lr = np.zeros((2, 3, 2))
     lr[0] = [[0.4, -2.0]] * 3  # a pause rests
     lr[1] = [[-2.0, 0.4]] * 3  # the gesture moves
-    mm = seg_mod.MotionModel(5, (0.05,), (0.2, 0.2), tuple(tuple(tuple(r) for r in z) for z in lr))
+    mm = MotionModel(5, (0.05,), (0.2, 0.2), tuple(tuple(tuple(r) for r in z) for z in lr))
     x = np.zeros(100, int)
     motion = np.zeros(100, int)
     motion[30:50] = 1
@@ -800,8 +801,8 @@ def test_hand_motion_tells_a_pause_from_a_gesture_that_looks_the_same():
 ])
 def test_a_bad_motion_model_in_the_manifest_is_refused_naming_it(change, message):
     good = _motion_model(np.random.default_rng(0), 3).to_manifest()
-    assert seg_mod.MotionModel.from_manifest(good, 3).to_manifest() == good
+    assert MotionModel.from_manifest(good, 3).to_manifest() == good
     with pytest.raises(ValueError, match=message):
-        seg_mod.MotionModel.from_manifest({**good, **change}, 3)
+        MotionModel.from_manifest({**good, **change}, 3)
     with pytest.raises(ValueError, match="spotting.segmental.motion"):
-        seg_mod.MotionModel.from_manifest({"window_frames": 5}, 3)
+        MotionModel.from_manifest({"window_frames": 5}, 3)

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from agent.online.decoder_kernels import network_step
-from agent.online.spotting import NetworkSpotter, SpotterParams, WindowSpotter
 from agent.recognition.hmm import DiscreteHMM, HMMBank
+from agent.spotting import NetworkSpotter, SpotterParams, WindowSpotter
+from agent.spotting.network_kernels import network_step
 
 K = 6
 

@@ -20,13 +20,12 @@ one symbol and stores the log-likelihood of every segment ending at this frame, 
   "frame e is inside a segment of class m" (summed with the duration survival function: the
   segment may go on) is a proper filtered posterior, with no lag, for the interlock.
 
-The screwgun's motion is a second observation of a screwing: :func:`zone_sum` adds to a
-segment of the screwing class its frames' decided gun states, scored against the other classes
-(which all see the gun at rest bar the detector's false alarms), zone by zone: the gun is
-fetched in the first part of a screwing, runs through the middle and is put down in the last
-part, each part a learned fraction of the segment. A frame whose state is not decided (yet, or
-ever: IMU unknown) adds nothing. The hands' speed is one of every class the same way (a
-pause is still, a gesture moves, each in its own zones).
+Further observations of a segment (the screwgun's decided states, of a screwing; the hands'
+speed, of every class) come stacked, one row each, and :func:`zone_sum` adds each to the
+segments of the classes it scores, zone by zone: a lead, a middle and a tail, the lead and the
+tail learned fractions of the segment's length (the gun is fetched, runs, and is put down; a
+gesture starts slow, moves, and settles). A frame whose state is not decided (yet, or ever:
+IMU unknown) adds nothing.
 
 Because segment scores are stored, the decoder can restart from a committed boundary and
 re-decode the frames after it cheaply (no forward pass is repeated).
@@ -149,29 +148,27 @@ def advance_segments(startprobs, transmats, emissionprobs, end_state, symbol, e,
 
 
 @njit(cache=True)
-def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prior, root_in,
+def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, expected_len, log_trans, log_prior, root_in,
                  v, v_len, f, v_in, v_in_arg, f_in, belief, open_v, open_len,
-                 screw, gun_expect, gun_val, gun_cum, gun_frac,
-                 mot_expect, mot_val, mot_cum, mot_frac):
+                 obs_applies, obs_val, obs_cum, obs_frac):
     """Best and summed segmentations of frames lo..e ending at e, per last class.
 
     seg_end, seg_any: from :func:`advance_segments`. log_pmf, log_surv (M, D + 1): log P(length
-    = d), log P(length >= d). log_trans (M, M): log A[m', m] between consecutive segments.
-    log_prior (M,): added to a segment of class m ending at e (the assembly state machine's
-    expectation). root_in (M,): score of a segment of class m starting at ``lo`` (what came
-    before lo is committed). v, f, v_in, f_in (R, M) float, v_len, v_in_arg (R, M) int: rows
-    at e % R are written (see module doc); rows of frames lo..e-1 are read.
+    = d), log P(length >= d); expected_len (M,): each class's mean length in frames (the zones
+    of a segment going on are sized on it). log_trans (M, M): log A[m', m] between consecutive
+    segments. log_prior (M,): added to a segment of class m ending at e (the assembly state
+    machine's expectation). root_in (M,): score of a segment of class m starting at ``lo``
+    (what came before lo is committed). v, f, v_in, f_in (R, M) float, v_len, v_in_arg (R, M)
+    int: rows at e % R are written (see module doc); rows of frames lo..e-1 are read.
     belief (M,): out, P(frame e is inside a segment of class m | frames so far).
     open_v, open_len (M,): out, the best segmentation whose last segment, of class m, is still
         going on at e (survival, not pmf: it need not end here), and that segment's length. The
         online decoder back-tracks from there: a path forced to end now would pull the
         current segment's start earlier to make it long enough.
-    screw: the class index of the screwing, whose segments add the gun's :func:`zone_sum` over
-        gun_val, gun_cum (R, 1, 3), zones gun_frac (2,) (-1: none); gun_expect: its expected
-        length in frames.
-    mot_val, mot_cum (R, M, 3): every class's hand-motion log-ratios per frame and zone and their
-        running sums (see :func:`zone_sum`; M = 0: no motion model), zones mot_frac (2,);
-        mot_expect (M,): expected lengths.
+    obs_applies (O, M) bool, obs_val, obs_cum (O, R, M, 3), obs_frac (O, 2): the further
+        observations of a segment (the gun's states, the hands' speed), one row each: which
+        classes it scores, its per-frame zone log-ratios and their running sums, and its lead
+        and tail fractions (see :func:`zone_sum`). Added in row order.
     """
     n_models = seg_end.shape[1]
     ring_d = seg_end.shape[2] - 1
@@ -179,7 +176,7 @@ def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prio
     row = e % ring
     bmax = NEG_INF
     max_d = min(ring_d, e - lo + 1)
-    use_motion = mot_val.shape[1] == n_models
+    n_obs = obs_val.shape[0]
     for m in range(n_models):
         best = NEG_INF
         best_len = 0
@@ -199,12 +196,10 @@ def decode_frame(e, lo, seg_end, seg_any, log_pmf, log_surv, log_trans, log_prio
                 continue
             se = seg_end[row, m, d]
             sa = seg_any[row, m, d]
-            if m == screw:
-                se += zone_sum(gun_val, gun_cum, 0, s, e, True, d, gun_frac)
-                sa += zone_sum(gun_val, gun_cum, 0, s, e, False, max(d, gun_expect), gun_frac)
-            if use_motion:
-                se += zone_sum(mot_val, mot_cum, m, s, e, True, d, mot_frac)
-                sa += zone_sum(mot_val, mot_cum, m, s, e, False, max(d, mot_expect[m]), mot_frac)
+            for o in range(n_obs):
+                if obs_applies[o, m]:
+                    se += zone_sum(obs_val[o], obs_cum[o], m, s, e, True, d, obs_frac[o])
+                    sa += zone_sum(obs_val[o], obs_cum[o], m, s, e, False, max(d, expected_len[m]), obs_frac[o])
             if se != NEG_INF and log_pmf[m, d] != NEG_INF:
                 cand = enter_v + se + log_pmf[m, d]
                 if cand > best:
