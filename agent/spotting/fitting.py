@@ -15,10 +15,22 @@ import numpy as np
 
 from agent.fusion.late import G4
 from agent.records import NO_GESTURE
-from agent.spotting.hand_motion import (MOTION_DELAY_FRAMES, MOTION_EDGES_M_S, MOTION_PER_HAND, MOTION_WINDOW_FRAMES,
-                                        motion_n_bins)
-from agent.spotting.models import (DURATION_MIN_LOG_STD, HOLD_AFTER, NULL_HOLD, GunModel, MotionModel, SegmentModel,
-                                   zone_lengths)
+from agent.spotting.hand_motion import (
+    MOTION_DELAY_FRAMES,
+    MOTION_EDGES_M_S,
+    MOTION_PER_HAND,
+    MOTION_WINDOW_FRAMES,
+    motion_n_bins,
+)
+from agent.spotting.models import (
+    DURATION_MIN_LOG_STD,
+    HOLD_AFTER,
+    NULL_HOLD,
+    GunModel,
+    MotionModel,
+    SegmentModel,
+    zone_lengths,
+)
 
 #: transition weight into the hold from any class but a take or the hold itself: the hold is the
 #: pause right after a take (docs/decisions/spotting-hold-filler.md)
@@ -218,8 +230,8 @@ def fit_segment_model(sessions_segments, classes, fps: float) -> SegmentModel:
     classes = [int(c) for c in classes]
     index = {c: i for i, c in enumerate(classes)}
     m = len(classes)
-    lengths = {c: [] for c in classes}
-    within = {c: [] for c in classes}  # log-durations less their session's mean
+    lengths: dict[int, list[float]] = {c: [] for c in classes}
+    within: dict[int, list[float]] = {c: [] for c in classes}  # log-durations less their session's mean
     counts = np.zeros((m, m))
     for segs, t_end in sessions_segments:
         pieces = _class_pieces(np.asarray(segs, float), float(t_end), fps, hold=NULL_HOLD in index)

@@ -60,7 +60,7 @@ class SegmentModel:
         return d
 
     @classmethod
-    def from_manifest(cls, d: dict) -> "SegmentModel":
+    def from_manifest(cls, d: dict) -> SegmentModel:
         keys = ("classes", "log_mean", "log_std", "min_frames", "max_frames", "transitions")
         missing = [k for k in keys if k not in d]
         if missing:
@@ -77,13 +77,13 @@ class SegmentModel:
             raise ValueError("spotting.segmental: need 1 <= min_frames <= max_frames for every class")
         if np.any(np.asarray(d["log_std"], float) <= 0):
             raise ValueError("spotting.segmental.log_std: must be > 0 for every class")
-        stay = ()
+        stay: tuple = ()
         if "last_state_stay" in d:
             st = np.asarray(d["last_state_stay"], float)
             if st.shape != (m,) or not np.all(np.isfinite(st)) or np.any(st < 0) or np.any(st >= 1):
                 raise ValueError(f"spotting.segmental.last_state_stay: must be {m} values within [0, 1)")
             stay = tuple(float(x) for x in st)
-        within = ()
+        within: tuple = ()
         if "within_log_std" in d:
             wl = np.asarray(d["within_log_std"], float)
             if wl.shape != (m,) or not np.all(np.isfinite(wl)) or np.any(wl < 0):
@@ -93,7 +93,7 @@ class SegmentModel:
                    tuple(float(x) for x in d["log_std"]), tuple(int(x) for x in lo), tuple(int(x) for x in hi),
                    tuple(tuple(float(x) for x in row) for row in tr), stay, within)
 
-    def paced(self, pace: float, n_events: int) -> "SegmentModel":
+    def paced(self, pace: float, n_events: int) -> SegmentModel:
         """The durations of a worker ``pace`` (log-ratio) faster or slower than the training mean:
         every paced class's (``within_log_std`` > 0) mean shifted by it, its support stretched
         with it, and, once ``n_events`` > 0, its spread narrowed to the within-worker one."""
@@ -168,7 +168,7 @@ class GunModel:
                 "log_ratio": [[float(x) for x in row] for row in self.log_ratio]}
 
     @classmethod
-    def from_manifest(cls, d) -> "GunModel":
+    def from_manifest(cls, d) -> GunModel:
         where = "spotting.segmental.gun"
         if not isinstance(d, dict) or any(k not in d for k in ("lead_frac", "tail_frac", "log_ratio")):
             raise ValueError(f"{where}: needs lead_frac, tail_frac and log_ratio")
@@ -215,7 +215,7 @@ class MotionModel:
                 "log_ratio": [[[float(x) for x in row] for row in zone] for zone in self.log_ratio]}
 
     @classmethod
-    def from_manifest(cls, d, n_classes: int) -> "MotionModel":
+    def from_manifest(cls, d, n_classes: int) -> MotionModel:
         where = "spotting.segmental.motion"
         keys = ("window_frames", "edges_m_s", "zone_frac", "log_ratio")
         if not isinstance(d, dict) or any(k not in d for k in keys):

@@ -52,7 +52,7 @@ class NetworkSpotter:
         self.runs = RunTracker(bank, self.classes, thresholds, params, fps)
         self.lag = int(params.lag_frames)
         self._recent: deque = deque(maxlen=self.lag + 1)  # (flat alpha, symbol, t) of the last frames
-        self._prior_key = None
+        self._prior_key: tuple | None = None
         self.set_prior(None)
 
     def set_prior(self, log_prior6) -> None:

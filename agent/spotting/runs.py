@@ -28,15 +28,15 @@ class RunTracker:
         self.p = params
         self.fps = fps
         n = int(params.buffer_s * fps) + 1
-        self.symbols = deque(maxlen=n)
-        self.times = deque(maxlen=n)
+        self.symbols: deque[int] = deque(maxlen=n)
+        self.times: deque[float] = deque(maxlen=n)
         self.current = NO_GESTURE
-        self.run_start_t = None
+        self.run_start_t: float | None = None
         self.run_start_k = 0
         self.k = 0
-        self.streak_label = None  # the label a switch is being confirmed for (None: no streak)
+        self.streak_label: int | None = None  # the label a switch is being confirmed for (None: no streak)
         self.streak = 0
-        self.streak_start = (None, 0)
+        self.streak_start: tuple[float, int] = (0.0, 0)  # time and index of the streak's first frame
 
     def reset(self) -> None:
         self.symbols.clear()

@@ -82,7 +82,7 @@ class SegmentScores:
     in_progress: np.ndarray  # (R, M, D + 1) ... in any state (it may go on)
 
     @classmethod
-    def empty(cls, m: int, d: int, n_states: int, ring: int) -> "SegmentScores":
+    def empty(cls, m: int, d: int, n_states: int, ring: int) -> SegmentScores:
         return cls(np.zeros((m, d, n_states)), np.full((m, d), -np.inf), np.full((ring, m, d + 1), -np.inf),
                    np.full((ring, m, d + 1), -np.inf))
 
@@ -97,7 +97,7 @@ class Observations:
     running_sum: np.ndarray  # (O, R, M, 3) their running sums over frames
 
     @classmethod
-    def empty(cls, m: int, ring: int) -> "Observations":
+    def empty(cls, m: int, ring: int) -> Observations:
         return cls(np.zeros((2, m), bool), np.zeros((2, 2)), np.zeros((2, ring, m, 3)), np.zeros((2, ring, m, 3)))
 
 
@@ -119,7 +119,7 @@ class Lattice:
     open_len: np.ndarray  # (M,) int: that segment's length so far
 
     @classmethod
-    def empty(cls, m: int, ring: int) -> "Lattice":
+    def empty(cls, m: int, ring: int) -> Lattice:
         return cls(np.full((ring, m), -np.inf), np.zeros((ring, m), np.int64), np.full((ring, m), -np.inf),
                    np.full((ring, m), -np.inf), np.full((ring, m), -1, np.int64), np.full((ring, m), -np.inf),
                    np.zeros((ring, m)), np.zeros(ring, np.int64), np.zeros(ring), np.full(m, 1.0 / m),
@@ -213,7 +213,7 @@ class SegmentalSpotter:
         if motion is not None and len(motion.log_ratio) != m:
             raise ValueError(f"motion: has {len(motion.log_ratio)} classes, the segment model {m}")
         self.obs = Observations.empty(m, r)
-        if self.screw_index >= 0:
+        if gun is not None and self.screw_index >= 0:
             self.obs.applies[GUN, self.screw_index] = True
             self.obs.zone_frac[GUN] = (gun.lead_frac, gun.tail_frac)
         if motion is not None:

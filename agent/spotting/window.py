@@ -25,8 +25,8 @@ class WindowSpotter:
         self.classes = np.asarray(classes).astype(int)
         self.bank = bank
         self.n = max(2, int(params.window_s * fps))
-        self.buf = deque(maxlen=self.n)
-        self._times = deque(maxlen=self.n)
+        self.buf: deque[int] = deque(maxlen=self.n)
+        self._times: deque[float] = deque(maxlen=self.n)
         self.runs = RunTracker(bank, self.classes, thresholds, params, fps)
 
     @property

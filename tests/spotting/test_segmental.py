@@ -6,15 +6,28 @@ import math
 import numpy as np
 import pytest
 
-import agent.spotting.fitting as fitting
 from agent.recognition.hmm import DiscreteHMM, HMMBank
+from agent.spotting import fitting
 from agent.spotting.evaluation import boundary_bias, decode_symbols
-from agent.spotting.fitting import (_class_pieces, fit_gun_model, fit_motion_model, fit_segment_model, is_hold_gap,
-                                    last_state_stay)
+from agent.spotting.fitting import (
+    _class_pieces,
+    fit_gun_model,
+    fit_motion_model,
+    fit_segment_model,
+    is_hold_gap,
+    last_state_stay,
+)
 from agent.spotting.hand_motion import HandMotion, hand_motion_states
 from agent.spotting.interface import GestureEvent
-from agent.spotting.models import (DURATION_MIN_LOG_STD, NULL_HOLD, GunModel, MotionModel, SegmentModel,
-                                   null_hmm_from_manifest, null_hmm_to_manifest)
+from agent.spotting.models import (
+    DURATION_MIN_LOG_STD,
+    NULL_HOLD,
+    GunModel,
+    MotionModel,
+    SegmentModel,
+    null_hmm_from_manifest,
+    null_hmm_to_manifest,
+)
 from agent.spotting.segmental import PACE_PRIOR_EVENTS, SegmentalSpotter
 
 
