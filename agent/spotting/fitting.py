@@ -33,7 +33,7 @@ from agent.spotting.models import (
 )
 
 #: transition weight into the hold from any class but a take or the hold itself: the hold is the
-#: pause right after a take (docs/decisions/spotting-hold-filler.md)
+#: pause right after a take (docs/decisions/spotting-fillers.md)
 HOLD_ENTRY_FLOOR = 1e-6
 #: the last state of a gesture HMM emits at least this many frames on average (see last_state_stay)
 LAST_STATE_MIN_DWELL = 1.5

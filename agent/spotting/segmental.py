@@ -52,7 +52,7 @@ PACE_WINDOW = 8
 PACE_PRIOR_EVENTS = 1.0
 #: ... within this factor of the training mean either way (the decoder's rings are sized for it)
 #: shifts every paced class's log-duration mean, and its spread narrows to the within-worker one
-#: learned at training (docs/decisions/spotting-pace.md)
+#: learned at training (docs/decisions/spotting-durations.md)
 PACE_STRETCH_MAX = 1.3
 #: the default commit lag (frames; 1 s at 15 frames/s)
 COMMIT_LAG_FRAMES = 15
