@@ -26,7 +26,8 @@ from agent.online import DEFAULT_SPOTTER
 from agent.perception import Perceiver
 from agent.records import NO_GESTURE, ImuBatch, Posture, SourceItem
 from agent.recognition.classifier import OnlineScorer
-from agent.spotting import GestureEvent, HandMotion, NetworkSpotter, WindowSpotter, spotter_from_manifest
+from agent.spotting import (GestureEvent, HandMotion, NetworkSpotter, SegmentalSpotter, Spotter, WindowSpotter,
+                            spotter_from_manifest)
 
 #: how long past the detector's own lag a finished gesture may wait for the IMU verdict (s)
 FUSION_EXTRA_WAIT_S = 0.4
@@ -110,6 +111,7 @@ class CellAgent:
         mean_frames = sp.mean_frames_of(classes)
         params = sp.spotter_params()
         self.motion = GunMotionDetector(cfg.imu, cfg.gun_motion)
+        self.spotter: Spotter
         if spotter == "network":
             self.spotter = NetworkSpotter(clf.bank_, classes, mean_frames, thresholds, self.fps, params)
         elif spotter == "window":
@@ -124,8 +126,9 @@ class CellAgent:
         else:
             raise ValueError(f"spotter must be 'segmental', 'network' or 'window', got {spotter!r}")
         self.spotter_kind = spotter
-        self._spotter_sees_gun = hasattr(self.spotter, "observe_gun")
-        mm = getattr(self.spotter, "motion", None)
+        # only the segmental spotter takes the gun's states and the hands' speed
+        self._segmental = self.spotter if isinstance(self.spotter, SegmentalSpotter) else None
+        mm = self._segmental.motion if self._segmental is not None else None
         self.hand_motion = HandMotion(mm.window_frames, mm.edges_m_s, self.fps, mm.per_hand) if mm is not None else None
         use = fusion or ex.fusion.use
         if use not in ex.fusion.rules:
@@ -245,13 +248,14 @@ class CellAgent:
         if x is not None:
             symbol = self.scorer.quantize_one(x)
             decided = self.motion.decided_until_s
-            if decided > self._gun_seen_t and self._spotter_sees_gun:
-                self.spotter.observe_gun(self.motion.states_at, decided)
+            seg = self._segmental
+            if decided > self._gun_seen_t and seg is not None:
+                seg.observe_gun(self.motion.states_at, decided)
                 self._gun_seen_t = decided
-            if motion_state is None:
+            if motion_state is None or seg is None:
                 step = self.spotter.step(symbol, t, self.assembly.log_prior())
             else:
-                step = self.spotter.step(symbol, t, self.assembly.log_prior(), motion_state=motion_state)
+                step = seg.step(symbol, t, self.assembly.log_prior(), motion_state=motion_state)
             belief = step.posterior
             self._pending.extend(step.events)
         report.belief = belief
