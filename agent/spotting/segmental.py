@@ -285,23 +285,6 @@ class SegmentalSpotter:
         p = float(np.clip(self.pace, -math.log(PACE_STRETCH_MAX), math.log(PACE_STRETCH_MAX)))
         self._set_durations(self.segment_model.paced(p, len(r)))
 
-    # the names the runtime's tests read
-    @property
-    def e(self) -> int:
-        return self.last_frame
-
-    @property
-    def screw(self) -> int:
-        return self.screw_index
-
-    @property
-    def gun_one(self) -> np.ndarray:
-        return self.gun_decided
-
-    @property
-    def mot_val(self) -> np.ndarray:
-        return self.obs.value[MOTION]
-
     # ------------------------------------------------------------------ decoding
     def _decode(self, k: int) -> None:
         s, la, du, ob = self.scores, self.lattice, self.durations, self.obs

@@ -17,6 +17,7 @@ from agent.online.demo import SimClock
 from agent.online.loop import run
 from agent.online.runtime import CellAgent, EventLog
 from agent.records import DepthFrame, ImuBatch, SourceItem
+from agent.spotting.segmental import MOTION
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -220,14 +221,14 @@ def test_the_spotter_sees_the_guns_states_and_goes_on_without_them(cfg, model, i
     decided states as they come; with the IMU dead it still commits (after its wait), depth only."""
     agent, clock, vb, _ = _agent(cfg, model)
     sp = agent.spotter
-    assert sp.screw >= 0 and sp.gun_wait > 0, "the bundled model must carry the gun model"
+    assert sp.screw_index >= 0 and sp.gun_wait > 0, "the bundled model must carry the gun model"
     _feed(agent, clock, items, vb)
     horizon = int(np.ceil((agent.motion.lag_s + 1.0) * agent.fps)) + 2
     assert sp.gun_final >= len(items) - 1 - horizon  # states seen up to the detector's lag
-    assert sp.gun_one[:, 1].sum() > 0  # decided "still" frames reached the decoder
+    assert sp.gun_decided[:, 1].sum() > 0  # decided "still" frames reached the decoder
     dead, clock2, vb2, _ = _agent(cfg, model)
     _feed(dead, clock2, [SourceItem(it.frame, ImuBatch.empty(), it.truth) for it in items], vb2)
-    assert dead.spotter.gun_final == -1 and not dead.spotter.gun_one.any()
+    assert dead.spotter.gun_final == -1 and not dead.spotter.gun_decided.any()
     assert dead._pending or dead.gestures, "segments are committed without the gun's states"
 
 
@@ -250,6 +251,7 @@ def test_the_spotter_sees_the_hands_speed_dated_to_the_windows_middle(cfg, model
     assert len(known) >= 0.9 * len(states) and len(set(known)) >= 3  # the hands rest and move
     # the last frames' states have not come yet (the window is centred on them); the earlier ones are in
     r = sp.ring
-    e = sp.e
-    assert not sp.mot_val[[(e - j) % r for j in range(sp.motion.delay_frames)]].any()
-    assert sp.mot_val[(e - sp.motion.delay_frames) % r].any() or states[-1] in (None, -1)
+    e = sp.last_frame
+    motion = sp.obs.value[MOTION]
+    assert not motion[[(e - j) % r for j in range(sp.motion.delay_frames)]].any()
+    assert motion[(e - sp.motion.delay_frames) % r].any() or states[-1] in (None, -1)
