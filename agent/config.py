@@ -215,26 +215,27 @@ class BoardConfig(_Section):
 
 @dataclass(frozen=True)
 class DepthNoiseConfig(_Section):
-    axial_a_m: float = _f(0.0012, _non_negative)
-    axial_b_per_m: float = _f(0.0019, _non_negative)
-    axial_c_m: float = _f(0.4, _non_negative)
-    disparity_step_m_per_m2: float = _f(0.0028, _non_negative)
+    # the bounds keep the virtual sensor a depth sensor: a few times the Kinect model at most
+    axial_a_m: float = _f(0.0012, _range(0.0, 0.05))
+    axial_b_per_m: float = _f(0.0019, _range(0.0, 0.05))
+    axial_c_m: float = _f(0.4, _range(0.0, 5.0))
+    disparity_step_m_per_m2: float = _f(0.0028, _range(0.0, 0.02))
     edge_dropout_prob: float = _f(0.35, _probability)
-    edge_jump_mm: int = _f(50, _positive)
+    edge_jump_mm: int = _f(50, _range(1, 2000))
     random_dropout_prob: float = _f(0.004, _probability)
     flying_pixel_prob: float = _f(0.3, _probability)
-    dropped_frame_prob: float = _f(0.0, _probability)
+    dropped_frame_prob: float = _f(0.0, _range(0.0, 0.5))
 
 
 @dataclass(frozen=True)
 class ImuNoiseConfig(_Section):
-    accel_sigma_mps2: float = _f(0.04, _non_negative)
-    gyro_sigma_rps: float = _f(0.0015, _non_negative)
-    accel_bias_sigma_mps2: float = _f(0.25, _non_negative)
-    gyro_bias_sigma_rps: float = _f(0.05, _non_negative)
-    clock_offset_max_s: float = _f(50.0, _non_negative)
-    clock_drift_max_ppm: float = _f(60.0, _non_negative)
-    receive_jitter_s: float = _f(0.004, _non_negative)
+    accel_sigma_mps2: float = _f(0.04, _range(0.0, 5.0))
+    gyro_sigma_rps: float = _f(0.0015, _range(0.0, 1.0))
+    accel_bias_sigma_mps2: float = _f(0.25, _range(0.0, 5.0))
+    gyro_bias_sigma_rps: float = _f(0.05, _range(0.0, 1.0))
+    clock_offset_max_s: float = _f(50.0, _range(0.0, 1e4))
+    clock_drift_max_ppm: float = _f(60.0, _range(0.0, 1e4))
+    receive_jitter_s: float = _f(0.004, _range(0.0, 1.0))
 
 
 @dataclass(frozen=True)

@@ -71,8 +71,12 @@ def apply_depth_noise(
             dz = z - axial_c
             z = z + (axial_a + axial_b * dz * dz) * normal_table[(r >> uint64(3)) & mask]
             if disparity_step > 0.0:
-                # structured light measures disparity ~ 1/z in fixed steps
-                z = 1.0 / (np.floor(1.0 / (z * disparity_step) + 0.5) * disparity_step)
+                # structured light measures disparity ~ 1/z in fixed steps; a disparity that
+                # rounds to none is beyond the sensor's reach: no reading
+                steps = np.floor(1.0 / (z * disparity_step) + 0.5)
+                if steps < 1.0:
+                    continue
+                z = 1.0 / (steps * disparity_step)
             if z < min_range_m or z > max_range_m:
                 continue
             out[v, u] = np.uint16(z * 1000.0 + 0.5)
