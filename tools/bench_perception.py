@@ -71,10 +71,10 @@ def stream(cfg: CellConfig, worker_ids, n_cycles: int, stride: int = 1, resoluti
 class Run:
     """One perceiver variant fed a stream; collects its estimates."""
 
-    def __init__(self, cfg: CellConfig, **kw):
+    def __init__(self, cfg: CellConfig, params=None):
         from agent.perception import Perceiver
 
-        self.perceiver = Perceiver(cfg, **kw)
+        self.perceiver = Perceiver(cfg, params)
         self.est, self.ang, self.merged = [], [], []
         self._session = None
 
@@ -157,42 +157,52 @@ RECOMMENDED = {
 
 
 def variants(cfg: CellConfig) -> dict:
-    """name -> (config, Perceiver keyword arguments, description)."""
-    chosen, _ = chosen_config(cfg)
-    stepped = dataclasses.replace(chosen, perception=dataclasses.replace(chosen.perception, step_weight_mm_per_px=6))
-    inf = math.inf
-    previous = {"hand_core_radius_m": 0.0, "hand_core_edge_mm": 0.0, "hand_max_behind_head_m": inf, "hand_gate_m": 0.0,
-                "hand_min_geodesic_share": 0.0}
+    """name -> (config, PerceptionParams, description): the chosen method and its ablations.
+
+    An ablation is the chosen parameters with fields replaced (``dataclasses.replace``); the
+    config differs only where the row is about the config (``paper``, ``as_configured``).
+    """
+    from agent.perception import PerceptionParams
+
+    chosen_cfg, _ = chosen_config(cfg)
+    chosen = PerceptionParams.from_config(chosen_cfg)
+    configured = PerceptionParams.from_config(cfg)
+    r = dataclasses.replace
+    # the corrective rules added on top of the per-arm farthest blobs
+    previous = {"hand_core": False, "behind_head_limit": False, "velocity_gate": False, "short_arm_rule": False}
     return {
         "chosen": (
+            chosen_cfg,
             chosen,
-            {},
             "per-arm farthest blobs in the hand search region (3.4 cm opening, not behind the head), "
             "|d depth| weights (a 6 mm/px step when bent over), penalised jumps near the torso, blob centroid, "
             "velocity gate",
         ),
         "paper": (
             cfg,
-            {"hand_strategy": "paper", "step_weight_mm_per_px": 0, "max_jump_mm": 0, "jump_penalty_mm": 0,
-             "bent_step_weight_mm_per_px": 0, **previous},
+            r(configured, hand_strategy="paper", step_weight_mm_per_px=0, penalised_jumps=False, bent_over_step=False, **previous),
             "the paper as written, on models/cell.yaml: |d depth| weights, jumps cut, two largest far blobs",
         ),
-        "as_configured": (cfg, {}, "chosen method on models/cell.yaml as it is"),
-        "previous": (chosen, previous, "chosen without the hand search region, the gate and the short-arm rule (the method before them)"),
-        "no_hand_core": (chosen, {"hand_core_radius_m": 0.0}, "chosen, hands searched in the whole body (no opening)"),
-        "no_core_steps": (chosen, {"hand_core_edge_mm": 0.0}, "chosen, steps up from low pixels no edge for the opening"),
-        "no_behind_head_limit": (chosen, {"hand_max_behind_head_m": inf}, "chosen, hands searched behind the head too"),
-        "no_gate": (chosen, {"hand_gate_m": 0.0}, "chosen, without the constant-velocity gate"),
-        "no_bent_step": (chosen, {"bent_step_weight_mm_per_px": 0}, "chosen, |d depth| weights when bent over too"),
+        "as_configured": (cfg, configured, "chosen method on models/cell.yaml as it is"),
+        "previous": (chosen_cfg, r(chosen, **previous), "chosen without the hand search region, the gate and the short-arm rule (the method before them)"),
+        "no_hand_core": (chosen_cfg, r(chosen, hand_core=False), "chosen, hands searched in the whole body (no opening)"),
+        "no_core_steps": (chosen_cfg, r(chosen, hand_core_step_edges=False), "chosen, steps up from low pixels no edge for the opening"),
+        "no_behind_head_limit": (chosen_cfg, r(chosen, behind_head_limit=False), "chosen, hands searched behind the head too"),
+        "no_gate": (chosen_cfg, r(chosen, velocity_gate=False), "chosen, without the constant-velocity gate"),
+        "no_bent_step": (chosen_cfg, r(chosen, bent_over_step=False), "chosen, |d depth| weights when bent over too"),
         "no_short_arm_rule": (
-            chosen,
-            {"hand_min_geodesic_share": 0.0},
+            chosen_cfg,
+            r(chosen, short_arm_rule=False),
             "chosen, a hand geodesically much nearer the head than the other is reported anyway",
         ),
-        "with_step_weight": (stepped, {}, "chosen, plus a 6 mm/px in-plane step on every edge (flat regions not free)"),
-        "farthest_point": (chosen, {"hand_tip_fraction": 1e-9}, "chosen, hand point = the blob's farthest pixel"),
-        "no_penalised_jumps": (chosen, {"max_jump_mm": 0, "jump_penalty_mm": 0}, "chosen, jumps above the limit cut"),
-        "two_largest_blobs": (chosen, {"hand_strategy": "paper"}, "chosen, hands = two largest far blobs of the whole body"),
+        "with_step_weight": (
+            chosen_cfg,
+            r(chosen, step_weight_mm_per_px=6),
+            "chosen, plus a 6 mm/px in-plane step on every edge (flat regions not free)",
+        ),
+        "farthest_point": (chosen_cfg, r(chosen, hand_tip_fraction=1e-9), "chosen, hand point = the blob's farthest pixel"),
+        "no_penalised_jumps": (chosen_cfg, r(chosen, penalised_jumps=False), "chosen, jumps above the limit cut"),
+        "two_largest_blobs": (chosen_cfg, r(chosen, hand_strategy="paper"), "chosen, hands = two largest far blobs of the whole body"),
     }
 
 
@@ -220,8 +230,6 @@ def geodesic_timing(pairs, jump_limit_mm, step, max_jump, penalty):
 
 def speed_pairs(p, frames):
     """(depth, mask, source, jump_ok) of each frame as the perceiver's geodesic stage saw them."""
-    from agent.perception import defaults as D
-
     out = []
     for f in frames:
         p.process(f)
@@ -232,7 +240,7 @@ def speed_pairs(p, frames):
         h, w = f.depth_mm.shape
         hu, hv = dbg.head_px
         hx, hy = b.x_mm[hv, hu], b.y_mm[hv, hu]
-        zone = (b.mask > 0) & ((b.x_mm - hx) ** 2.0 + (b.y_mm - hy) ** 2.0 <= (D.JUMP_ZONE_RADIUS_M * 1000) ** 2)
+        zone = (b.mask > 0) & ((b.x_mm - hx) ** 2.0 + (b.y_mm - hy) ** 2.0 <= (p.params.jump_zone_radius_m * 1000) ** 2)
         out.append((f.depth_mm, b.mask, (hu, hv), zone))
     return out
 
@@ -468,7 +476,7 @@ def main(argv=None) -> int:
     t_start = time.perf_counter()
 
     vs = variants(cfg)
-    runs = {name: Run(c, **kw) for name, (c, kw, _) in vs.items()}
+    runs = {name: Run(c, params) for name, (c, params, _) in vs.items()}
     truth = {"t": [], "session": [], "label": [], "points": [], "visible": [], "torso": []}
     speed_frames = []
     for s, it in stream(cfg, workers, n_cycles, 1, None, max_frames):
@@ -494,10 +502,8 @@ def main(argv=None) -> int:
     from agent.perception import Perceiver
 
     chosen, overrides = chosen_config(cfg)
-    pc = chosen.perception
-    from agent.perception import defaults as D
-
-    geo_args = (pc.jump_limit_mm, pc.step_weight_mm_per_px, D.MAX_JUMP_MM, D.JUMP_PENALTY_MM)
+    pp = vs["chosen"][1]
+    geo_args = (pp.jump_limit_mm, pp.step_weight_mm_per_px, *pp.geodesic_jumps_mm)
     speed = {}
     g320 = geodesic_timing(speed_pairs(Perceiver(chosen, keep_debug=True), speed_frames), *geo_args)
     cpu, wall = perception_ms(chosen, speed_frames)

@@ -1,10 +1,12 @@
 """Depth perception (paper IV-A): head top, torso angle and hands from the top-view depth map.
 
-Main entry point: ``Perceiver(cfg).process(frame) -> Posture``. Calibration of the bench plane:
+Main entry point: ``Perceiver(cfg).process(frame) -> Posture``; its tunables are one
+:class:`PerceptionParams` (``Perceiver(cfg, params)``). Calibration of the bench plane:
 :func:`fit_bench_plane` and :func:`calibrated_config`. Conventions: docs/perception.md.
 """
 
 from agent.perception.calibrate import CalibrationError, calibrated_config, fit_bench_plane
+from agent.perception.params import PerceptionParams
 from agent.perception.perceiver import PerceptionDebug, Perceiver
 
-__all__ = ["Perceiver", "PerceptionDebug", "fit_bench_plane", "calibrated_config", "CalibrationError"]
+__all__ = ["Perceiver", "PerceptionDebug", "PerceptionParams", "fit_bench_plane", "calibrated_config", "CalibrationError"]

@@ -8,7 +8,7 @@ import pytest
 
 from agent.config import load_config
 from agent.geometry import Camera, bench_plane_depth_mm
-from agent.perception import Perceiver
+from agent.perception import PerceptionParams, Perceiver
 from agent.records import DepthFrame, Posture
 
 #: the frames' stride: the tracker still sees every 4th frame (0.27 s apart at 15 fps)
@@ -25,6 +25,15 @@ def cfg():
         workspace=dataclasses.replace(base.workspace, min_height_above_bench_m=0.015),
         perception=dataclasses.replace(base.perception, step_weight_mm_per_px=0),
     )
+
+
+@pytest.fixture(scope="module")
+def params(cfg):
+    return PerceptionParams.from_config(cfg)
+
+
+def _with(params, **changes):
+    return dataclasses.replace(params, **changes)
 
 
 @pytest.fixture(scope="module")
@@ -196,38 +205,36 @@ def test_malformed_frames_raise_before_any_kernel(cfg, monkeypatch, frame, match
         Perceiver(cfg).process(frame)
 
 
-def test_bad_options(cfg):
-    with pytest.raises(ValueError, match="hand_strategy"):
-        Perceiver(cfg, hand_strategy="nearest")
-    with pytest.raises(ValueError, match="hand_tip_fraction"):
-        Perceiver(cfg, hand_tip_fraction=0.0)
-    with pytest.raises(ValueError, match="step_weight_mm_per_px"):
-        Perceiver(cfg, step_weight_mm_per_px=-1)
-    with pytest.raises(ValueError, match="hand_core_radius_m"):
-        Perceiver(cfg, hand_core_radius_m=-0.01)
-    with pytest.raises(ValueError, match="hand_core_radius_m"):
-        Perceiver(cfg, hand_core_radius_m=math.nan)
-    with pytest.raises(ValueError, match="hand_max_behind_head_m"):
-        Perceiver(cfg, hand_max_behind_head_m=math.nan)
-    with pytest.raises(ValueError, match="bent_step_weight_mm_per_px"):
-        Perceiver(cfg, bent_step_weight_mm_per_px=-1)
+def test_perceiver_takes_only_perception_params(cfg):
+    with pytest.raises(ValueError, match="params: must be a PerceptionParams, got dict"):
+        Perceiver(cfg, {"hand_strategy": "paper"})
 
 
 def test_bent_over_is_judged_against_the_workers_own_upright_head_height():
-    from agent.perception import defaults as D
-    from agent.perception.perceiver import is_bent_over
+    from agent.perception.head import UprightHeight, is_bent_over
 
-    upright = np.full(D.HEAD_REF_MIN_FRAMES, 1.62)
+    p = PerceptionParams()
+    upright = np.full(p.head_ref_min_frames, 1.62)
     # no reference yet: never bent over, however low the head
-    assert not is_bent_over(upright[:-1], 1.0)
-    assert not is_bent_over(upright, 1.62 - D.BENT_HEAD_DROP_M + 0.005)
-    assert is_bent_over(upright, 1.62 - D.BENT_HEAD_DROP_M - 0.005)
+    assert not is_bent_over(upright[:-1], 1.0, p)
+    assert not is_bent_over(upright, 1.62 - p.bent_head_drop_m + 0.005, p)
+    assert is_bent_over(upright, 1.62 - p.bent_head_drop_m - 0.005, p)
     # a taller worker's head at the same height is bent over; a shorter one's is upright
-    assert is_bent_over(np.full(50, 1.80), 1.60)
-    assert not is_bent_over(np.full(50, 1.62), 1.60)
+    assert is_bent_over(np.full(50, 1.80), 1.60, p)
+    assert not is_bent_over(np.full(50, 1.62), 1.60, p)
     # the reference is a high percentile: a history with a minority of bent frames keeps it
     hist = np.concatenate([np.full(40, 1.62), np.full(20, 1.40)])
-    assert is_bent_over(hist, 1.50)
+    assert is_bent_over(hist, 1.50, p)
+    # the ring buffer keeps only the last head_ref_window_frames heights, and reset forgets them
+    ring = UprightHeight(dataclasses.replace(p, head_ref_window_frames=40, head_ref_min_frames=30))
+    for _ in range(100):
+        ring.add(1.80)
+    for _ in range(40):
+        ring.add(1.62)
+    assert not ring.is_bent_over(1.60)  # the 1.80 m heights are out of the window
+    assert ring.is_bent_over(1.55)
+    ring.reset()
+    assert not ring.is_bent_over(1.0)
 
 
 def test_bent_over_the_box_the_hand_is_found_at_the_end_of_the_arm(cfg):
@@ -239,7 +246,7 @@ def test_bent_over_the_box_the_hand_is_found_at_the_end_of_the_arm(cfg):
     cell = VirtualCell(cfg, make_workers(7, seed=7)[0], n_cycles=2, seed=700)
     items = [cell.item(k) for k in range(280, 342)]
     assert all(it.truth.label == 5 for it in items[-5:])
-    flat = Perceiver(cfg, bent_step_weight_mm_per_px=0)
+    flat = Perceiver(cfg, _with(PerceptionParams.from_config(cfg), bent_over_step=False))
     p = Perceiver(cfg, keep_debug=True)
     for k, it in enumerate(items):
         post, old = p.process(it.frame), flat.process(it.frame)
@@ -253,7 +260,8 @@ def test_bent_over_the_box_the_hand_is_found_at_the_end_of_the_arm(cfg):
 
 
 def test_shorter_arm_is_the_hand_much_nearer_the_head():
-    from agent.perception.perceiver import LEFT, RIGHT, shorter_arm
+    from agent.perception.plausibility import shorter_arm
+    from agent.perception.tree_kernels import LEFT, RIGHT
 
     assert shorter_arm(400.0, 600.0, 0.75) == LEFT
     assert shorter_arm(600.0, 400.0, 0.75) == RIGHT
@@ -261,11 +269,6 @@ def test_shorter_arm_is_the_hand_much_nearer_the_head():
     assert shorter_arm(460.0, 600.0, 0.75) == 0
     assert shorter_arm(600.0, 451.0, 0.75) == 0
     assert shorter_arm(0.0, 0.0, 0.75) == 0
-    assert shorter_arm(1.0, 1000.0, 0.0) == 0  # share 0: disabled
-    with pytest.raises(ValueError, match="hand_min_geodesic_share"):
-        Perceiver(load_config(), hand_min_geodesic_share=1.0)
-    with pytest.raises(ValueError, match="hand_min_geodesic_share"):
-        Perceiver(load_config(), hand_min_geodesic_share=math.nan)
 
 
 def test_a_right_arm_crossing_under_the_head_gives_no_invented_hand(cfg):
@@ -276,7 +279,7 @@ def test_a_right_arm_crossing_under_the_head_gives_no_invented_hand(cfg):
 
     cell = VirtualCell(cfg, make_workers(7, seed=7)[0], n_cycles=2, seed=700)
     p = Perceiver(cfg, keep_debug=True)
-    anyway = Perceiver(cfg, hand_min_geodesic_share=0.0)
+    anyway = Perceiver(cfg, _with(PerceptionParams.from_config(cfg), short_arm_rule=False))
     dropped, far_off = [], []
     for k in range(280, 372):
         it = cell.item(k)
@@ -312,7 +315,7 @@ def test_hand_touching_a_thin_object_is_found_on_the_hand(cfg, worker, k, row):
     assert it.truth.visible[row]
     attr = "left_hand_m" if row == 1 else "right_hand_m"
     # without the opening the hand point lands ~0.2 m away, on the object's far end
-    old = getattr(Perceiver(cfg, hand_core_radius_m=0.0).process(it.frame), attr)
+    old = getattr(Perceiver(cfg, _with(PerceptionParams.from_config(cfg), hand_core=False)).process(it.frame), attr)
     assert np.linalg.norm(old - truth) > 0.15
     p = Perceiver(cfg, keep_debug=True)
     post = p.process(it.frame)
@@ -323,26 +326,27 @@ def test_hand_touching_a_thin_object_is_found_on_the_hand(cfg, worker, k, row):
     assert region.sum() < p.debug.body.n_pixels
 
 
-def test_hand_search_region_limits_can_be_switched_off(cfg, session):
+def test_hand_search_region_limits_can_be_switched_off(cfg, params, session):
     _, items = session
-    p = Perceiver(cfg, hand_core_radius_m=0.0, hand_max_behind_head_m=math.inf, keep_debug=True)
+    p = Perceiver(cfg, _with(params, hand_core=False, behind_head_limit=False), keep_debug=True)
     p.process(items[3].frame)
     assert p.debug.hand_region is None
-    p = Perceiver(cfg, hand_core_radius_m=0.0, keep_debug=True)  # only the limit behind the head
+    p = Perceiver(cfg, _with(params, hand_core=False), keep_debug=True)  # only the limit behind the head
     p.process(items[3].frame)
     region = p.debug.hand_region
     assert region is not None and region.sum() <= p.debug.body.n_pixels
 
 
-def test_paper_strategy_runs_and_finds_heads(cfg, session):
+def test_paper_strategy_runs_and_finds_heads(cfg, params, session):
     _, items = session
-    for post, it in zip(_run(Perceiver(cfg, hand_strategy="paper", step_weight_mm_per_px=0), items[:15]), items):
+    paper = Perceiver(cfg, _with(params, hand_strategy="paper", step_weight_mm_per_px=0))
+    for post, it in zip(_run(paper, items[:15]), items):
         assert np.linalg.norm(post.head_m - it.truth.points_m[0]) < 0.03
 
 
-def test_config_without_penalised_jumps_is_the_papers_graph(cfg, session):
+def test_config_without_penalised_jumps_is_the_papers_graph(cfg, params, session):
     _, items = session
-    p = Perceiver(cfg, max_jump_mm=0, jump_penalty_mm=0, keep_debug=True)
+    p = Perceiver(cfg, _with(params, penalised_jumps=False), keep_debug=True)
     p.process(items[5].frame)
     fld = p.debug.geodesic
     depth = items[5].frame.depth_mm.astype(np.int64)

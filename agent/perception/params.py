@@ -1,0 +1,216 @@
+"""Every tunable of the perceiver, in one frozen dataclass.
+
+:class:`PerceptionParams` holds them with their units in their names; the comment above each
+field says why it has its value. ``PerceptionParams.from_config(cfg)`` takes the values the cell
+config (``cfg.perception``) sets and the defaults below for the rest. A variant (an ablation of
+tools/bench_perception.py, a test) is ``dataclasses.replace(params, field=value)``; the result
+is validated like the original.
+
+The corrective rules have a boolean switch each (``hand_core``, ``hand_core_step_edges``,
+``behind_head_limit``, ``bent_over_step``, ``short_arm_rule``, ``velocity_gate``,
+``penalised_jumps``): the benchmark's ablation rows turn them off one at a time. Values were
+chosen on the virtual cell with tools/bench_perception.py; docs/decisions/perception-*.md say why.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+HAND_STRATEGIES = ("per_side", "paper")
+
+
+def _f(default: Any, lo: float | None = None, hi: float | None = None, *, lo_open: bool = False, hi_open: bool = False):
+    """A field with its bounds (None = unbounded on that side); checked in ``__post_init__``."""
+    return field(default=default, metadata={"lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open})
+
+
+@dataclass(frozen=True)
+class PerceptionParams:
+    """The perceiver's tunables (lengths in m or mm, areas in m^2 as named); see docs/perception.md."""
+
+    # ---- upper body (segmentation)
+    #: A depth step larger than this (mm) between neighbours is no body surface (the paper's cut).
+    jump_limit_mm: int = _f(60, 1)
+    #: A body pixel needs this many of its 8 neighbours in the mask within the jump limit: drops
+    #: flying pixels and speckle but keeps 2-pixel-wide fingers and edges.
+    support_min_neighbours: int = _f(2, 0, 8)
+    #: The body ends this far beyond the claws' take points (towards the robot): beyond are the
+    #: claws and the robot's arm, which, touching a hand, would extend its geodesic.
+    reach_beyond_claws_m: float = _f(0.0, 0.0)
+    #: The parts box's walls, widened and raised by this, are no body (a hand putting a part in
+    #: the box would otherwise continue geodesically into the walls).
+    box_wall_margin_m: float = _f(0.02, 0.0)
+    #: ... nor its bottom up to this height above it.
+    box_floor_margin_m: float = _f(0.03, 0.0)
+    #: Less upper body than this (summed pixel footprints) is nobody.
+    body_min_area_m2: float = _f(0.02, 0.0)
+
+    # ---- head top (paper IV-A 1)
+    #: Share of the highest upper-body pixels the head-top blob is searched in (the paper's 10 %).
+    head_top_fraction: float = _f(0.10, 0.0, 1.0, lo_open=True)
+    #: A head top from above covers at least this; speckle and claw tips are smaller.
+    head_min_area_m2: float = _f(0.0015, 0.0)
+    #: ... and at most this; a wider top is a flat object (a board, a box lid) at head height.
+    head_max_area_m2: float = _f(0.05, 0.0)
+    #: A bent-over worker's head top still clears the bench by this.
+    head_min_above_bench_m: float = _f(0.25)
+    #: The head is searched only this far beyond the bench's worker-side edge: the robot's claws
+    #: and arm, which can stand higher than a bent head, are farther.
+    head_max_over_bench_m: float = _f(0.36)
+    #: The surface reached from the head top must cover this: head and shoulders are ~0.12 m^2,
+    #: a robot arm reaching in ~0.03 m^2.
+    worker_min_area_m2: float = _f(0.06, 0.0)
+
+    # ---- shoulders and torso angle (paper IV-A 1)
+    #: Anatomical drop from the head top to the shoulder level.
+    head_to_shoulder_drop_m: float = _f(0.25, 0.0, lo_open=True)
+    #: The shoulder band is this thick on either side of the shoulder level ...
+    shoulder_band_half_m: float = _f(0.035, 0.0, lo_open=True)
+    #: ... and within this horizontal radius of the head top.
+    shoulder_radius_m: float = _f(0.32, 0.0, lo_open=True)
+    #: A smaller band than this gives no torso angle.
+    shoulder_min_area_m2: float = _f(0.004, 0.0)
+
+    # ---- geodesics from the head top (paper IV-A 2-3)
+    #: In-plane cost per pixel step added to |delta depth| (0 = the paper's weights): makes flat
+    #: regions cost their length.
+    step_weight_mm_per_px: int = _f(0, 0)
+    #: Depth steps above the jump limit up to max_jump_mm stay in the graph, jump_penalty_mm
+    #: dearer: an arm hanging under the shoulder is seen only as a forearm far below it, and cut
+    #: it would leave the hand unreachable.
+    penalised_jumps: bool = _f(True)
+    max_jump_mm: int = _f(400, 0)
+    jump_penalty_mm: int = _f(500, 0)
+    #: ... only within this radius of the head top, where the body's own depth edges are; farther
+    #: out a jump leads to a tool, a part or the box.
+    jump_zone_radius_m: float = _f(0.30, 0.0)
+    #: When bent over (head top bent_head_drop_m below his upright height), the geodesics get an
+    #: in-plane step of bent_step_weight_mm_per_px: the flat arms then are no plateau and the
+    #: far end of the arm is the hand again. Upright the step would cost accuracy.
+    bent_over_step: bool = _f(True)
+    bent_step_weight_mm_per_px: int = _f(6, 1)
+    bent_head_drop_m: float = _f(0.04, 0.0)
+    #: The upright height is this percentile of the head-top heights of the last
+    #: head_ref_window_frames frames (as agent/features.py measures the stature) ...
+    head_ref_percentile: float = _f(90.0, 0.0, 100.0)
+    head_ref_window_frames: int = _f(300, 1)
+    #: ... and there is none before head_ref_min_frames frames.
+    head_ref_min_frames: int = _f(30, 1)
+
+    # ---- arm sides (which arm each geodesic came down)
+    #: A geodesic belongs to an arm once it is this far below the shoulder level ...
+    side_below_shoulder_m: float = _f(0.06)
+    #: ... or this far horizontally from the shoulders' centre (bent over the bench) ...
+    side_radius_m: float = _f(0.22, 0.0)
+    #: ... and this far to the side of the torso's mid-plane.
+    side_dead_zone_m: float = _f(0.07, 0.0)
+
+    # ---- hand search region
+    #: Hands are searched only where a disc of hand_core_radius_m fits in the body (an
+    #: opening): what a hand holds or touches is thinner than a hand and joins it without a depth
+    #: jump; unopened, its far end would be the arm's farthest pixel.
+    hand_core: bool = _f(True)
+    hand_core_radius_m: float = _f(0.034, 0.0, lo_open=True)
+    #: For the opening, a step up of more than hand_core_edge_mm from a pixel lower than
+    #: hand_core_edge_low_m above the bench is an edge: the gun on the bench beside a forearm
+    #: would otherwise widen the forearm enough for the disc.
+    hand_core_step_edges: bool = _f(True)
+    hand_core_edge_mm: float = _f(60.0, 0.0, lo_open=True)
+    hand_core_edge_low_m: float = _f(0.09)
+    #: Hands are not searched more than hand_max_behind_head_m behind the head top along the
+    #: torso's forward axis: the low end of a leaning back is as far geodesically as a hand.
+    behind_head_limit: bool = _f(True)
+    hand_max_behind_head_m: float = _f(0.15)
+
+    # ---- hand candidates (paper IV-A 3)
+    #: Share of the search region, the geodesically farthest, that hands are taken from.
+    hand_far_fraction: float = _f(0.06, 0.0, 1.0, lo_open=True)
+    #: "per_side": the largest far blob of each arm; "paper": the two largest far blobs.
+    hand_strategy: str = _f("per_side")
+    #: "paper": one blob with this share of its pixels on each arm is both hands touching.
+    merged_side_share: float = _f(0.25, 0.0, 1.0)
+    #: Hand point = the mean of this farthest share of the blob (1 = its centroid, like the truth).
+    hand_tip_fraction: float = _f(1.0, 0.0, 1.0, lo_open=True)
+    #: A hand blob covers at least this (a hand from above is ~0.008 m^2) ...
+    hand_min_area_m2: float = _f(0.001, 0.0)
+    #: ... and gets confidence 1 at this.
+    hand_full_area_m2: float = _f(0.004, 0.0, lo_open=True)
+
+    # ---- plausibility of the hands
+    #: A hand geodesically nearer the head than hand_min_geodesic_share of the other hand is no
+    #: arm's end (an arm crossing under the head) and is reported not found.
+    short_arm_rule: bool = _f(True)
+    hand_min_geodesic_share: float = _f(0.75, 0.0, 1.0, lo_open=True, hi_open=True)
+
+    # ---- hand tracks
+    #: A hand farther than hand_gate_m from its track's constant-velocity prediction is searched
+    #: again near the prediction (hands move up to ~0.1 m per frame at 15 fps) ...
+    velocity_gate: bool = _f(True)
+    hand_gate_m: float = _f(0.12, 0.0, lo_open=True)
+    #: ... for at most this many frames in a row, then the frame's own choice is taken.
+    hand_gate_max_frames: int = _f(5, 0)
+    #: A track's velocity = this share of the previous one + the rest of the last step's.
+    hand_velocity_smoothing: float = _f(0.5, 0.0, 1.0)
+    #: Left and right are swapped only when that matches the previous frame better by this.
+    swap_margin_m: float = _f(0.05, 0.0)
+    #: Tracks (and the upright height) older than this are forgotten: a new session.
+    track_max_gap_s: float = _f(0.5, 0.0, lo_open=True)
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            _check(f, getattr(self, f.name))
+        if self.hand_strategy not in HAND_STRATEGIES:
+            raise ValueError(f"perception.hand_strategy: must be one of {', '.join(HAND_STRATEGIES)}, got {self.hand_strategy!r}")
+
+    @classmethod
+    def from_config(cls, cfg) -> PerceptionParams:
+        """The cell config's perception values (a ``CellConfig`` or its ``PerceptionConfig``),
+        the defaults above for the rest; a config key that is no parameter is an error."""
+        pc = getattr(cfg, "perception", cfg)
+        if not dataclasses.is_dataclass(pc):
+            raise ValueError(f"perception: must be a CellConfig or a PerceptionConfig, got {type(pc).__name__}")
+        names = {f.name for f in dataclasses.fields(cls)}
+        values = {}
+        for f in dataclasses.fields(pc):
+            if f.name not in names:
+                raise ValueError(f"perception.{f.name}: not a perception parameter")
+            values[f.name] = getattr(pc, f.name)
+        return cls(**values)
+
+    @property
+    def geodesic_jumps_mm(self) -> tuple[int, int]:
+        """(max_jump_mm, jump_penalty_mm) as the geodesic kernel takes them: (0, 0) = jumps cut."""
+        return (self.max_jump_mm, self.jump_penalty_mm) if self.penalised_jumps else (0, 0)
+
+
+def _check(f: dataclasses.Field, v: Any) -> None:
+    name = f"perception.{f.name}"
+    default = f.default
+    if isinstance(default, bool):
+        if not isinstance(v, bool):
+            raise ValueError(f"{name}: must be true or false, got {v!r}")
+        return
+    if isinstance(default, str):
+        if not isinstance(v, str):
+            raise ValueError(f"{name}: must be a string, got {v!r}")
+        return
+    if isinstance(default, int):
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ValueError(f"{name}: must be an integer, got {v!r}")
+    elif isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ValueError(f"{name}: must be a number, got {v!r}")
+    elif not math.isfinite(v):
+        raise ValueError(f"{name}: must be finite, got {v!r}")
+    m = f.metadata
+    lo, hi = m["lo"], m["hi"]
+    below = lo is not None and (v <= lo if m["lo_open"] else v < lo)
+    above = hi is not None and (v >= hi if m["hi_open"] else v > hi)
+    if below or above:
+        left = "(" if m["lo_open"] else "["
+        right = ")" if m["hi_open"] else "]"
+        lo_s = "-inf" if lo is None else f"{lo:g}"
+        hi_s = "inf" if hi is None else f"{hi:g}"
+        raise ValueError(f"{name}: must be within {left}{lo_s}, {hi_s}{right}, got {v!r}")
