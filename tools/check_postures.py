@@ -90,7 +90,9 @@ def make_perceiver(cfg, x, keep_debug: bool):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--tree", type=Path, required=True, help="source tree whose tools/bench_perception.py defines the variants")
+    ap.add_argument(
+        "--tree", type=Path, required=True, help="source tree whose tools/bench_perception.py defines the variants"
+    )
     ap.add_argument("--workers", type=int, nargs="+", default=[0, 3, 5], help="workcell-7 worker indices")
     ap.add_argument("--frames", type=int, default=400, help="frames per session (from its start)")
     args = ap.parse_args(argv)

@@ -14,7 +14,13 @@ from agent.perception.tree_kernels import propagate_sides
 
 
 def geodesics_from_head(
-    depth: np.ndarray, body: UpperBody, px: BodyPixels, head: HeadTop, step_mm_per_px: int, cell: CellFrame, p: PerceptionParams
+    depth: np.ndarray,
+    body: UpperBody,
+    px: BodyPixels,
+    head: HeadTop,
+    step_mm_per_px: int,
+    cell: CellFrame,
+    p: PerceptionParams,
 ) -> GeodesicField:
     """Dijkstra from the head pixel over the body's 8-neighbour graph, ``|delta depth| + step``.
 
@@ -27,7 +33,9 @@ def geodesics_from_head(
     hx, hy = head.point_m[0] * 1000.0, head.point_m[1] * 1000.0
     jump_ok[px.index[(px.x_mm - hx) ** 2 + (px.y_mm - hy) ** 2 <= r2]] = 1
     max_jump, penalty = p.geodesic_jumps_mm
-    return geodesic_field(depth, body.mask, head.px(w), p.jump_limit_mm, step_mm_per_px, max_jump, penalty, jump_ok.reshape(h, w))
+    return geodesic_field(
+        depth, body.mask, head.px(w), p.jump_limit_mm, step_mm_per_px, max_jump, penalty, jump_ok.reshape(h, w)
+    )
 
 
 def reached_area_m2(depth: np.ndarray, fld: GeodesicField, cell: CellFrame) -> float:

@@ -33,7 +33,7 @@ class CalibrationError(InputError):
 
 
 def _median_depth(frames) -> np.ndarray:
-    stack = []
+    stack: list[np.ndarray] = []
     for i, f in enumerate(frames):
         d = getattr(f, "depth_mm", f)
         if not isinstance(d, np.ndarray) or d.ndim != 2 or d.dtype != np.uint16:

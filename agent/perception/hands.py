@@ -41,7 +41,13 @@ def _hand(body: UpperBody, px: np.ndarray, area_m2: float, side: int, purity: fl
 
 
 def hand_search_region(
-    depth: np.ndarray, body: UpperBody, px: BodyPixels, head_m: np.ndarray, torso: Torso, cell: CellFrame, p: PerceptionParams
+    depth: np.ndarray,
+    body: UpperBody,
+    px: BodyPixels,
+    head_m: np.ndarray,
+    torso: Torso,
+    cell: CellFrame,
+    p: PerceptionParams,
 ) -> np.ndarray | None:
     """(H * W,) uint8, 1 where a hand may be; None = the whole body.
 
@@ -56,7 +62,9 @@ def hand_search_region(
     if p.hand_core:
         edge_mm = p.hand_core_edge_mm if p.hand_core_step_edges else 0.0
         radius_mm = p.hand_core_radius_m * 1000.0
-        allowed = body_hand_core(depth, body.mask, cell.inv_focal_px, radius_mm, body.h_mm, edge_mm, cell.core_edge_low_mm).ravel()
+        allowed = body_hand_core(
+            depth, body.mask, cell.inv_focal_px, radius_mm, body.h_mm, edge_mm, cell.core_edge_low_mm
+        ).ravel()
     if p.behind_head_limit:
         fx_, fy_ = torso.forward
         fwd = (px.x_mm - head_m[0] * 1000.0) * fx_ + (px.y_mm - head_m[1] * 1000.0) * fy_
@@ -69,7 +77,13 @@ def hand_search_region(
 
 
 def hand_candidates(
-    fld: GeodesicField, side: np.ndarray, depth: np.ndarray, body: UpperBody, order: np.ndarray, cell: CellFrame, p: PerceptionParams
+    fld: GeodesicField,
+    side: np.ndarray,
+    depth: np.ndarray,
+    body: UpperBody,
+    order: np.ndarray,
+    cell: CellFrame,
+    p: PerceptionParams,
 ) -> tuple[dict[int, Hand], bool, np.ndarray]:
     """Hand blobs among the farthest pixels -> ({side: Hand}, hands merged, candidate pixels).
 
@@ -148,7 +162,14 @@ def hand_candidates(
 
 
 def hand_near(
-    pred_m: np.ndarray, s: int, side: np.ndarray, depth: np.ndarray, body: UpperBody, order: np.ndarray, cell: CellFrame, p: PerceptionParams
+    pred_m: np.ndarray,
+    s: int,
+    side: np.ndarray,
+    depth: np.ndarray,
+    body: UpperBody,
+    order: np.ndarray,
+    cell: CellFrame,
+    p: PerceptionParams,
 ) -> Hand | None:
     """The largest blob among arm ``s``'s far candidates within ``hand_gate_m`` of ``pred_m``.
 

@@ -163,7 +163,9 @@ class PerceptionParams:
         for f in dataclasses.fields(self):
             _check(f, getattr(self, f.name))
         if self.hand_strategy not in HAND_STRATEGIES:
-            raise ValueError(f"perception.hand_strategy: must be one of {', '.join(HAND_STRATEGIES)}, got {self.hand_strategy!r}")
+            raise ValueError(
+                f"perception.hand_strategy: must be one of {', '.join(HAND_STRATEGIES)}, got {self.hand_strategy!r}"
+            )
 
     @classmethod
     def from_config(cls, cfg) -> PerceptionParams:

@@ -75,7 +75,9 @@ class Perceiver:
         self.camera = Camera.from_config(cfg.camera)
         self.cell = CellFrame.from_config(cfg, self.camera, p)
         keep_out = box_keep_out_mm(cfg.box.centre_m, cfg.box.size_m, p.box_wall_margin_m, p.box_floor_margin_m)
-        self.segmenter = UpperBodySegmenter(self.camera, self.cell.box_mm, p.jump_limit_mm, p.support_min_neighbours, keep_out)
+        self.segmenter = UpperBodySegmenter(
+            self.camera, self.cell.box_mm, p.jump_limit_mm, p.support_min_neighbours, keep_out
+        )
         self.shape = self.segmenter.shape
         self.upright = UprightHeight(p)
         self.tracker = HandTracker(p)

@@ -39,7 +39,11 @@ BODY_CHECKS = (
 
 #: On the head-top blob (a :class:`head.HeadTop`).
 HEAD_CHECKS = (
-    Check("head_sized", "no head-sized blob among the highest pixels", lambda hd, p, c: not hd.area_m2 < p.head_min_area_m2),
+    Check(
+        "head_sized",
+        "no head-sized blob among the highest pixels",
+        lambda hd, p, c: not hd.area_m2 < p.head_min_area_m2,
+    ),
     Check(
         "not_a_flat_object",
         "the highest blob is too wide to be a head (a flat object)",
@@ -55,7 +59,11 @@ HEAD_CHECKS = (
 #: On the area (m^2) the geodesics from the head top reach: a head-like top on something too
 #: small to carry it is a robot arm or a box on a shelf.
 SURFACE_CHECKS = (
-    Check("on_a_body_sized_surface", "highest blob is not on a body-sized surface", lambda a, p, c: not a < p.worker_min_area_m2),
+    Check(
+        "on_a_body_sized_surface",
+        "highest blob is not on a body-sized surface",
+        lambda a, p, c: not a < p.worker_min_area_m2,
+    ),
 )
 
 

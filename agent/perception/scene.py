@@ -65,7 +65,9 @@ class BodyPixels:
     def of(cls, depth: np.ndarray, body: UpperBody, cell: CellFrame) -> BodyPixels:
         idx = body.index
         d = depth.ravel()[idx].astype(np.float64)
-        return cls(idx, body.x_mm.ravel()[idx], body.y_mm.ravel()[idx], body.h_mm.ravel()[idx], d * d * cell.area_per_mm2)
+        return cls(
+            idx, body.x_mm.ravel()[idx], body.y_mm.ravel()[idx], body.h_mm.ravel()[idx], d * d * cell.area_per_mm2
+        )
 
     @property
     def n(self) -> int:

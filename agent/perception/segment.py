@@ -114,14 +114,14 @@ class UpperBodySegmenter:
         # the last frame's (mask, x, y, h) images: handed out again, cleared where the last frame
         # wrote them, once nothing outside holds them (zeroing four whole images per frame is
         # memory traffic of the size of the frame's other work)
-        self._out = None
+        self._out: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def __call__(self, depth_mm: np.ndarray) -> UpperBody:
         check_depth_image(depth_mm, self.shape)
         h, w = self.shape
         out = self._out
         clear = out is not None and _unshared(out)
-        if not clear:
+        if out is None or not clear:
             out = (np.zeros((h, w), np.uint8), np.zeros((h, w), np.int32), np.zeros((h, w), np.int32), np.zeros((h, w), np.int32))
             self._out = out
         mask, x, y, z = out

@@ -52,5 +52,7 @@ def shoulder_line(px: BodyPixels, head_m: np.ndarray, p: PerceptionParams) -> To
     ax, ay = math.cos(angle), math.sin(angle)
     half_len = math.sqrt(3.0 * max(lam, 0.0))  # a uniform strip of length L has var L^2/12
     zs = float(wts @ z_b[sel]) / wsum
-    shoulders = np.array([[mx - ax * half_len, my - ay * half_len, zs], [mx + ax * half_len, my + ay * half_len, zs]]) / 1000.0
+    shoulders = (
+        np.array([[mx - ax * half_len, my - ay * half_len, zs], [mx + ax * half_len, my + ay * half_len, zs]]) / 1000.0
+    )
     return Torso(angle, shoulders, (ax, ay), (mx, my))

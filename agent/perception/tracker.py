@@ -29,7 +29,9 @@ class HandTracker:
         self._motion: dict[int, tuple[np.ndarray, np.ndarray, float] | None] = {LEFT: None, RIGHT: None}
         self._n_gated = {LEFT: 0, RIGHT: 0}
 
-    def gate(self, hands: dict[int, Hand], t: float, search_near: Callable[[int, np.ndarray], Hand | None]) -> tuple[dict[int, Hand], bool]:
+    def gate(
+        self, hands: dict[int, Hand], t: float, search_near: Callable[[int, np.ndarray], Hand | None]
+    ) -> tuple[dict[int, Hand], bool]:
         """Replace a hand that jumps away from where its arm's hand was heading.
 
         Per arm, the hand is predicted at constant velocity from the last reported one; when the
@@ -71,9 +73,9 @@ class HandTracker:
         """Swap when the previous frame's hands say so by a clear margin."""
         pl, pr = self._prev[LEFT], self._prev[RIGHT]
         if LEFT in hands and RIGHT in hands and pl is not None and pr is not None:
-            l, r = hands[LEFT].point_m, hands[RIGHT].point_m
-            straight = np.linalg.norm(l - pl) + np.linalg.norm(r - pr)
-            swapped = np.linalg.norm(l - pr) + np.linalg.norm(r - pl)
+            left, right = hands[LEFT].point_m, hands[RIGHT].point_m
+            straight = np.linalg.norm(left - pl) + np.linalg.norm(right - pr)
+            swapped = np.linalg.norm(left - pr) + np.linalg.norm(right - pl)
             if swapped + self.p.swap_margin_m < straight:
                 hands = {LEFT: hands[RIGHT].relabel(LEFT), RIGHT: hands[LEFT].relabel(RIGHT)}
         self._prev = {s: (hands[s].point_m if s in hands else None) for s in ARMS}

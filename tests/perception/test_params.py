@@ -6,7 +6,7 @@ import math
 import pytest
 
 from agent.config import load_config
-from agent.perception import PerceptionParams, Perceiver
+from agent.perception import Perceiver, PerceptionParams
 
 
 def test_from_config_takes_the_configs_values_and_the_defaults_for_the_rest():
@@ -57,8 +57,13 @@ def test_a_bad_value_is_refused_in_one_line_naming_field_value_and_bound(changes
 def test_every_field_has_a_bound_or_is_a_switch_or_a_choice():
     # a new tunable gets its validation with it: a numeric field without bounds must be a
     # signed quantity on purpose (heights and offsets that may be negative)
-    signed = {"head_min_above_bench_m", "head_max_over_bench_m", "side_below_shoulder_m", "hand_core_edge_low_m",
-              "hand_max_behind_head_m"}
+    signed = {
+        "head_min_above_bench_m",
+        "head_max_over_bench_m",
+        "side_below_shoulder_m",
+        "hand_core_edge_low_m",
+        "hand_max_behind_head_m",
+    }
     for f in dataclasses.fields(PerceptionParams):
         if isinstance(f.default, (bool, str)):
             continue

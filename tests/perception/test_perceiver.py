@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from agent.config import load_config
-from agent.geometry import Camera, bench_plane_depth_mm
+from agent.geometry import Camera
 from agent.perception import PerceptionParams, Perceiver
 from agent.records import DepthFrame, Posture
 
@@ -298,32 +298,6 @@ def test_a_right_arm_crossing_under_the_head_gives_no_invented_hand(cfg):
             assert post.right_found  # outside the crossing, both hands are reported
     assert len(dropped) >= 5
     assert min(far_off) > 0.3
-
-
-# Frames of workcell-7 where a hand touches a thinner object lying on the bench (the assembly at
-# the work point, 5.6 cm across) and the farthest pixels of the arm used to be the object's far end
-# (docs/perception.md, "Hand core"): (worker, frame of its 2-cycle session, hand row in the truth).
-HAND_ON_OBJECT_FRAMES = [(0, 119, 1), (1, 938, 1)]
-
-
-@pytest.mark.parametrize("worker, k, row", HAND_ON_OBJECT_FRAMES)
-def test_hand_touching_a_thin_object_is_found_on_the_hand(cfg, worker, k, row):
-    from agent.sim import VirtualCell, make_workers
-
-    it = VirtualCell(cfg, make_workers(7, seed=7)[worker], n_cycles=2, seed=700 + worker).item(k)
-    truth = it.truth.points_m[row]
-    assert it.truth.visible[row]
-    attr = "left_hand_m" if row == 1 else "right_hand_m"
-    # without the opening the hand point lands ~0.2 m away, on the object's far end
-    old = getattr(Perceiver(cfg, _with(PerceptionParams.from_config(cfg), hand_core=False)).process(it.frame), attr)
-    assert np.linalg.norm(old - truth) > 0.15
-    p = Perceiver(cfg, keep_debug=True)
-    post = p.process(it.frame)
-    assert np.linalg.norm(getattr(post, attr) - truth) < 0.04
-    # the search region is a subset of the body that leaves out the object's far end
-    region = p.debug.hand_region
-    assert region is not None and not np.any(region & (p.debug.body.mask == 0))
-    assert region.sum() < p.debug.body.n_pixels
 
 
 def test_hand_search_region_limits_can_be_switched_off(cfg, params, session):

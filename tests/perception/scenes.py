@@ -1,0 +1,166 @@
+"""Depth scenes built from primitives: a worker's head, shoulders, arms and hands as height fields.
+
+Each primitive is the top surface of a solid seen from above, z(x, y) over its footprint; the
+scene is their maximum over a background at the bench's height. It is rendered by projecting
+a dense grid of its surface points into the camera and keeping the nearest per pixel, so the
+tests know exactly where the head top and the hands are, whatever the simulator draws.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agent.geometry import Camera, bench_plane_depth_mm
+
+#: Spacing (m) of the rendered surface points: well under a pixel's footprint (~4 mm at 1 m).
+GRID_M = 0.0025
+
+
+@dataclass(frozen=True)
+class Capsule:
+    """The upper half of a capsule from ``a`` to ``b`` (cell points, m) of radius ``r``."""
+
+    a: tuple[float, float, float]
+    b: tuple[float, float, float]
+    r: float
+
+    def bounds(self):
+        a, b = np.array(self.a), np.array(self.b)
+        return np.minimum(a, b)[:2] - self.r, np.maximum(a, b)[:2] + self.r
+
+    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        a, b = np.array(self.a), np.array(self.b)
+        z = np.full(x.shape, -np.inf)
+        for t in np.linspace(0.0, 1.0, 40):
+            c = a + t * (b - a)
+            d2 = (x - c[0]) ** 2 + (y - c[1]) ** 2
+            inside = d2 < self.r**2
+            z = np.where(inside, np.maximum(z, c[2] + np.sqrt(np.where(inside, self.r**2 - d2, 0.0))), z)
+        return z
+
+
+@dataclass(frozen=True)
+class Head:
+    """A head: a dome of radius ``r`` with its apex at ``top``, and a steep skirt down to
+    ``skirt_to_z`` (the side of the head and the neck, seen from above)."""
+
+    top: tuple[float, float, float]
+    r: float = 0.09
+    skirt_to_z: float = 1.38
+    skirt_slope: float = 2.5  # m of height per m outwards
+
+    def bounds(self):
+        reach = self.r + (self.top[2] - self.r - self.skirt_to_z) / self.skirt_slope
+        c = np.array(self.top[:2])
+        return c - reach, c + reach
+
+    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        cx, cy, top = self.top
+        d = np.hypot(x - cx, y - cy)
+        dome = top - self.r + np.sqrt(np.clip(self.r**2 - d**2, 0.0, None))
+        skirt = top - self.r - (d - self.r) * self.skirt_slope
+        z = np.where(d <= self.r, dome, skirt)
+        return np.where(z >= self.skirt_to_z, z, -np.inf)
+
+
+@dataclass(frozen=True)
+class Slab:
+    """A flat-topped block: its top at ``z`` over ``x0..x1`` by ``y0..y1`` (m)."""
+
+    x0: float
+    x1: float
+    y0: float
+    y1: float
+    z: float
+
+    def bounds(self):
+        return np.array([self.x0, self.y0]), np.array([self.x1, self.y1])
+
+    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        inside = (x >= self.x0) & (x <= self.x1) & (y >= self.y0) & (y <= self.y1)
+        return np.where(inside, self.z, -np.inf)
+
+
+@dataclass
+class Scene:
+    parts: list = field(default_factory=list)
+
+    def add(self, *parts) -> Scene:
+        self.parts.extend(parts)
+        return self
+
+    def render(self, cfg) -> np.ndarray:
+        """(H, W) uint16 depth (mm) of the scene in ``cfg``'s camera, the bench plane elsewhere."""
+        cam = Camera.from_config(cfg.camera)
+        depth = np.nan_to_num(bench_plane_depth_mm(cam, cfg.bench.top_height_m), nan=0.0, posinf=0.0)
+        for part in self.parts:
+            lo, hi = part.bounds()
+            xs = np.arange(lo[0], hi[0] + GRID_M, GRID_M)
+            ys = np.arange(lo[1], hi[1] + GRID_M, GRID_M)
+            x, y = np.meshgrid(xs, ys)
+            z = part.height(x, y)
+            keep = np.isfinite(z)
+            pts = np.stack([x[keep], y[keep], z[keep]], 1)
+            uv, dz = cam.project(pts)
+            u, v = np.round(uv[:, 0]).astype(int), np.round(uv[:, 1]).astype(int)
+            ok = (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height) & (dz > 0)
+            np.minimum.at(depth, (v[ok], u[ok]), dz[ok] * 1000.0)
+        return np.round(depth).astype(np.uint16)
+
+
+def rotate(p, angle_rad: float, about=(0.0, -0.25)):
+    """``p`` (x, y, z) turned by ``angle_rad`` counter-clockwise seen from above, about ``about``."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    dx, dy = p[0] - about[0], p[1] - about[1]
+    return (about[0] + c * dx - s * dy, about[1] + s * dx + c * dy, p[2])
+
+
+@dataclass(frozen=True)
+class Worker:
+    """An upright worker at the bench, facing +y, both hands resting on it; ``turn_rad`` turns him
+    (counter-clockwise seen from above = towards his left). Hand centres are the truth."""
+
+    x: float = 0.0
+    y: float = -0.25
+    height_m: float = 1.62
+    left_hand: tuple[float, float] = (-0.22, 0.16)
+    right_hand: tuple[float, float] = (0.22, 0.16)
+    turn_rad: float = 0.0
+    bench_top_m: float = 0.92
+
+    def _at(self, p):
+        return rotate((p[0] + self.x, p[1] + self.y, p[2]), self.turn_rad, about=(self.x, self.y))
+
+    @property
+    def head_top_m(self) -> np.ndarray:
+        return np.array(self._at((0.0, 0.0, self.height_m)))
+
+    def hand_m(self, which: str) -> np.ndarray:
+        hx, hy = self.left_hand if which == "left" else self.right_hand
+        return np.array(rotate((hx, hy, self.bench_top_m + 0.04), self.turn_rad, about=(self.x, self.y)))
+
+    def parts(self) -> list:
+        sh_z = self.height_m - 0.25
+        a = self._at
+        parts = [
+            Head(a((0.0, 0.0, self.height_m)), skirt_to_z=sh_z - 0.02),
+            Capsule(a((-0.17, 0.0, sh_z - 0.06)), a((0.17, 0.0, sh_z - 0.06)), 0.07),  # shoulders
+        ]
+        for sx, (hx, hy) in ((-1.0, self.left_hand), (1.0, self.right_hand)):
+            shoulder = a((sx * 0.19, 0.0, sh_z - 0.07))
+            elbow = a((sx * 0.24, 0.02, sh_z - 0.30))
+            # the hand lies on the bench, its centre line just above the top
+            wrist = rotate((hx, hy - 0.07, self.bench_top_m + 0.035), self.turn_rad, about=(self.x, self.y))
+            tip = rotate((hx, hy + 0.03, self.bench_top_m + 0.01), self.turn_rad, about=(self.x, self.y))
+            parts += [
+                Capsule(shoulder, elbow, 0.05),
+                Capsule(elbow, wrist, 0.04),
+                Capsule(wrist, tip, 0.045),
+            ]
+        return parts
+
+    def scene(self) -> Scene:
+        return Scene(self.parts())
