@@ -148,8 +148,9 @@ def chosen_config(cfg: CellConfig) -> tuple[CellConfig, dict]:
     return dataclasses.replace(cfg, workspace=ws, perception=pc), RECOMMENDED
 
 
-#: Config values the evaluation below chose (see docs/perception.md), applied explicitly so the
-#: "chosen" figures do not depend on what models/cell.yaml says today; proposed for the file.
+#: Cell-config values the "chosen" rows are benchmarked with, applied explicitly so their figures
+#: do not depend on what models/cell.yaml says (docs/decisions/perception-workspace-cut.md). The
+#: perception tunables themselves are PerceptionParams (agent/perception/params.py).
 RECOMMENDED = {
     "workspace": {"min_height_above_bench_m": 0.015},
     "perception": {"step_weight_mm_per_px": 0},

@@ -86,3 +86,24 @@ def test_switches_are_fields_not_sentinel_values():
     assert all(getattr(p, s) for s in switches)  # every rule is on by default
     assert p.geodesic_jumps_mm == (p.max_jump_mm, p.jump_penalty_mm)
     assert dataclasses.replace(p, penalised_jumps=False).geodesic_jumps_mm == (0, 0)
+
+
+def test_every_tunable_is_documented_with_its_default():
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "perception.md").read_text(encoding="utf-8")
+    rows = {}
+    for line in doc.splitlines():
+        if line.startswith("| `"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            rows[cells[0].strip("`")] = cells[1]
+    for f in dataclasses.fields(PerceptionParams):
+        assert f.name in rows, f"docs/perception.md: no row for {f.name}"
+        shown = rows[f.name]
+        default = f.default
+        if isinstance(default, bool):
+            assert shown == str(default).lower(), f.name
+        elif isinstance(default, str):
+            assert shown == default, f.name
+        else:
+            assert float(shown) == default, f.name
