@@ -130,6 +130,9 @@ class Worker:
     right_hand: tuple[float, float] = (0.22, 0.16)
     turn_rad: float = 0.0
     bench_top_m: float = 0.92
+    #: False: the upper arms hang straight down, hidden under the shoulders; from above each
+    #: forearm starts far below the shoulder surface (a depth jump the paper's graph cuts)
+    upper_arms: bool = True
 
     def _at(self, p):
         return rotate((p[0] + self.x, p[1] + self.y, p[2]), self.turn_rad, about=(self.x, self.y))
@@ -151,12 +154,13 @@ class Worker:
         ]
         for sx, (hx, hy) in ((-1.0, self.left_hand), (1.0, self.right_hand)):
             shoulder = a((sx * 0.19, 0.0, sh_z - 0.07))
-            elbow = a((sx * 0.24, 0.02, sh_z - 0.30))
+            elbow = a((sx * 0.24, 0.02, sh_z - 0.30)) if self.upper_arms else a((sx * 0.19, 0.0, sh_z - 0.32))
             # the hand lies on the bench, its centre line just above the top
             wrist = rotate((hx, hy - 0.07, self.bench_top_m + 0.035), self.turn_rad, about=(self.x, self.y))
             tip = rotate((hx, hy + 0.03, self.bench_top_m + 0.01), self.turn_rad, about=(self.x, self.y))
+            if self.upper_arms:
+                parts.append(Capsule(shoulder, elbow, 0.05))
             parts += [
-                Capsule(shoulder, elbow, 0.05),
                 Capsule(elbow, wrist, 0.04),
                 Capsule(wrist, tip, 0.045),
             ]

@@ -8,7 +8,7 @@ import pytest
 
 from agent.config import load_config
 from agent.geometry import Camera
-from agent.perception import PerceptionParams, Perceiver
+from agent.perception import Perceiver, PerceptionParams
 from agent.records import DepthFrame, Posture
 
 #: the frames' stride: the tracker still sees every 4th frame (0.27 s apart at 15 fps)
@@ -159,18 +159,6 @@ def test_robot_arm_reaching_into_the_workspace_is_not_a_worker(cfg, session):
     _assert_absent(post)
 
 
-def test_worker_with_the_robot_arm_in_view_is_still_found(cfg, session):
-    _, items = session
-    it = items[len(items) // 3]
-    cam = Camera.from_config(cfg.camera)
-    depth = it.frame.depth_mm.copy()
-    for y in np.linspace(0.45, 0.75, 30):
-        (u, v), _ = cam.project(np.array([-0.6, y, 1.4]))
-        depth[int(v) - 1 : int(v) + 2, int(u) - 3 : int(u) + 4] = int(round((cam.position[2] - 1.4) * 1000))
-    post = Perceiver(cfg).process(DepthFrame(0, 0.0, depth))
-    assert post.head_found and np.linalg.norm(post.head_m - it.truth.points_m[0]) < 0.03
-
-
 def test_frames_at_640x480(cfg):
     from agent.sim import VirtualCell, make_workers
 
@@ -300,30 +288,8 @@ def test_a_right_arm_crossing_under_the_head_gives_no_invented_hand(cfg):
     assert min(far_off) > 0.3
 
 
-def test_hand_search_region_limits_can_be_switched_off(cfg, params, session):
-    _, items = session
-    p = Perceiver(cfg, _with(params, hand_core=False, behind_head_limit=False), keep_debug=True)
-    p.process(items[3].frame)
-    assert p.debug.hand_region is None
-    p = Perceiver(cfg, _with(params, hand_core=False), keep_debug=True)  # only the limit behind the head
-    p.process(items[3].frame)
-    region = p.debug.hand_region
-    assert region is not None and region.sum() <= p.debug.body.n_pixels
-
-
 def test_paper_strategy_runs_and_finds_heads(cfg, params, session):
     _, items = session
     paper = Perceiver(cfg, _with(params, hand_strategy="paper", step_weight_mm_per_px=0))
     for post, it in zip(_run(paper, items[:15]), items):
         assert np.linalg.norm(post.head_m - it.truth.points_m[0]) < 0.03
-
-
-def test_config_without_penalised_jumps_is_the_papers_graph(cfg, params, session):
-    _, items = session
-    p = Perceiver(cfg, _with(params, penalised_jumps=False), keep_debug=True)
-    p.process(items[5].frame)
-    fld = p.debug.geodesic
-    depth = items[5].frame.depth_mm.astype(np.int64)
-    par = fld.parent.ravel()
-    for i in fld.order[1:]:
-        assert abs(depth.flat[i] - depth.flat[par[i]]) <= cfg.perception.jump_limit_mm

@@ -127,3 +127,50 @@ def test_the_checks_are_named_predicates_in_order():
     ]
     assert [(c.name, c.switch) for c in pl.HAND_CHECKS] == [("at_arms_ends", "short_arm_rule")]
     assert all(hasattr(PerceptionParams(), c.switch) for c in pl.HAND_CHECKS)
+
+
+def test_a_forearm_below_a_hidden_upper_arm_is_reached_through_a_penalised_jump(cfg):
+    # upper arms hanging straight down under the shoulders: from above, each forearm starts ~0.2 m
+    # below the shoulder surface, a step the paper's jump limit cuts
+    worker = Worker(upper_arms=False)
+    depth = worker.scene().render(cfg)
+    params = PerceptionParams.from_config(cfg)
+    post, _ = _perceive(cfg, depth, params)
+    assert _xy_err(post.left_hand_m, worker.hand_m("left")) < HAND_TOL_M
+    assert _xy_err(post.right_hand_m, worker.hand_m("right")) < HAND_TOL_M
+    cut, dbg = _perceive(cfg, depth, dataclasses.replace(params, penalised_jumps=False))
+    # jumps cut: the hands are unreachable and the farthest pixels are on the shoulders
+    assert _xy_err(cut.left_hand_m, worker.hand_m("left")) > 0.3
+    assert _xy_err(cut.right_hand_m, worker.hand_m("right")) > 0.3
+    # and the graph is the paper's: no edge of the shortest-path tree crosses the jump limit
+    d = depth.astype(np.int64).ravel()
+    par = dbg.geodesic.parent.ravel()
+    kids = dbg.geodesic.order[1:]
+    assert np.all(np.abs(d[kids] - d[par[kids]]) <= params.jump_limit_mm)
+
+
+def test_the_hand_search_region_limits_switch_off_one_by_one(cfg):
+    # a leaning back sloping down away from the head, up to 0.3 m behind it
+    back = Capsule((0.0, -0.30, 1.30), (0.0, -0.55, 1.12), 0.12)
+    depth = Worker().scene().add(back).render(cfg)
+    params = PerceptionParams.from_config(cfg)
+    _, both = _perceive(cfg, depth, params)
+    _, none = _perceive(cfg, depth, dataclasses.replace(params, hand_core=False, behind_head_limit=False))
+    assert none.hand_region is None
+    _, behind_only = _perceive(cfg, depth, dataclasses.replace(params, hand_core=False))
+    body = behind_only.body.mask.astype(bool)
+    region = behind_only.hand_region.astype(bool)
+    # behind the head only: the body minus the back's far end
+    assert not np.any(region & ~body) and 0 < region.sum() < body.sum()
+    # with the opening too: a subset of that
+    assert not np.any(both.hand_region.astype(bool) & ~region)
+    assert both.hand_region.sum() < region.sum()
+
+
+def test_a_robot_arm_high_in_view_does_not_take_the_head(cfg):
+    # the robot's arm at the far left, beyond the bench's worker side, higher than the head
+    worker = Worker()
+    arm = Capsule((-0.6, 0.45, 1.75), (-0.6, 0.75, 1.75), 0.05)
+    post, dbg = _perceive(cfg, worker.scene().add(arm).render(cfg))
+    assert post.present, dbg.reason
+    assert np.linalg.norm(post.head_m - worker.head_top_m) < 0.015
