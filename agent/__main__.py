@@ -22,7 +22,15 @@ for _sig in (signal.SIGINT, signal.SIGTERM):
 def main() -> int:
     from agent.cli import main as cli_main
 
-    return cli_main(early_signals=_early_signals)
+    try:
+        code = cli_main(early_signals=_early_signals)
+    except KeyboardInterrupt:  # a signal between the command's end and here: all is closed already
+        code = 0
+    # the claws are closed and the log flushed: a signal from here on must not turn a clean
+    # exit into Python's death by SIGINT
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+    return code
 
 
 if __name__ == "__main__":

@@ -497,6 +497,14 @@ def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
+def _ignore_signals() -> None:
+    try:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        pass
+
+
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return text[:300] if text else type(exc).__name__
@@ -525,6 +533,7 @@ def main(argv=None, early_signals: list[int] | None = None) -> int:
             func = getattr(args, "func", cmd_demo)
             return func(args)
     except KeyboardInterrupt:
+        _ignore_signals()  # the commands' cleanup has run; a second signal must not cut this short
         print("gesture-agent: stopped by a signal; claws closed", file=sys.stderr)
         return EXIT_OK
     except StoppedEarly as exc:

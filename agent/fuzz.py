@@ -181,6 +181,9 @@ class FuzzBase:
         model = root / "model"
         if not model.exists():
             shutil.copytree(models_dir() / "default", model)
+        # once untimed: numba compiles (or loads its cache) on the first replay, which under load
+        # can take longer than a case's time limit
+        run_cli(["replay", str(short), "--fast", "--quiet"], time_limit_s=600.0)
         return cls(root, rec, short, default_config_path().read_text(), model,
                    np.array([it.frame.t for it in items]), np.stack([it.truth.points_m for it in items]),
                    np.array([it.frame.index for it in items]))
