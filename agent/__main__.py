@@ -1,35 +1,31 @@
 """``python -m agent`` and the ``gesture-agent`` command.
 
-A signal may come while the agent is still importing its libraries: this module, the first
-code of the agent to run, remembers it instead of dying mid-import, and :func:`agent.cli.main`
-then stops cleanly before opening anything.
+The first code of the agent to run: from here on a signal is a request to stop that the
+command acts on between its steps (:mod:`agent.stop`), never an exception mid-import.
 """
 
-import signal
+import os
 import sys
 
-_early_signals: list[int] = []
+from agent.stop import remember_signals, signalled
 
-
-def _remember(signum, frame):
-    _early_signals.append(signum)
-
-
-for _sig in (signal.SIGINT, signal.SIGTERM):
-    signal.signal(_sig, _remember)
+remember_signals()
 
 
 def main() -> int:
     from agent.cli import main as cli_main
 
-    try:
-        code = cli_main(early_signals=_early_signals)
-    except KeyboardInterrupt:  # a signal between the command's end and here: all is closed already
-        code = 0
-    # the claws are closed and the log flushed: a signal from here on must not turn a clean
-    # exit into Python's death by SIGINT
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, signal.SIG_IGN)
+    code = cli_main()
+    if signalled():
+        # stopped for a signal: the claws are closed and the log flushed. A signal that came
+        # while a library was initialising can still make the interpreter's own shutdown end
+        # the process by SIGINT, so the exit status is set here, after flushing what is left.
+        import logging
+
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
     return code
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import signal
 import sys
 import time
 import warnings
@@ -20,6 +19,7 @@ import numpy as np
 
 from agent.errors import InputError
 from agent.online import DEFAULT_SPOTTER, SPOTTERS
+from agent.stop import check_stop
 
 EXIT_OK, EXIT_INPUT, EXIT_USAGE, EXIT_INTERNAL = 0, 1, 2, 3
 
@@ -167,6 +167,7 @@ def cmd_demo(args) -> int:
 
     cfg = _load_config_or_exit(args.config)
     model = _load_model_or_exit(args.model)
+    check_stop()
     if args.cycles < 1 or args.cycles > 1000:
         raise InputError(f"--cycles: must be within [1, 1000], got {args.cycles}")
     scene = virtual_scene(cfg)
@@ -228,6 +229,7 @@ def cmd_replay(args) -> int:
 
     cfg = _load_config_or_exit(args.config)
     model = _load_model_or_exit(args.model)
+    check_stop()
     rec = _open_recording(args.recording)
     try:
         cfg = cfg.with_camera(rec.camera_config)
@@ -237,6 +239,7 @@ def cmd_replay(args) -> int:
         log = EventLog(args.log)
         try:
             agent = CellAgent(cfg, model, None, spotter=args.spotter, log=log)
+            check_stop()
             link = BoardLink(board.serial(), cfg.board, clock=clock)
             agent.board = link
             try:
@@ -277,6 +280,7 @@ def cmd_run(args) -> int:
     port = args.port or cfg.board.port
     if not port:
         raise InputError("board.port: empty (give --port or set it in the config)")
+    check_stop()
     if args.recording:
         source = _open_recording(args.recording)
         realtime = True
@@ -300,6 +304,7 @@ def cmd_run(args) -> int:
     log = EventLog(args.log)
     try:
         agent = CellAgent(cfg, model, link, spotter=args.spotter, log=log, imu_from_source=False)
+        check_stop()
         res = run(agent, source, realtime=realtime, status=not args.quiet)
     finally:
         log.close()
@@ -389,6 +394,7 @@ def cmd_calibrate(args) -> int:
 
         cell = VirtualCell(cfg, make_workers(1)[0], n_cycles=1, seed=0)
         frames = [cell.empty_frame(k) for k in range(args.frames)]
+    check_stop()
     data = calibrated_config(cfg, frames)
     from agent.config import config_from_dict
 
@@ -493,47 +499,30 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
-def _ignore_signals() -> None:
-    try:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, signal.SIG_IGN)
-    except ValueError:  # not the main thread
-        pass
-
-
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return text[:300] if text else type(exc).__name__
 
 
-def main(argv=None, early_signals: list[int] | None = None) -> int:
-    """The command line. ``early_signals``: signals that came while the agent was importing
-    (``agent.__main__`` remembers them); any of them stops it before it opens anything."""
-    # SIGINT and SIGTERM act as Ctrl-C from here on: during start-up they unwind through the
-    # commands' cleanup; once frames flow, the loop turns both into a clean stop
-    try:
-        signal.signal(signal.SIGTERM, _raise_interrupt)
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-    except ValueError:  # not the main thread (tests calling main directly)
-        pass
-    if early_signals:
-        print("gesture-agent: stopped by a signal during start-up; nothing was opened", file=sys.stderr)
-        return EXIT_OK
+def main(argv=None) -> int:
+    """The command line. SIGINT and SIGTERM are requests to stop (:mod:`agent.stop`): the
+    commands act on them between their start-up steps and the loop between frames."""
+    from agent.stop import StopRequested, clear_requests, remember_signals, restore_signals
+
+    old_handlers = remember_signals()
     if not logging.getLogger().handlers:
         logging.basicConfig(format="gesture-agent: %(name)s: %(message)s", level=logging.WARNING)
     try:
         with warnings.catch_warnings():
             warnings.showwarning = _show_warning
+            check_stop()
             ap = build_parser()
             args = ap.parse_args(argv)
             func = getattr(args, "func", cmd_demo)
-            return func(args)
-    except KeyboardInterrupt:
-        _ignore_signals()  # the commands' cleanup has run; a second signal must not cut this short
+            code = func(args)
+            check_stop()  # a signal the command finished before acting on
+            return code
+    except (StopRequested, KeyboardInterrupt):
         print("gesture-agent: stopped by a signal; claws closed", file=sys.stderr)
         return EXIT_OK
     except StoppedEarly as exc:
@@ -555,6 +544,9 @@ def main(argv=None, early_signals: list[int] | None = None) -> int:
         print(f"gesture-agent: internal error: {type(exc).__name__}: {_one_line(exc)} "
               f"(a bug: please report it; GESTURE_AGENT_DEBUG=1 shows the traceback)", file=sys.stderr)
         return EXIT_INTERNAL
+    finally:
+        clear_requests()
+        restore_signals(old_handlers)
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
