@@ -1,4 +1,325 @@
-"""stub"""
-class GeometryWatch: pass
-class WatchState: pass
-def check_geometry(cfg, frames): return None
+"""The run-time geometry watch: does the visible bench still sit where the config puts it?
+
+Every ``check_period_s`` the watch compares one frame with the config's geometry:
+
+* **the bench top's plane**: the pixels the config says are bench top (the box's footprint left
+  out) are grouped in cells of 20 x 20 cm; a cell whose readings are flat (interquartile range
+  within the sensor's noise) gives the bench's depth offset there, and a robust plane through the
+  cells gives the offset and the slope against the config. A worker only ever makes a pixel
+  nearer and rarely flat over a whole cell, so the median over cells ignores them.
+* **the bench top's edges**: in strips across each edge (split into 40 cm segments, so a turn
+  about the optical axis shows as segments moving apart), pixels reading the bench's depth are
+  inside, pixels reading far deeper are outside; the edge's offset is the split with the fewest
+  contradictions. Pixels nearer than the bench (a worker, an arm) carry no vote.
+
+Two disagreeing checks in a row raise ``mismatch`` with a one-line reason; it clears after the
+geometry has agreed for ``clear_s``. No verdict for ``max_unverified_s`` (the bench covered)
+is ``unverified``. Only ``ok`` lets a claw open (:attr:`WatchState.ok`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agent.commissioning.pose import median_depth
+from agent.config import CellConfig
+from agent.geometry import Camera
+
+CELL_M = 0.20
+#: bench pixels this far inside the bench's outline (the edges are the edge check's)
+BENCH_MARGIN_M = 0.05
+BOX_MARGIN_M = 0.05
+MIN_CELL_SHARE = 0.4
+MIN_FLAT_CELLS = 3
+#: offset and slope of the bench against the config that are a mismatch
+MAX_OFFSET_MM = 15.0
+MAX_SLOPE_DEG = 0.8
+#: an edge segment this far from the config's edge is a mismatch
+MAX_EDGE_M = 0.015
+#: an edge turned by more than this is a mismatch (a camera turned about its axis)
+MAX_EDGE_TURN_DEG = 1.2
+#: a segment whose best split contradicts more than this share of its votes gives no verdict
+MAX_CONTRADICTIONS = 0.03
+STRIP_M = 0.06
+SEGMENT_M = 0.40
+MIN_SEGMENT_M = 0.12
+#: a pixel this much deeper than the bench plane sees past the edge (the floor is >= 0.5 m below)
+FAR_MM = 80.0
+MIN_SIDE_PX = 12
+
+
+def _noise_mm(z_m, cfg: CellConfig):
+    """A sensor's depth spread at z (IQR-scale, mm): axial noise plus disparity steps."""
+    n = cfg.virtual_cell.depth_noise
+    sigma = n.axial_a_m + n.axial_b_per_m * (z_m - n.axial_c_m) ** 2
+    return 1000.0 * (1.35 * sigma + n.disparity_step_m_per_m2 * z_m * z_m)
+
+
+@dataclass(frozen=True)
+class WatchState:
+    """The watch's verdict. ``state``: starting | ok | mismatch | unverified."""
+
+    state: str
+    reason: str | None = None
+    t: float = 0.0
+    #: this update changed the state (emit an event / log line)
+    changed: bool = False
+    #: this update ran a check
+    checked: bool = False
+    offset_mm: float | None = None
+    slope_deg: float | None = None
+    edge_err_m: float | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.state == "ok"
+
+
+class GeometryWatch:
+    """Checks frames against ``cfg``'s geometry every ``check_period_s`` (``update`` per frame)."""
+
+    def __init__(self, cfg: CellConfig, check_period_s: float = 0.5, confirm_checks: int = 2,
+                 clear_s: float = 3.0, max_unverified_s: float = 10.0):
+        self.cfg = cfg
+        self.check_period_s = float(check_period_s)
+        self.confirm_checks = int(confirm_checks)
+        self.clear_s = float(clear_s)
+        self.max_unverified_s = float(max_unverified_s)
+        self._state = WatchState("starting", "no check yet")
+        self._last_check_t = -math.inf
+        self._last_verdict_t = None
+        self._disagree_run = 0
+        self._agree_since = None
+        self._first_t = None
+        self._build()
+
+    # ------------------------------------------------------------------ set-up
+    def _build(self) -> None:
+        cfg = self.cfg
+        cam = Camera.from_config(cfg.camera)
+        self.shape = (cam.height, cam.width)
+        dirs = cam.rays() @ cam.rotation.T
+        top = cfg.bench.top_height_m
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (top - cam.position[2]) / dirs[..., 2]
+        hit = cam.position + dirs * t[..., None]
+        t = np.where(t > 0, t, np.nan)
+        self._exp_mm = (t * 1000.0).ravel()
+        self._z_m = t.ravel()
+        x, y = hit[..., 0].ravel(), hit[..., 1].ravel()
+        b = cfg.bench
+        inside = ((x >= b.x_range_m[0] + BENCH_MARGIN_M) & (x <= b.x_range_m[1] - BENCH_MARGIN_M)
+                  & (y >= b.y_range_m[0] + BENCH_MARGIN_M) & (y <= b.y_range_m[1] - BENCH_MARGIN_M)
+                  & np.isfinite(self._exp_mm))
+        bc, bs = np.array(cfg.box.centre_m), np.array(cfg.box.size_m)
+        in_box = (np.abs(x - bc[0]) <= bs[0] / 2 + BOX_MARGIN_M) & (np.abs(y - bc[1]) <= bs[1] / 2 + BOX_MARGIN_M)
+        bench = np.flatnonzero(inside & ~in_box)
+        cx = np.floor((x[bench] - b.x_range_m[0]) / CELL_M).astype(int)
+        cy = np.floor((y[bench] - b.y_range_m[0]) / CELL_M).astype(int)
+        self._cells = []
+        for key in sorted(set(zip(cx.tolist(), cy.tolist()))):
+            idx = bench[(cx == key[0]) & (cy == key[1])]
+            if idx.size < 20:
+                continue
+            self._cells.append((idx, float(np.mean(x[idx])), float(np.mean(y[idx])),
+                                float(np.median(_noise_mm(self._z_m[idx], cfg)))))
+        self._segments = []
+        x0, x1 = b.x_range_m
+        y0, y1 = b.y_range_m
+        # (name, signed distance inside the bench, coordinate along the edge, its extent)
+        for name, s, along, lo, hi in (
+            ("worker-side", y - y0, x, x0, x1), ("robot-side", y1 - y, x, x0, x1),
+            ("left", x - x0, y, y0, y1), ("right", x1 - x, y, y0, y1),
+        ):
+            near = (np.abs(s) <= STRIP_M) & np.isfinite(self._exp_mm) & (along >= lo + STRIP_M) & (along <= hi - STRIP_M)
+            near &= ~((np.abs(x - bc[0]) <= bs[0] / 2 + STRIP_M) & (np.abs(y - bc[1]) <= bs[1] / 2 + STRIP_M))
+            n_seg = max(1, int(round((hi - lo - 2 * STRIP_M) / SEGMENT_M)))
+            edges = np.linspace(lo + STRIP_M, hi - STRIP_M, n_seg + 1)
+            for k in range(n_seg):
+                sel = np.flatnonzero(near & (along >= edges[k]) & (along < edges[k + 1]))
+                if sel.size == 0:
+                    continue
+                extent = float(np.ptp(along[sel]))
+                inner = np.count_nonzero(s[sel] > 0.01)
+                outer = np.count_nonzero(s[sel] < -0.01)
+                if extent < MIN_SEGMENT_M or inner < MIN_SIDE_PX or outer < MIN_SIDE_PX:
+                    continue  # out of view (or too little of it)
+                pix = float(np.median(self._z_m[sel])) / min(cam.fx, cam.fy)
+                self._segments.append((f"{name} edge", sel, s[sel], along[sel],
+                                       float(np.median(_noise_mm(self._z_m[sel], cfg))) + 15.0,
+                                       1.5 * pix + 0.003))
+
+    # ------------------------------------------------------------------ one check
+    def measure(self, depth_mm: np.ndarray):
+        """(verdict, reason, details) for one depth image: verdict True (agrees), False, or None."""
+        d = np.asarray(depth_mm)
+        if d.shape != self.shape:
+            return False, (f"the frames are {d.shape[1]}x{d.shape[0]}, the config's camera "
+                           f"{self.shape[1]}x{self.shape[0]}"), {}
+        flat = d.ravel().astype(np.float64)
+        flat[flat == 0] = np.nan
+        r = flat - self._exp_mm
+        rows = []
+        for idx, xc, yc, noise in self._cells:
+            rc = r[idx]
+            rc = rc[np.isfinite(rc)]
+            if rc.size < MIN_CELL_SHARE * idx.size:
+                continue
+            q25, q50, q75 = np.percentile(rc, [25, 50, 75])
+            if q75 - q25 <= noise + 15.0:
+                rows.append((xc, yc, q50))
+        details = {}
+        if len(rows) >= MIN_FLAT_CELLS:
+            a = np.array(rows)
+            keep = np.ones(len(a), bool)
+            coef = None
+            for _ in range(3):
+                k = a[keep]
+                if k.shape[0] < MIN_FLAT_CELLS:
+                    break
+                spread_x, spread_y = np.ptp(k[:, 0]), np.ptp(k[:, 1])
+                if spread_x >= 0.35 and spread_y >= 0.35:
+                    m = np.column_stack([np.ones(len(k)), k[:, 0], k[:, 1]])
+                    coef = np.linalg.lstsq(m, k[:, 2], rcond=None)[0]
+                    pred = coef[0] + coef[1] * a[:, 0] + coef[2] * a[:, 1]
+                else:
+                    coef = np.array([np.median(k[:, 2]), 0.0, 0.0])
+                    pred = np.full(len(a), coef[0])
+                new_keep = np.abs(a[:, 2] - pred) <= 25.0
+                if new_keep.sum() < 0.5 * len(a):  # no majority plane: the cells disagree among themselves
+                    coef = None
+                    off = np.abs(a[:, 2]) > 25.0
+                    if off.mean() > 0.6:  # most of what should be bench top is elsewhere; a worker covers less
+                        return False, (f"{int(off.sum())} of {len(a)} flat patches of the bench top are not at the "
+                                       "configured depth: camera or bench moved?"), details
+                    break
+                if np.array_equal(new_keep, keep):
+                    break
+                keep = new_keep
+            if coef is not None:
+                xm = 0.5 * sum(self.cfg.bench.x_range_m)
+                ym = 0.5 * sum(self.cfg.bench.y_range_m)
+                offset = float(coef[0] + coef[1] * xm + coef[2] * ym)
+                slope = math.degrees(math.atan(math.hypot(coef[1], coef[2]) / 1000.0))
+                details.update(offset_mm=offset, slope_deg=slope)
+                if abs(offset) > MAX_OFFSET_MM:
+                    way = "farther" if offset > 0 else "nearer"
+                    return False, (f"the bench top reads {abs(offset):.0f} mm {way} than the config puts it "
+                                   f"(> {MAX_OFFSET_MM:.0f} mm): camera or bench moved?"), details
+                if slope > MAX_SLOPE_DEG:
+                    return False, (f"the bench top is tilted {slope:.1f} deg against the config "
+                                   f"(> {MAX_SLOPE_DEG} deg): camera knocked?"), details
+        per_edge: dict = {}
+        for name, sel, s_in, along, tol, max_gap in self._segments:
+            rs = r[sel]
+            bench_like = np.abs(rs) <= tol
+            far = rs >= FAR_MM
+            votes = bench_like | far
+            if np.count_nonzero(bench_like) < MIN_SIDE_PX or np.count_nonzero(far) < MIN_SIDE_PX:
+                continue
+            e, lo, hi, cost = _edge_offset(s_in[votes], bench_like[votes])
+            if hi - lo > max_gap or cost > MAX_CONTRADICTIONS * np.count_nonzero(votes):
+                continue  # the edge itself is covered, or the votes are mixed: no verdict from it
+            per_edge.setdefault(name, []).append((float(np.mean(along[votes])), e))
+        worst = (0.0, None, "")
+        largest = 0.0
+        for name, segs in per_edge.items():
+            a_ = np.array(segs)
+            if a_.shape[0] >= 2 and np.ptp(a_[:, 0]) >= 0.5:
+                m = np.column_stack([np.ones(len(a_)), a_[:, 0] - a_[:, 0].mean()])
+                e0, slope = np.linalg.lstsq(m, a_[:, 1], rcond=None)[0]
+                turn = math.degrees(math.atan(slope))
+                if abs(turn) > MAX_EDGE_TURN_DEG and abs(turn) / MAX_EDGE_TURN_DEG > abs(worst[0]) / MAX_EDGE_M:
+                    worst = (turn, name, "turn")
+            else:
+                e0 = float(np.mean(a_[:, 1]))
+            largest = max(largest, abs(float(e0)))
+            if abs(e0) > MAX_EDGE_M and abs(e0) / MAX_EDGE_M > (abs(worst[0]) / (MAX_EDGE_TURN_DEG if worst[2] == "turn" else MAX_EDGE_M)):
+                worst = (float(e0), name, "offset")
+        if per_edge:
+            details["edge_err_m"] = largest
+        if worst[2] == "offset":
+            way = "inwards" if worst[0] > 0 else "outwards"
+            return False, (f"the bench's {worst[1]} is {abs(worst[0]) * 100:.1f} cm {way} of where the config puts it "
+                           f"(> {MAX_EDGE_M * 100:.1f} cm): camera or bench moved?"), details
+        if worst[2] == "turn":
+            return False, (f"the bench's {worst[1]} is turned {abs(worst[0]):.1f} deg against the config "
+                           f"(> {MAX_EDGE_TURN_DEG} deg): camera or bench turned?"), details
+        if not details:
+            return None, "the bench is not visible enough to check (covered?)", details
+        return True, None, details
+
+    # ------------------------------------------------------------------ per frame
+    def update(self, frame) -> WatchState:
+        """The watch's state after ``frame`` (a DepthFrame); checks only every ``check_period_s``."""
+        t = float(frame.t)
+        if t - self._last_check_t < self.check_period_s:
+            return self._with(changed=False, checked=False, t=t)
+        self._last_check_t = t
+        verdict, reason, details = self.measure(frame.depth_mm)
+        prev = self._state.state
+        state, why = prev, self._state.reason
+        if self._first_t is None:
+            self._first_t = t
+        if verdict is None:
+            since = self._last_verdict_t if self._last_verdict_t is not None else self._first_t
+            if t - since >= self.max_unverified_s:
+                state, why = "unverified", reason
+        else:
+            self._last_verdict_t = t
+            if verdict:
+                self._disagree_run = 0
+                if self._agree_since is None:
+                    self._agree_since = t
+                if prev != "mismatch" or t - self._agree_since >= self.clear_s:
+                    state, why = "ok", None
+            else:
+                self._agree_since = None
+                self._disagree_run += 1
+                if self._disagree_run >= self.confirm_checks or prev == "mismatch":
+                    state, why = "mismatch", reason
+        self._state = WatchState(state, why, t, state != prev, True, details.get("offset_mm"),
+                                 details.get("slope_deg"), details.get("edge_err_m"))
+        return self._state
+
+    def _with(self, **kw) -> WatchState:
+        s = self._state
+        return WatchState(s.state, s.reason, kw.get("t", s.t), kw["changed"], kw["checked"], s.offset_mm,
+                          s.slope_deg, s.edge_err_m)
+
+    @property
+    def state(self) -> WatchState:
+        return self._state
+
+
+def _edge_offset(s, inside):
+    """The edge offset e (m, positive = inwards) with the fewest of: inside pixels at s <= e, outside at s > e.
+
+    Returns (e, lo, hi, contradictions): every split in [lo, hi] is as good; e is its middle.
+    """
+    order = np.argsort(s)
+    s, inside = s[order], inside[order]
+    # splitting before position k: inside pixels among the first k contradict, outside ones after k do
+    ins_before = np.concatenate([[0], np.cumsum(inside)])
+    out_after = np.concatenate([np.cumsum((~inside)[::-1])[::-1], [0]])
+    cost = ins_before + out_after
+    best = np.flatnonzero(cost == cost.min())
+    k = int(best[len(best) // 2])
+    lo = s[best[0] - 1] if best[0] > 0 else s[0] - 0.05
+    hi = s[best[-1]] if best[-1] < len(s) else s[-1] + 0.05
+    return float(0.5 * (lo + hi)), float(lo), float(hi), int(cost.min())
+
+
+def check_geometry(cfg: CellConfig, frames) -> str | None:
+    """None if frames of the cell (any worker in it or not) agree with ``cfg``'s geometry, else one line."""
+    med = median_depth(frames)
+    depth = np.where(np.isfinite(med), np.round(med), 0).astype(np.uint16)
+    verdict, reason, _ = GeometryWatch(cfg).measure(depth)
+    if verdict:
+        return None
+    if verdict is None:
+        return f"cannot check the cell's geometry against the config: {reason}"
+    return f"the cell does not match the config: {reason}"
