@@ -34,6 +34,8 @@ BENCH_MARGIN_M = 0.05
 BOX_MARGIN_M = 0.05
 MIN_CELL_SHARE = 0.4
 MIN_FLAT_CELLS = 3
+#: a cell within this (mm) of the cells' common plane is on it
+CELL_TOL_MM = 25.0
 #: offset and slope of the bench against the config that are a mismatch
 MAX_OFFSET_MM = 15.0
 MAX_SLOPE_DEG = 0.8
@@ -174,31 +176,12 @@ class GeometryWatch:
         details = {}
         if len(rows) >= MIN_FLAT_CELLS:
             a = np.array(rows)
-            keep = np.ones(len(a), bool)
-            coef = None
-            for _ in range(3):
-                k = a[keep]
-                if k.shape[0] < MIN_FLAT_CELLS:
-                    break
-                spread_x, spread_y = np.ptp(k[:, 0]), np.ptp(k[:, 1])
-                if spread_x >= 0.35 and spread_y >= 0.35:
-                    m = np.column_stack([np.ones(len(k)), k[:, 0], k[:, 1]])
-                    coef = np.linalg.lstsq(m, k[:, 2], rcond=None)[0]
-                    pred = coef[0] + coef[1] * a[:, 0] + coef[2] * a[:, 1]
-                else:
-                    coef = np.array([np.median(k[:, 2]), 0.0, 0.0])
-                    pred = np.full(len(a), coef[0])
-                new_keep = np.abs(a[:, 2] - pred) <= 25.0
-                if new_keep.sum() < 0.5 * len(a):  # no majority plane: the cells disagree among themselves
-                    coef = None
-                    off = np.abs(a[:, 2]) > 25.0
-                    if off.mean() > 0.6:  # most of what should be bench top is elsewhere; a worker covers less
-                        return False, (f"{int(off.sum())} of {len(a)} flat patches of the bench top are not at the "
-                                       "configured depth: camera or bench moved?"), details
-                    break
-                if np.array_equal(new_keep, keep):
-                    break
-                keep = new_keep
+            coef = _consensus_plane(a)
+            if coef is None:
+                off = np.abs(a[:, 2]) > CELL_TOL_MM
+                if off.mean() > 0.6:  # most of what should be bench top is elsewhere; a worker covers less
+                    return False, (f"{int(off.sum())} of {len(a)} flat patches of the bench top are not at the "
+                                   "configured depth: camera or bench moved?"), details
             if coef is not None:
                 xm = 0.5 * sum(self.cfg.bench.x_range_m)
                 ym = 0.5 * sum(self.cfg.bench.y_range_m)
@@ -293,6 +276,38 @@ class GeometryWatch:
     @property
     def state(self) -> WatchState:
         return self._state
+
+
+def _consensus_plane(a):
+    """Plane (offset, x slope, y slope: mm, mm/m) through the most cells (x, y, residual mm), or None.
+
+    Planes through triples of cells are scored by how many cells lie within CELL_TOL_MM; the best
+    is refined by least squares on them. No majority (or too little extent for a slope) gives a
+    flat offset from the median, or None when even that has no majority.
+    """
+    n = a.shape[0]
+    best_keep = None
+    if np.ptp(a[:, 0]) >= 0.35 and np.ptp(a[:, 1]) >= 0.35:
+        rng = np.random.default_rng(0)
+        m = np.column_stack([np.ones(n), a[:, 0], a[:, 1]])
+        for _ in range(min(300, n * (n - 1) * (n - 2) // 6)):
+            tri = rng.choice(n, 3, replace=False)
+            try:
+                c = np.linalg.solve(m[tri], a[tri, 2])
+            except np.linalg.LinAlgError:
+                continue
+            keep = np.abs(m @ c - a[:, 2]) <= CELL_TOL_MM
+            if best_keep is None or keep.sum() > best_keep.sum():
+                best_keep = keep
+        if best_keep is not None and best_keep.sum() >= max(MIN_FLAT_CELLS, 0.5 * n):
+            k = a[best_keep]
+            if np.ptp(k[:, 0]) >= 0.35 and np.ptp(k[:, 1]) >= 0.35:
+                return np.linalg.lstsq(m[best_keep], k[:, 2], rcond=None)[0]
+    med = float(np.median(a[:, 2]))
+    keep = np.abs(a[:, 2] - med) <= CELL_TOL_MM
+    if keep.sum() >= max(MIN_FLAT_CELLS, 0.5 * n):
+        return np.array([float(np.mean(a[keep, 2])), 0.0, 0.0])
+    return None
 
 
 def _edge_offset(s, inside):
