@@ -122,6 +122,14 @@ def _ransac_plane(pc, rng, ref_normal=None, max_angle_deg=MAX_PLANE_ANGLE_DEG):
     return best
 
 
+def _normal(centred):
+    """Unit normal (n[2] < 0) of the least-squares plane through centred points: the scatter's
+    eigenvector of the smallest eigenvalue (3 x 3, so cheap for a 640x480 image)."""
+    _, vecs = np.linalg.eigh(centred.T @ centred)
+    n = vecs[:, 0]
+    return n if n[2] < 0 else -n
+
+
 def _refine(pc, plane, iterations=3):
     """Least-squares plane through the inliers of ``plane``; returns (n, d, inlier mask, rms m)."""
     n, d = plane
@@ -131,8 +139,7 @@ def _refine(pc, plane, iterations=3):
         if q.shape[0] < 3:
             break
         centre = q.mean(axis=0)
-        _, _, vt = np.linalg.svd(q - centre, full_matrices=False)
-        n = vt[2] if vt[2][2] < 0 else -vt[2]
+        n = _normal(q - centre)
         d = float(n @ centre)
     inl = np.abs(pc @ n - d) <= _tolerance(pc[:, 2])
     res = pc[inl] @ n - d
@@ -253,8 +260,7 @@ def calibrate_pose(frames, camera: CameraConfig, prior: CellConfig, seed: int = 
     # the two planes share one normal (the floor and the bench top are level)
     qf = pc[inf_] - pc[inf_].mean(axis=0)
     qb = pc[inb] - pc[inb].mean(axis=0)
-    _, _, vt = np.linalg.svd(np.concatenate([qf, qb]), full_matrices=False)
-    n = vt[2] if vt[2][2] < 0 else -vt[2]
+    n = _normal(np.concatenate([qf, qb]))
     height = -float(n @ pc[inf_].mean(axis=0))
     bench_plane = float(n @ pc[inb].mean(axis=0))
     bench_top = height + bench_plane

@@ -288,17 +288,18 @@ def _consensus_plane(a):
     n = a.shape[0]
     best_keep = None
     if np.ptp(a[:, 0]) >= 0.35 and np.ptp(a[:, 1]) >= 0.35:
-        rng = np.random.default_rng(0)
         m = np.column_stack([np.ones(n), a[:, 0], a[:, 1]])
-        for _ in range(min(300, n * (n - 1) * (n - 2) // 6)):
-            tri = rng.choice(n, 3, replace=False)
-            try:
-                c = np.linalg.solve(m[tri], a[tri, 2])
-            except np.linalg.LinAlgError:
-                continue
-            keep = np.abs(m @ c - a[:, 2]) <= CELL_TOL_MM
-            if best_keep is None or keep.sum() > best_keep.sum():
-                best_keep = keep
+        c = np.linalg.lstsq(m, a[:, 2], rcond=None)[0]
+        if np.all(np.abs(m @ c - a[:, 2]) <= CELL_TOL_MM):
+            return c  # the usual case: every flat cell is bench top
+        rng = np.random.default_rng(0)
+        tri = np.stack([rng.choice(n, 3, replace=False) for _ in range(min(300, n * (n - 1) * (n - 2) // 6))])
+        mt = m[tri]
+        ok = np.abs(np.linalg.det(mt)) > 1e-9
+        cs = np.linalg.solve(mt[ok], a[tri[ok], 2][..., None])[..., 0]
+        if cs.shape[0]:
+            counts = (np.abs(cs @ m.T - a[:, 2]) <= CELL_TOL_MM)
+            best_keep = counts[int(np.argmax(counts.sum(axis=1)))]
         if best_keep is not None and best_keep.sum() >= max(MIN_FLAT_CELLS, 0.5 * n):
             k = a[best_keep]
             if np.ptp(k[:, 0]) >= 0.35 and np.ptp(k[:, 1]) >= 0.35:

@@ -8,11 +8,15 @@ the box and the gun rest moved by up to 5 cm on the bench. Every config drawn pa
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import numpy as np
 
 from agent.config import CellConfig, ConfigError, config_from_dict
+from agent.geometry import Camera
+from agent.sim.cell import VirtualCell
+from agent.sim.scene import Prims, add_robot_arm
 
 CAMERA_HEIGHT_M = (2.3, 3.3)
 MAX_TILT_DEG = 10.0
@@ -76,3 +80,40 @@ def moved_camera(cfg: CellConfig, shift_m=(0.0, 0.0, 0.0), tilt_deg: float = 0.0
         c, position_m=tuple(float(a + b) for a, b in zip(c.position_m, shift_m)),
         tilt_deg=c.tilt_deg + tilt_deg, roll_deg=c.roll_deg + roll_deg, yaw_deg=c.yaw_deg + yaw_deg)
     return cfg.with_camera(cam)
+
+
+class EmptyCell(VirtualCell):
+    """Only the empty cell of :class:`VirtualCell` (no worker, no session, no IMU: fast to build).
+
+    ``EmptyCell(cfg, seed, resolution).empty_frame(k)`` is bit for bit
+    ``VirtualCell(cfg, worker, seed=seed, resolution=resolution).empty_frame(k)``: the robot's
+    claws are at rest and loaded, as at the start of every session.
+    """
+
+    def __init__(self, cfg: CellConfig, seed: int = 0, resolution: tuple[int, int] | None = None):
+        cam_cfg = cfg.camera if resolution is None else cfg.camera.at_resolution(*resolution)
+        self.cfg = cfg.with_camera(cam_cfg)
+        self.camera_config = cam_cfg
+        self.camera = Camera.from_config(cam_cfg)
+        self.seed = int(seed)
+        self._bg_depth, self._bg_id = self._render_static()
+
+    def dynamic_prims(self, t: float, skeleton) -> Prims:
+        p = Prims()
+        robot = self.cfg.robot
+        for point in (robot.right_claw_m, robot.left_claw_m):
+            add_robot_arm(p, self.cfg, np.array(point), 0.0, True)
+        return p
+
+
+def seen_through(cell: VirtualCell, camera_cfg) -> VirtualCell:
+    """The same session as ``cell`` (same worker, script, noise seeds) seen by another camera pose.
+
+    ``camera_cfg`` must have the cell's resolution; used to knock a camera mid-session.
+    """
+    other = copy.copy(cell)
+    other.cfg = cell.cfg.with_camera(camera_cfg)
+    other.camera_config = camera_cfg
+    other.camera = Camera.from_config(camera_cfg)
+    other._bg_depth, other._bg_id = other._render_static()
+    return other
