@@ -188,13 +188,14 @@ class GeometryWatch:
                 offset = float(coef[0] + coef[1] * xm + coef[2] * ym)
                 slope = math.degrees(math.atan(math.hypot(coef[1], coef[2]) / 1000.0))
                 details.update(offset_mm=offset, slope_deg=slope)
+                # both follow from either cause; name the one further beyond its bound
+                if slope > MAX_SLOPE_DEG and slope / MAX_SLOPE_DEG >= abs(offset) / MAX_OFFSET_MM:
+                    return False, (f"the bench top is tilted {slope:.1f} deg against the config "
+                                   f"(> {MAX_SLOPE_DEG} deg): camera knocked?"), details
                 if abs(offset) > MAX_OFFSET_MM:
                     way = "farther" if offset > 0 else "nearer"
                     return False, (f"the bench top reads {abs(offset):.0f} mm {way} than the config puts it "
                                    f"(> {MAX_OFFSET_MM:.0f} mm): camera or bench moved?"), details
-                if slope > MAX_SLOPE_DEG:
-                    return False, (f"the bench top is tilted {slope:.1f} deg against the config "
-                                   f"(> {MAX_SLOPE_DEG} deg): camera knocked?"), details
         per_edge: dict = {}
         for name, sel, s_in, along, tol, max_gap in self._segments:
             rs = r[sel]
@@ -264,6 +265,8 @@ class GeometryWatch:
                 self._disagree_run += 1
                 if self._disagree_run >= self.confirm_checks or prev == "mismatch":
                     state, why = "mismatch", reason
+                elif prev == "starting":
+                    why = reason  # not confirmed yet, but the status line can say what is seen
         self._state = WatchState(state, why, t, state != prev, True, details.get("offset_mm"),
                                  details.get("slope_deg"), details.get("edge_err_m"))
         return self._state

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from agent.config import load_config
-from agent.sim import make_workers
+from agent.sim import VirtualCell, make_workers
 from agent.sim.cells import EmptyCell, random_cell_config
 
 
@@ -26,3 +26,10 @@ def random_cells(cfg):
 def empty_frames(true_cfg, resolution=None, n=5, seed=3):
     cell = EmptyCell(true_cfg, seed=seed, resolution=resolution)
     return cell, [cell.empty_frame(i) for i in range(n)]
+
+
+@pytest.fixture(scope="session")
+def sessions(random_cells, workers):
+    """Two one-cycle sessions of different workers on random cells, one of them at 640x480."""
+    return [VirtualCell(random_cells[0], workers[0], n_cycles=1, seed=21),
+            VirtualCell(random_cells[1], workers[1], n_cycles=1, seed=22, resolution=(640, 480))]

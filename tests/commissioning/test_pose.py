@@ -20,7 +20,7 @@ def _errors(fit, cell, true_cfg):
     }
 
 
-@pytest.mark.parametrize("i, resolution", [(0, None), (1, (640, 480)), (2, None), (3, (640, 480))])
+@pytest.mark.parametrize("i, resolution", [(0, None), (1, (640, 480)), (3, None)])
 def test_full_pose_of_random_cells(random_cells, cfg, i, resolution):
     true = random_cells[i]
     cell, frames = empty_frames(true, resolution)

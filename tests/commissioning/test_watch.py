@@ -1,0 +1,93 @@
+"""The geometry watch on virtual-cell sessions: no false alarm with workers, knocks detected."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from agent.commissioning import GeometryWatch, check_geometry
+from agent.records import DepthFrame
+from agent.sim.cells import moved_camera, seen_through
+
+from .conftest import empty_frames
+
+STEP = 4  # every 4th frame (0.27 s at 15 fps): the watch checks every 0.5 s either way
+
+
+def test_no_false_alarm_over_sessions_with_a_worker(sessions):
+    for cell in sessions:
+        watch = GeometryWatch(cell.cfg)
+        states = [watch.update(cell.item(k).frame) for k in range(0, len(cell), STEP)]
+        checked = [s for s in states if s.checked]
+        assert len(checked) >= 40
+        assert not any(s.state == "mismatch" for s in states), [s.reason for s in states if s.reason][:3]
+        assert states[-1].ok and states[0].ok  # the first check already agrees
+
+
+def _knock(rng, cfg, kind):
+    if kind == "shift":
+        a = rng.uniform(0, 2 * np.pi)
+        return moved_camera(cfg, shift_m=(0.03 * np.cos(a), 0.03 * np.sin(a), 0.0))
+    if kind == "drop":
+        return moved_camera(cfg, shift_m=(0.0, 0.0, -0.03))
+    sign = -1.0 if getattr(cfg.camera, kind) > 0 else 1.0  # stay inside the camera's +-10 deg
+    return moved_camera(cfg, **{kind: sign * 2.0})
+
+
+@pytest.mark.parametrize("kind", ["shift", "drop", "tilt_deg", "roll_deg", "yaw_deg"])
+def test_a_knocked_camera_raises_a_mismatch_within_two_seconds_and_clears_after_it_is_put_back(sessions, kind):
+    cell = sessions[0]
+    knocked = seen_through(cell, _knock(np.random.default_rng(3), cell.cfg, kind).camera)
+    watch = GeometryWatch(cell.cfg)
+    fps = cell.fps
+    k_knock, k_back = int(4 * fps), int(9 * fps)
+    seen_at = cleared_at = None
+    for k in range(0, int(14 * fps), STEP):
+        src = knocked if k_knock <= k < k_back else cell
+        s = watch.update(src.item(k).frame)
+        if k < k_knock:
+            assert s.ok
+        elif k < k_back:
+            if s.state == "mismatch" and seen_at is None:
+                seen_at = k / fps
+                assert s.changed and s.reason and "\n" not in s.reason and not s.ok
+        elif s.ok and cleared_at is None:
+            cleared_at = k / fps
+        if k_knock <= k < k_back and seen_at is not None:
+            assert s.state == "mismatch"
+    assert seen_at is not None and seen_at - k_knock / fps <= 2.0
+    assert cleared_at is not None and watch.clear_s <= cleared_at - k_back / fps <= watch.clear_s + 1.0
+
+
+@pytest.mark.parametrize("what, expect", [("height", "nearer"), ("tilt", "tilted"), ("bench", "farther")])
+def test_a_config_that_does_not_match_the_cell_is_refused_at_start_up(random_cells, what, expect):
+    true = random_cells[2]
+    _, frames = empty_frames(true, n=3)
+    assert check_geometry(true, frames) is None
+    if what == "height":
+        bad = moved_camera(true, shift_m=(0.0, 0.0, 0.3))
+    elif what == "tilt":
+        bad = moved_camera(true, tilt_deg=-6.0 if true.camera.tilt_deg > 0 else 6.0)
+    else:
+        bad = dataclasses.replace(true, bench=dataclasses.replace(true.bench, top_height_m=true.bench.top_height_m + 0.08))
+    line = check_geometry(bad, frames)
+    assert line is not None and "\n" not in line and line.startswith("the cell does not match the config")
+    assert expect in line
+
+
+def test_wrong_resolution_covered_bench_and_cheap_updates(cfg):
+    watch = GeometryWatch(cfg, max_unverified_s=2.0)
+    assert watch.state.state == "starting" and not watch.state.ok
+    s = watch.update(DepthFrame(0, 0.0, np.zeros((480, 640), np.uint16)))
+    assert s.state == "starting" and "the frames are 640x480, the config's camera 320x240" in s.reason
+    s = watch.update(DepthFrame(1, 0.5, np.zeros((480, 640), np.uint16)))
+    assert s.state == "mismatch" and s.changed and not s.ok
+    watch = GeometryWatch(cfg, max_unverified_s=2.0)
+    covered = np.zeros((240, 320), np.uint16)  # a covered lens reads nothing
+    states = [watch.update(DepthFrame(k, k / 15, covered)) for k in range(45)]
+    assert sum(s.checked for s in states) == 6  # every 0.5 s, not every frame
+    assert all(not s.ok for s in states)
+    assert states[-1].state == "unverified" and "not visible" in states[-1].reason
+    assert check_geometry(cfg, [covered]).startswith("cannot check the cell's geometry")
+    plate = np.full((240, 320), 600, np.uint16)  # a board held 0.6 m in front of the lens
+    assert "nearer than the config" in check_geometry(cfg, [plate])
