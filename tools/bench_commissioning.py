@@ -29,14 +29,20 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from bench_report import write_section
 
-from agent.commissioning import CommissioningError, GeometryWatch, calibrate_cell, calibrated_config, check_geometry
+from agent.commissioning import (
+    CommissioningError,
+    GeometryWatch,
+    calibrate_cell,
+    calibrated_config,
+    check_geometry,
+)
 from agent.commissioning.fixtures import FIXTURES
 from agent.commissioning.teach import teach_point
 from agent.config import config_from_dict, load_config
 from agent.sim import VirtualCell, make_workers
 from agent.sim.cells import EmptyCell, moved_camera, random_cell_config, seen_through
-from bench_report import write_section
 
 ROOT = Path(__file__).resolve().parent.parent
 RESOLUTIONS = ((320, 240), (640, 480))
@@ -78,7 +84,7 @@ def _knocked(cfg, kind, rng):
 
 
 def _mismatched(cal, rng):
-    s = lambda: float(rng.choice([-1.0, 1.0]))  # noqa: E731
+    s = lambda: float(rng.choice([-1.0, 1.0]))
     c = cal.camera
     tilt = -6.0 if c.tilt_deg > 0 else 6.0
     bench = dataclasses.replace(cal.bench, top_height_m=cal.bench.top_height_m + 0.08 * s())
@@ -249,8 +255,8 @@ def main(argv=None) -> int:
     for k in rows:
         lines.append(f"| `{k}` | {_fmt(summary[k])} | {summary['floors'].get(k, '')} |")
     if "wrong_opens_after_calibration" not in summary:
-        lines += ["", "`wrong_opens_after_calibration` and `takes_opened_after_calibration` need `--agent` (the whole "
-                  "agent on every cell); this run left them out."]
+        lines += ["", ("`wrong_opens_after_calibration` and `takes_opened_after_calibration` need `--agent` (the "
+                       "whole agent on every cell); this run left them out.")]
     write_section(ROOT / "docs" / "benchmarks.md", "commissioning", "\n".join(lines))
     return 0
 

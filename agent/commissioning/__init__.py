@@ -4,7 +4,11 @@ points the camera cannot see, and the run-time geometry watch (docs/commissionin
 from agent.commissioning.errors import CommissioningError
 from agent.commissioning.fixtures import FixtureFit, locate_fixtures
 from agent.commissioning.pose import PoseFit, calibrate_pose, median_depth
-from agent.commissioning.report import CalibrationResult, calibrate_cell, calibrated_config
+from agent.commissioning.report import (
+    CalibrationResult,
+    calibrate_cell,
+    calibrated_config,
+)
 from agent.commissioning.teach import TeachError, teach_point
 from agent.commissioning.watch import GeometryWatch, WatchState, check_geometry
 

@@ -217,7 +217,7 @@ def calibrate_pose(frames, camera: CameraConfig, prior: CellConfig, seed: int = 
         raise CommissioningError(
             f"frames: shape {med.shape} does not match the recording's camera {(camera.height, camera.width)}")
     rng = np.random.default_rng(seed)
-    v, u, pc = camera_points(med, camera)
+    _, _, pc = camera_points(med, camera)
     n_valid = pc.shape[0]
     min_px = max(MIN_PLANE_PX, int(MIN_PLANE_SHARE * n_valid))
     if n_valid < 2 * min_px:
@@ -253,7 +253,7 @@ def calibrate_pose(frames, camera: CameraConfig, prior: CellConfig, seed: int = 
     left = ~(inf_ | inb)
     third = _ransac_plane(pc[left], rng, ref_normal=nb, max_angle_deg=PARALLEL_DEG)
     if third is not None:
-        n3, d3, in3, _ = _refine(pc[left], third, iterations=1)
+        _, d3, in3, _ = _refine(pc[left], third, iterations=1)
         if in3.sum() > 0.5 * inb.sum() and df + 0.2 < d3 < db + 0.2 and abs(d3 - db) > 0.05:
             raise CommissioningError(
                 f"a second bench-sized horizontal plane {abs(d3 - db):.2f} m from the bench top: which one is the bench?")
@@ -310,7 +310,7 @@ def calibrate_pose(frames, camera: CameraConfig, prior: CellConfig, seed: int = 
     for q, c, _ in short_l:
         r = (q - c) @ np.array([[0.0, -1.0], [1.0, 0.0]])
         scatter += r.T @ r
-    w_, vecs = np.linalg.eigh(scatter)
+    _, vecs = np.linalg.eigh(scatter)
     dx = vecs[:, 1]
     if dx @ x_prior < 0:
         dx = -dx

@@ -29,14 +29,14 @@ class CalibrationResult:
         p, c = self.pose, self.pose.camera
         r = p.residuals
         lines = [
-            f"camera height {c.position_m[2]:.3f} m (floor plane RMS {r['floor_plane_rms_mm']} mm, "
-            f"{r['floor_inlier_px']} px)",
-            f"camera tilt {c.tilt_deg:+.2f} deg, roll {c.roll_deg:+.2f} deg (floor/bench normals "
-            f"{r['floor_bench_angle_deg']} deg apart)",
-            f"camera yaw {c.yaw_deg:+.2f} deg, x {c.position_m[0]:+.3f} m, y {c.position_m[1]:+.3f} m "
-            f"(bench edges RMS {r['edge_rms_mm']} mm, {r['edge_angle_spread_deg']} deg from a rectangle)",
-            f"bench top {p.bench_top_m:.3f} m (plane RMS {r['bench_plane_rms_mm']} mm), x {p.bench_x_range_m[0]:+.3f}"
-            f"..{p.bench_x_range_m[1]:+.3f} m, y {p.bench_y_range_m[0]:.3f}..{p.bench_y_range_m[1]:.3f} m",
+            (f"camera height {c.position_m[2]:.3f} m (floor plane RMS {r['floor_plane_rms_mm']} mm, "
+             f"{r['floor_inlier_px']} px)"),
+            (f"camera tilt {c.tilt_deg:+.2f} deg, roll {c.roll_deg:+.2f} deg (floor/bench normals "
+             f"{r['floor_bench_angle_deg']} deg apart)"),
+            (f"camera yaw {c.yaw_deg:+.2f} deg, x {c.position_m[0]:+.3f} m, y {c.position_m[1]:+.3f} m "
+             f"(bench edges RMS {r['edge_rms_mm']} mm, {r['edge_angle_spread_deg']} deg from a rectangle)"),
+            (f"bench top {p.bench_top_m:.3f} m (plane RMS {r['bench_plane_rms_mm']} mm), x {p.bench_x_range_m[0]:+.3f}"
+             f"..{p.bench_x_range_m[1]:+.3f} m, y {p.bench_y_range_m[0]:.3f}..{p.bench_y_range_m[1]:.3f} m"),
         ]
         lines += [f"{key}: from the prior config (not in view)" for key in p.from_prior]
         for name in FIXTURES:

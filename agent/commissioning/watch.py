@@ -138,7 +138,7 @@ class GeometryWatch:
         ):
             near = (np.abs(s) <= STRIP_M) & np.isfinite(self._exp_mm) & (along >= lo + STRIP_M) & (along <= hi - STRIP_M)
             near &= ~((np.abs(x - bc[0]) <= bs[0] / 2 + STRIP_M) & (np.abs(y - bc[1]) <= bs[1] / 2 + STRIP_M))
-            n_seg = max(1, int(round((hi - lo - 2 * STRIP_M) / SEGMENT_M)))
+            n_seg = max(1, round((hi - lo - 2 * STRIP_M) / SEGMENT_M))
             edges = np.linspace(lo + STRIP_M, hi - STRIP_M, n_seg + 1)
             for k in range(n_seg):
                 sel = np.flatnonzero(near & (along >= edges[k]) & (along < edges[k + 1]))
@@ -326,7 +326,6 @@ def _edge_offset(s, inside):
     out_after = np.concatenate([np.cumsum((~inside)[::-1])[::-1], [0]])
     cost = ins_before + out_after
     best = np.flatnonzero(cost == cost.min())
-    k = int(best[len(best) // 2])
     lo = s[best[0] - 1] if best[0] > 0 else s[0] - 0.05
     hi = s[best[-1]] if best[-1] < len(s) else s[-1] + 0.05
     return float(0.5 * (lo + hi)), float(lo), float(hi), int(cost.min())

@@ -5,8 +5,15 @@ import dataclasses
 import numpy as np
 import pytest
 
-from agent.commissioning import (CommissioningError, TeachError, calibrate_cell, calibrate_pose, calibrated_config,
-                                 locate_fixtures, teach_point)
+from agent.commissioning import (
+    CommissioningError,
+    TeachError,
+    calibrate_cell,
+    calibrate_pose,
+    calibrated_config,
+    locate_fixtures,
+    teach_point,
+)
 from agent.config import config_from_dict
 
 from .conftest import empty_frames
@@ -36,7 +43,7 @@ def test_located_fixtures_are_within_a_centimetre(fitted, cfg):
 
 
 def test_a_claw_far_from_the_prior_is_left_for_teach(fitted, cfg):
-    true, _, fit = fitted[0]
+    fit = fitted[0][2]
     r = cfg.robot
     prior = dataclasses.replace(cfg, robot=dataclasses.replace(r, right_claw_m=(0.7, -0.5, r.right_claw_m[2])))
     fx = locate_fixtures(fit, prior)
@@ -62,7 +69,7 @@ def test_teach_point_median_and_spread():
 
 
 def test_calibrated_config_is_a_new_valid_config(fitted, cfg):
-    true, cell, fit = fitted[1]  # 640x480 while the prior's camera is 320x240
+    true, cell, _ = fitted[1]  # 640x480 while the prior's camera is 320x240
     res = calibrate_cell([cell.empty_frame(i) for i in range(5)], cell.camera_config, cfg)
     taught = {name: np.array(getattr(true.robot, f"{name}_m") if "claw" in name else
                              (true.box.centre_m if name == "box" else true.gun_rest_m)) + [0.0, 0.0, 0.02]
