@@ -91,3 +91,17 @@ def test_wrong_resolution_covered_bench_and_cheap_updates(cfg):
     assert check_geometry(cfg, [covered]).startswith("cannot check the cell's geometry")
     plate = np.full((240, 320), 600, np.uint16)  # a board held 0.6 m in front of the lens
     assert "nearer than the config" in check_geometry(cfg, [plate])
+
+
+@pytest.mark.parametrize("dx, dy, dz", [(0.03, 0.0, 0.0), (0.0, -0.03, 0.0), (0.0, 0.0, 0.03)])
+def test_a_moved_bench_disagrees(cfg, dx, dy, dz):
+    from agent.sim.cells import EmptyCell
+
+    b = cfg.bench
+    moved = dataclasses.replace(cfg, bench=dataclasses.replace(
+        b, x_range_m=(b.x_range_m[0] + dx, b.x_range_m[1] + dx), y_range_m=(b.y_range_m[0] + dy, b.y_range_m[1] + dy),
+        top_height_m=b.top_height_m + dz))
+    frame = EmptyCell(moved, seed=5).empty_frame(0)
+    verdict, reason, _ = GeometryWatch(cfg).measure(frame)
+    assert verdict is False and "bench" in reason
+    assert GeometryWatch(moved).measure(frame)[0] is True
