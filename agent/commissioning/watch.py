@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agent.commissioning.fixtures import CLAW_TOP_ABOVE_TAKE_M
 from agent.commissioning.pose import median_depth
 from agent.config import CellConfig
 from agent.geometry import Camera
@@ -51,6 +52,11 @@ MIN_SEGMENT_M = 0.12
 #: a pixel this much deeper than the bench plane sees past the edge (the floor is >= 0.5 m below)
 FAR_MM = 80.0
 MIN_SIDE_PX = 12
+#: the part of a claw's top face the arm never covers, around the take point (gripper geometry,
+#: agent/commissioning/fixtures.py); a claw away from it longer than a reload is a mismatch
+CLAW_FACE_HALF_X_M = 0.02
+CLAW_FACE_Y_M = (0.015, 0.03)
+MIN_CLAW_PX = 4
 
 
 def _noise_mm(z_m, cfg: CellConfig):
@@ -84,18 +90,20 @@ class GeometryWatch:
     """Checks frames against ``cfg``'s geometry every ``check_period_s`` (``update`` per frame)."""
 
     def __init__(self, cfg: CellConfig, check_period_s: float = 0.5, confirm_checks: int = 2,
-                 clear_s: float = 3.0, max_unverified_s: float = 10.0):
+                 clear_s: float = 3.0, max_unverified_s: float = 10.0, claw_absent_s: float = 8.0):
         self.cfg = cfg
         self.check_period_s = float(check_period_s)
         self.confirm_checks = int(confirm_checks)
         self.clear_s = float(clear_s)
         self.max_unverified_s = float(max_unverified_s)
+        self.claw_absent_s = float(claw_absent_s)
         self._state = WatchState("starting", "no check yet")
         self._last_check_t = -math.inf
         self._last_verdict_t = None
         self._disagree_run = 0
         self._agree_since = None
         self._first_t = None
+        self._claw_absent_since: dict = {}
         self._build()
 
     # ------------------------------------------------------------------ set-up
@@ -128,6 +136,19 @@ class GeometryWatch:
                 continue
             self._cells.append((idx, float(np.mean(x[idx])), float(np.mean(y[idx])),
                                 float(np.median(_noise_mm(self._z_m[idx], cfg)))))
+        self._claws = []
+        for name, point in (("right claw", cfg.robot.right_claw_m), ("left claw", cfg.robot.left_claw_m)):
+            gx, gy = np.meshgrid(np.linspace(-CLAW_FACE_HALF_X_M, CLAW_FACE_HALF_X_M, 11),
+                                 np.linspace(CLAW_FACE_Y_M[0], CLAW_FACE_Y_M[1], 7))
+            face = np.stack([point[0] + gx.ravel(), point[1] + gy.ravel(),
+                             np.full(gx.size, point[2] + CLAW_TOP_ABOVE_TAKE_M)], axis=-1)
+            uv, z = cam.project(face)
+            px = np.round(uv).astype(int)
+            inside = (px[:, 0] >= 0) & (px[:, 0] < cam.width) & (px[:, 1] >= 0) & (px[:, 1] < cam.height) & (z > 0)
+            flat_idx, first = np.unique(px[inside, 1] * cam.width + px[inside, 0], return_index=True)
+            if flat_idx.size >= MIN_CLAW_PX:
+                self._claws.append((name, flat_idx, z[inside][first] * 1000.0,
+                                    float(np.median(_noise_mm(z[inside], cfg))) + 15.0))
         self._segments = []
         x0, x1 = b.x_range_m
         y0, y1 = b.y_range_m
@@ -163,6 +184,7 @@ class GeometryWatch:
                            f"{self.shape[1]}x{self.shape[0]}"), {}
         flat = d.ravel().astype(np.float64)
         flat[flat == 0] = np.nan
+        details: dict = {"claws": self._claw_votes(flat)}
         r = flat - self._exp_mm
         rows = []
         for idx, xc, yc, noise in self._cells:
@@ -173,7 +195,6 @@ class GeometryWatch:
             q25, q50, q75 = np.percentile(rc, [25, 50, 75])
             if q75 - q25 <= noise + 15.0:
                 rows.append((xc, yc, q50))
-        details = {}
         if len(rows) >= MIN_FLAT_CELLS:
             a = np.array(rows)
             coef = _consensus_plane(a)
@@ -232,9 +253,35 @@ class GeometryWatch:
         if worst[2] == "turn":
             return False, (f"the bench's {worst[1]} is turned {abs(worst[0]):.1f} deg against the config "
                            f"(> {MAX_EDGE_TURN_DEG} deg): camera or bench turned?"), details
-        if not details:
+        if details.keys() == {"claws"}:
             return None, "the bench is not visible enough to check (covered?)", details
         return True, None, details
+
+    def _claw_votes(self, flat_mm: np.ndarray) -> dict:
+        """claw name -> True (its top face reads where the config puts it), False (not), None (no reading)."""
+        votes = {}
+        for name, idx, exp, tol in self._claws:
+            rc = flat_mm[idx] - exp
+            rc = rc[np.isfinite(rc)]
+            if rc.size < MIN_CLAW_PX:
+                votes[name] = None
+            else:
+                # anything else there (the claw moved, pulled back to reload, a hand in front of
+                # it) is a vote against; only a vote against that outlasts a reload and a take counts
+                votes[name] = bool(np.mean(np.abs(rc) <= tol) >= 0.5)
+        return votes
+
+    def _claw_problem(self, votes: dict, t: float) -> str | None:
+        for name, present in votes.items():
+            if present:
+                self._claw_absent_since.pop(name, None)
+            elif present is False:
+                self._claw_absent_since.setdefault(name, t)
+        for name, since in sorted(self._claw_absent_since.items()):
+            if t - since >= self.claw_absent_s:
+                return (f"the {name} has not been where the config puts it for {t - since:.0f} s "
+                        "(> a reload): robot re-taught or camera moved?")
+        return None
 
     # ------------------------------------------------------------------ per frame
     def update(self, frame) -> WatchState:
@@ -244,6 +291,9 @@ class GeometryWatch:
             return self._with(changed=False, checked=False, t=t)
         self._last_check_t = t
         verdict, reason, details = self.measure(frame.depth_mm)
+        claw = self._claw_problem(details.get("claws", {}), t)
+        if claw is not None and verdict is not False:
+            verdict, reason = False, claw
         prev = self._state.state
         state, why = prev, self._state.reason
         if self._first_t is None:
@@ -335,7 +385,10 @@ def check_geometry(cfg: CellConfig, frames) -> str | None:
     """None if frames of the cell (any worker in it or not) agree with ``cfg``'s geometry, else one line."""
     med = median_depth(frames)
     depth = np.where(np.isfinite(med), np.round(med), 0).astype(np.uint16)
-    verdict, reason, _ = GeometryWatch(cfg).measure(depth)
+    verdict, reason, details = GeometryWatch(cfg).measure(depth)
+    gone = [name for name, present in details.get("claws", {}).items() if present is False]
+    if verdict and gone:
+        return f"the cell does not match the config: the {gone[0]} is not where the config puts it"
     if verdict:
         return None
     if verdict is None:

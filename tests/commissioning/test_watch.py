@@ -105,3 +105,24 @@ def test_a_moved_bench_disagrees(cfg, dx, dy, dz):
     verdict, reason, _ = GeometryWatch(cfg).measure(frame)
     assert verdict is False and "bench" in reason
     assert GeometryWatch(moved).measure(frame)[0] is True
+
+
+@pytest.mark.parametrize("side, move", [("right_claw_m", (0.05, 0.0, 0.0)), ("left_claw_m", (0.0, -0.05, 0.0)),
+                                        ("right_claw_m", (0.0, 0.0, 0.05))])
+def test_a_claw_away_from_its_take_point_longer_than_a_reload_is_a_mismatch(cfg, side, move):
+    from agent.sim.cells import EmptyCell
+
+    r = cfg.robot
+    moved = dataclasses.replace(cfg, robot=dataclasses.replace(r, **{side: tuple(np.add(getattr(r, side), move))}))
+    frame = EmptyCell(moved, seed=5).empty_frame(0)
+    line = check_geometry(cfg, [frame])
+    assert line is not None and f"the {side[:-2].replace('_', ' ')} is not where the config puts it" in line
+    watch = GeometryWatch(cfg)
+    states = [watch.update(DepthFrame(k, 0.5 * k, frame)) for k in range(24)]
+    t_alarm = next(s.t for s in states if s.state == "mismatch")
+    assert watch.claw_absent_s <= t_alarm <= watch.claw_absent_s + 1.0  # a reload (2.5 s) never alarms
+    assert all(s.ok for s in states if s.t < watch.claw_absent_s)
+    assert "robot re-taught or camera moved?" in states[-1].reason
+    # a config off by a taught point's error (1.5 cm) still sees its claws
+    off = dataclasses.replace(cfg, robot=dataclasses.replace(r, **{side: tuple(np.add(getattr(r, side), (0.015, 0.0, 0.0)))}))
+    assert check_geometry(off, [EmptyCell(cfg, seed=5).empty_frame(0)]) is None
