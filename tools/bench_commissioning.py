@@ -166,10 +166,19 @@ def run_cell(i: int, with_agent: bool = False) -> dict:
         from agent.online.demo import run_demo
         from agent.recognition.model_files import load_model
 
-        run = run_demo(cal, load_model(ROOT / "models" / "default"), scene=true, fast=True, cycles=1,
+        scene = true.with_camera(empty.camera_config)  # the true cell at the recording's resolution
+        run = run_demo(cal, load_model(ROOT / "models" / "default"), scene=scene, fast=True, cycles=1,
                        seed=3000 + i, status=False)
         sc = run["score"]
-        out["agent"] = {"opens_wrong": sc.opens_wrong, "takes": sc.takes, "takes_opened": sc.takes_opened}
+        out["agent"] = {"opens_wrong": sc.opens_wrong, "takes": sc.takes, "takes_opened": sc.takes_opened,
+                        "wrong": sc.wrong_details}
+        if sc.opens_wrong or sc.takes_opened < sc.takes:
+            # the control: the same session with the scene's true geometry as the config tells a
+            # calibration error from the agent's own
+            ctl = run_demo(scene, load_model(ROOT / "models" / "default"), scene=scene, fast=True, cycles=1,
+                           seed=3000 + i, status=False)["score"]
+            out["agent_true_config"] = {"opens_wrong": ctl.opens_wrong, "takes": ctl.takes,
+                                        "takes_opened": ctl.takes_opened, "wrong": ctl.wrong_details}
     return out
 
 
@@ -212,6 +221,12 @@ def summarise(cells: list[dict]) -> dict:
         s["wrong_opens_after_calibration"] = sum(a["opens_wrong"] for a in agent)
         s["takes_opened_after_calibration"] = sum(a["takes_opened"] for a in agent) / takes if takes else None
         s["agent_takes"] = takes
+        ctl = [c for c in ok if "agent_true_config" in c]
+        s["agent_cells_short_of_perfect"] = len(ctl)
+        s["wrong_opens_with_true_config_on_those_cells"] = sum(c["agent_true_config"]["opens_wrong"] for c in ctl)
+        s["takes_missed_with_true_config_on_those_cells"] = sum(
+            c["agent_true_config"]["takes"] - c["agent_true_config"]["takes_opened"] for c in ctl)
+        s["takes_missed_after_calibration_on_those_cells"] = sum(c["agent"]["takes"] - c["agent"]["takes_opened"] for c in ctl)
     s["floors"] = {k: f"{op} {v}" for k, (op, v) in FLOORS.items() if k in s}
     return s
 
@@ -254,6 +269,10 @@ def main(argv=None) -> int:
     ]
     for k in rows:
         lines.append(f"| `{k}` | {_fmt(summary[k])} | {summary['floors'].get(k, '')} |")
+    if summary.get("agent_cells_short_of_perfect"):
+        lines += ["", ("The agent's runs short of perfect are re-run with the scene's true geometry as the config (the "
+                       "control): the same wrong opens and missed takes there are the agent's own, not the "
+                       "calibration's.")]
     if "wrong_opens_after_calibration" not in summary:
         lines += ["", ("`wrong_opens_after_calibration` and `takes_opened_after_calibration` need `--agent` (the "
                        "whole agent on every cell); this run left them out.")]

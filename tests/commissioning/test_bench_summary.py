@@ -25,3 +25,10 @@ def test_summary_counts_detections_refusals_and_false_alarms(monkeypatch):
     assert abs(s["mismatched_config_refused_rate"] - 5 / 6) < 1e-12
     assert s["fixtures_located"]["gun_rest"] == 0 and s["fixtures_located"]["box"] == 2
     assert "wrong_opens_after_calibration" not in s
+    with_agent = {**cell, "agent": {"opens_wrong": 1, "takes": 3, "takes_opened": 2},
+                  "agent_true_config": {"opens_wrong": 1, "takes": 3, "takes_opened": 3}}
+    s = bench.summarise([with_agent, {**cell, "agent": {"opens_wrong": 0, "takes": 3, "takes_opened": 3}}])
+    assert s["wrong_opens_after_calibration"] == 1 and abs(s["takes_opened_after_calibration"] - 5 / 6) < 1e-12
+    assert s["agent_cells_short_of_perfect"] == 1 and s["wrong_opens_with_true_config_on_those_cells"] == 1
+    assert s["takes_missed_with_true_config_on_those_cells"] == 0
+    assert s["takes_missed_after_calibration_on_those_cells"] == 1
