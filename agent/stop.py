@@ -84,3 +84,5 @@ class StopOnSignal:
 
     def __exit__(self, *exc) -> None:
         restore_signals(self._old)
+        if self.flag:  # the loop acted on the request: the next loop starts afresh
+            clear_requests()
