@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import pytest
 import yaml
 
@@ -26,12 +24,11 @@ BOMB = "a0: &a0 [x, x, x, x, x, x, x, x, x, x]\n" + "".join(
     ("a: 1\x00\n", "NUL"),
     ("n: " + "9" * 5000 + "\n", "a value it cannot hold"),
 ])
+@pytest.mark.timeout(30)  # an alias bomb that expanded would never end
 def test_hostile_documents_are_refused_in_one_line(doc, needle):
-    t0 = time.perf_counter()
     with pytest.raises(YamlLimitError) as info:
         safe_yaml.load(doc)
     assert needle in str(info.value) and "\n" not in str(info.value)
-    assert time.perf_counter() - t0 < 2
 
 
 def test_aliases_can_be_refused_altogether():

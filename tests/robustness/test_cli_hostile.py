@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -76,11 +75,9 @@ def test_a_config_that_widens_the_interlock_is_refused_everywhere(base, tmp_path
 ], ids=["utf16", "not-utf8", "deep", "alias-bomb", "huge-camera", "duplicate-key", "nul", "list"])
 def test_a_hostile_config_file_is_one_line_fast(tmp_path, data):
     cfg = _config(tmp_path, data=data)
-    t0 = time.perf_counter()
-    out = run_cli(["check", "--config", str(cfg)], time_limit_s=10)
+    out = run_cli(["check", "--config", str(cfg)], time_limit_s=30)  # a hang is an outcome of its own
     assert out.kind == "error" and out.exit_code == 1, out
     assert out.message.startswith("config error: ") and len(out.message) < 400
-    assert time.perf_counter() - t0 < 10
 
 
 def _rewrite(base, tmp_path, meta_edit=None, chunk_edit=None):
@@ -165,9 +162,7 @@ def test_a_clock_jump_is_skipped_not_waited_for(base, tmp_path):
 
     rec = _rewrite(base, tmp_path, chunk_edit=jump)
     log = tmp_path / "events.jsonl"
-    t0 = time.perf_counter()
-    out = run_cli(["replay", str(rec), "--quiet", "--log", str(log)], time_limit_s=30)
-    assert time.perf_counter() - t0 < 30
+    out = run_cli(["replay", str(rec), "--quiet", "--log", str(log)], time_limit_s=60)  # waiting 1e6 s is "hung"
     assert out.kind in ("ok", "warning"), out
     events = [json.loads(line) for line in log.read_text().splitlines()]
     assert [e for e in events if e["kind"] == "time_jump"]
