@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from agent.commissioning.pose import median_depth
 from agent.config import CellConfig, config_from_dict
 from agent.errors import InputError
 from agent.geometry import Camera
@@ -32,28 +33,6 @@ class CalibrationError(InputError):
     """The frames do not show an empty bench the plane can be fitted to; the message says why."""
 
 
-def _median_depth(frames) -> np.ndarray:
-    stack: list[np.ndarray] = []
-    for i, f in enumerate(frames):
-        d = getattr(f, "depth_mm", f)
-        if not isinstance(d, np.ndarray) or d.ndim != 2 or d.dtype != np.uint16:
-            raise ValueError(f"frames[{i}]: must be an (H, W) uint16 depth image or a DepthFrame")
-        if stack and d.shape != stack[0].shape:
-            raise ValueError(f"frames[{i}]: shape {d.shape} differs from frames[0] {stack[0].shape}")
-        stack.append(d)
-    if not stack:
-        raise ValueError("frames: need at least one frame of the empty cell")
-    s = np.stack(stack).astype(np.float64)
-    s[s == 0] = np.nan
-    with np.errstate(all="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            med = np.nanmedian(s, axis=0)
-    return med  # (H, W) mm, NaN where never read
-
-
 def fit_bench_plane(frames, cfg: CellConfig, seed: int = 0) -> tuple[np.ndarray, float]:
     """Fit the bench-top plane to frames of the empty cell.
 
@@ -69,7 +48,7 @@ def fit_bench_plane(frames, cfg: CellConfig, seed: int = 0) -> tuple[np.ndarray,
     normal : (3,) unit normal in the cell frame, pointing up (``normal[2] > 0``).
     offset : float, metres: the plane is ``normal @ p == offset``.
     """
-    med = _median_depth(frames)
+    med = median_depth(frames)
     cam = Camera.from_config(cfg.camera)
     if med.shape != (cam.height, cam.width):
         raise ValueError(f"frames: shape {med.shape} does not match the camera's {(cam.height, cam.width)}")
