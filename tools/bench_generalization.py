@@ -116,14 +116,13 @@ def run_session(
 
 def _scenario_task(args) -> dict:
     """One (scenario, worker) session, in a pool process: everything rebuilt from the seeds."""
-    name, worker_index, n_workers, n_cycles = args
-    from agent import models_dir
+    name, worker_index, n_workers, n_cycles, model_dir = args
     from agent.recognition.model_files import load_model
     from agent.sim.scenarios import generalization_scenarios, scenario_workers, session_seed
 
     sc = next(s for s in generalization_scenarios(load_config()) if s.name == name)
     worker = scenario_workers(n_workers, sc.stature_m)[worker_index]
-    model = load_model(models_dir() / "default")
+    model = load_model(Path(model_dir))
     t0 = time.perf_counter()
     out = run_session(sc.cell, sc.cell, model, worker, session_seed(worker_index), n_cycles)
     out.update(scenario=name, worker_index=worker_index, seconds=time.perf_counter() - t0)
@@ -234,7 +233,8 @@ def markdown(res: dict) -> str:
         "## Generalisation",
         "",
         f"Produced by `python tools/bench_generalization.py --jobs {m['jobs']}` on {m['date']} ({m['machine']}, "
-        f"{m['seconds']:.0f} s). The bundled model (`models/default`, trained on workcell-7 only) and the whole "
+        f"{m['seconds']:.0f} s). The model `{m['model']}` (trained on `{m['model_dataset']}`, none of these "
+        "workers) and the whole "
         f"agent with a config describing each cell's true geometry; {m['n_workers']} new workers "
         f"(`make_workers({m['n_workers']}, seed={m['workers_seed']})`, sessions {m['session_seed_base']}+) x "
         f"{m['n_cycles']} cycles per scenario; claw opens judged by the scene (`docs/virtual-cell.md`, "
@@ -259,8 +259,11 @@ def markdown(res: dict) -> str:
     return "\n".join(lines)
 
 
-def measure(names: list[str], n_workers: int, n_cycles: int, jobs: int = 1) -> tuple[dict, list[dict]]:
-    """Run the scenarios ``names``; returns the benchmark's result and the sessions it ran."""
+def measure(
+    names: list[str], n_workers: int, n_cycles: int, jobs: int = 1, model_dir: Path | None = None
+) -> tuple[dict, list[dict]]:
+    """Run the scenarios ``names`` with the model in ``model_dir`` (default: the bundled one);
+    returns the benchmark's result and the sessions it ran."""
     from agent import models_dir
     from agent.recognition.model_files import load_model
     from agent.sim.scenarios import (
@@ -272,9 +275,10 @@ def measure(names: list[str], n_workers: int, n_cycles: int, jobs: int = 1) -> t
     )
 
     chosen = [s for s in generalization_scenarios(load_config()) if s.name in names]
-    model = load_model(models_dir() / "default")
+    model_dir = model_dir if model_dir is not None else models_dir() / "default"
+    model = load_model(model_dir)
     t_start = time.perf_counter()
-    tasks = [(s.name, i, n_workers, n_cycles) for s in chosen for i in range(n_workers)]
+    tasks = [(s.name, i, n_workers, n_cycles, str(model_dir)) for s in chosen for i in range(n_workers)]
     if jobs > 1:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
             done = list(pool.map(_scenario_task, tasks))
@@ -327,6 +331,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=None, help=f"workers per scenario (default {N_WORKERS})")
     ap.add_argument("--cycles", type=int, default=None, help=f"cycles per session (default {N_CYCLES})")
     ap.add_argument("--jobs", type=int, default=1, help="processes (the machine is shared: 2 at most)")
+    ap.add_argument("--model", type=Path, default=None, help="model directory (default: models/default)")
     ap.add_argument("--json", type=Path, default=None, help="default docs/benchmarks/generalization.json")
     ap.add_argument("--md", type=Path, default=None, help="default docs/benchmarks.md")
     args = ap.parse_args(argv)
@@ -345,6 +350,7 @@ def main(argv=None) -> int:
         args.workers or (1 if quick else N_WORKERS),
         args.cycles or (1 if quick else N_CYCLES),
         args.jobs,
+        args.model,
     )
     res["meta"]["quick"] = quick
     for name, s in res["scenarios"].items():
