@@ -3,6 +3,12 @@
 
     python tools/make_dataset.py --out data/workcell-7            # the benchmark (about 1,000 gestures)
     python tools/make_dataset.py --out /tmp/wc-quick --quick      # 2 workers x 2 cycles, for CI
+    python tools/make_dataset.py --out data/workcell-dr-16 --randomised 16   # domain randomisation
+
+``--randomised N``: N sessions of population workers, each in a cell of its own (camera pose,
+bench, fixtures, depth noise drawn by ``agent.sim.population.WORKCELL_DR``); each session's cell
+config goes beside its recording as ``<worker>.yaml`` and ``dataset.yaml`` names it, so training
+perceives every session with its own cell's geometry.
 
 Each worker's session goes to ``<worker>.garec``; ``dataset.yaml`` lists the files with their
 sha256, the gesture counts, the seed and the config, so a model can name exactly what it was
@@ -37,13 +43,19 @@ def sha256(path: Path) -> str:
 
 
 def _one(args) -> dict:
-    cfg, worker, n_cycles, seed, out, fps, resolution = args
+    cfg, worker, n_cycles, seed, out, fps, resolution, own_config = args
     if fps is not None:
         cfg = cfg.with_camera(dataclasses.replace(cfg.camera, fps=float(fps)))
     cell = VirtualCell(cfg, worker, n_cycles=n_cycles, seed=seed, resolution=resolution)
     path = Path(out) / f"{worker.worker_id}.garec"
     n = record(cell, path)
     counts = np.bincount([s.label for s in cell.segments], minlength=6)[1:]
+    extra = {}
+    if own_config:
+        # the session's true geometry, at the resolution it was rendered at
+        cfg_path = path.with_suffix(".yaml")
+        cfg_path.write_text(yaml.safe_dump(cell.cfg.to_dict(), sort_keys=False))
+        extra = {"config": cfg_path.name, "config_sha256": sha256(cfg_path), "cell": _cell_summary(cell)}
     return {
         "file": path.name,
         "worker_id": worker.worker_id,
@@ -56,6 +68,23 @@ def _one(args) -> dict:
         "gesture_counts": [int(c) for c in counts],
         "sha256": sha256(path),
         "seed": seed,
+        **extra,
+    }
+
+
+def _cell_summary(cell) -> dict:
+    """What the randomised cell of a session drew (for reading the dataset, not for training)."""
+    from agent.sim.population import noise_factor
+
+    c = cell.cfg.camera
+    return {
+        "camera_height_m": round(c.position_m[2], 4),
+        "tilt_deg": round(c.tilt_deg, 3),
+        "roll_deg": round(c.roll_deg, 3),
+        "yaw_deg": round(c.yaw_deg, 3),
+        "bench_top_m": round(cell.cfg.bench.top_height_m, 4),
+        "noise_factor": round(noise_factor(cell.cfg, load_config()), 4),
+        "imu_sensor": cell.imu.sensor,
     }
 
 
@@ -72,8 +101,17 @@ def main(argv=None) -> int:
     ap.add_argument("--fps", type=float, default=None, help="camera frame rate (default: the config's, 15)")
     ap.add_argument("--resolution", default=None, help="WIDTHxHEIGHT, e.g. 640x480 (default: the config's)")
     ap.add_argument("--config", default=None, help="cell config (default: models/cell.yaml)")
+    ap.add_argument(
+        "--randomised",
+        type=int,
+        default=None,
+        metavar="N",
+        help="N population workers, each in a randomised cell (agent.sim.population.WORKCELL_DR)",
+    )
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     args = ap.parse_args(argv)
+    if args.randomised is not None and args.randomised < 1:
+        ap.error(f"--randomised must be >= 1, got {args.randomised}")
 
     resolution = None
     if args.resolution:
@@ -85,21 +123,34 @@ def main(argv=None) -> int:
     resolution = resolution or cell.resolution
     cell = dataclasses.replace(cell, seed=args.seed)
     cfg = load_config(args.config)
-    n_workers = cell.quick_workers if args.quick else cell.n_workers
-    cycles = [cell.quick_cycles] * n_workers if args.quick else cell.cycles()
-    workers = cell.workers()[:n_workers]
     args.out.mkdir(parents=True, exist_ok=True)
-    jobs = [
-        (cfg, w, c, cell.session_seed(i), str(args.out), args.fps, resolution)
-        for i, (w, c) in enumerate(zip(workers, cycles))
-    ]
+    if args.randomised is not None:
+        from agent.sim.population import WORKCELL_DR as dr
+
+        n_workers = args.randomised
+        n_cycles = dr.quick_cycles if args.quick else dr.cycles_per_session
+        dataset_id = f"{dr.name}-{n_workers}" + ("-quick" if args.quick else "")
+        seed = dr.workers_seed
+        jobs = [
+            (dr.cell(cfg, i), w, n_cycles, dr.session_seed(i), str(args.out), args.fps, resolution, True)
+            for i, w in enumerate(dr.workers(n_workers))
+        ]
+    else:
+        n_workers = cell.quick_workers if args.quick else cell.n_workers
+        cycles = [cell.quick_cycles] * n_workers if args.quick else cell.cycles()
+        dataset_id = cell.name + ("-quick" if args.quick else "")
+        seed = args.seed
+        jobs = [
+            (cfg, w, c, cell.session_seed(i), str(args.out), args.fps, resolution, False)
+            for i, (w, c) in enumerate(zip(cell.workers()[:n_workers], cycles))
+        ]
     t0 = time.time()
     results = []
     try:
         from tqdm import tqdm
     except ImportError:  # the tools extra is optional for --quick in CI
         tqdm = None
-    bar = tqdm(total=len(jobs), desc=f"{cell.name}: workers", unit="worker") if tqdm else None
+    bar = tqdm(total=len(jobs), desc=f"{dataset_id}: workers", unit="worker") if tqdm else None
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
         futures = [pool.submit(_one, j) for j in jobs]
         for fut in as_completed(futures):
@@ -113,8 +164,8 @@ def main(argv=None) -> int:
     results.sort(key=lambda r: r["worker_id"])
     totals = np.sum([r["gesture_counts"] for r in results], axis=0)
     manifest = {
-        "dataset_id": cell.name + ("-quick" if args.quick else ""),
-        "seed": args.seed,
+        "dataset_id": dataset_id,
+        "seed": seed,
         "n_workers": n_workers,
         "fps": args.fps or cfg.camera.fps,
         "resolution": list(resolution or (cfg.camera.width, cfg.camera.height)),
@@ -125,7 +176,10 @@ def main(argv=None) -> int:
         "command": "python tools/make_dataset.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "recordings": results,
     }
-    manifest["dataset_hash"] = hashlib.sha256("".join(r["sha256"] for r in results).encode()).hexdigest()
+    # a session's own config is part of what it trains on
+    manifest["dataset_hash"] = hashlib.sha256(
+        "".join(r["sha256"] + r.get("config_sha256", "") for r in results).encode()
+    ).hexdigest()
     manifest["generation_s"] = round(time.time() - t0, 1)
     (args.out / "dataset.yaml").write_text(yaml.safe_dump(manifest, sort_keys=False))
     dt = time.time() - t0

@@ -19,6 +19,8 @@ _BIACROMIAL = {"female": (0.362, 0.018), "male": (0.408, 0.019)}
 _HEAD_BREADTH = {"female": (0.147, 0.005), "male": (0.155, 0.006)}
 _HEAD_LENGTH = {"female": (0.187, 0.007), "male": (0.197, 0.007)}
 _CHEST_DEPTH = {"female": (0.238, 0.020), "male": (0.255, 0.022)}
+#: ANSUR II stature by sex, (mean, sd) in metres: the population's source (agent.sim.population)
+ANSUR_II_STATURE_M = _STATURE
 
 # Winter (2009) fractions of stature H.
 _FRAC = {

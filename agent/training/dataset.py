@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from agent.config import CellConfig, load_config
+from agent.config import CellConfig, ConfigError, config_from_dict, load_config
 from agent.feature_stream import features_from_postures, posture_arrays, postures_from_arrays
 from agent.labels import dataset_labels_path, segments_for
 from agent.recording import RecordingReader
@@ -30,6 +30,10 @@ NULL_MAX_S = 4.0  # longer gaps are cut into pieces of at most this
 
 #: the cell config sections agent/perception reads
 PERCEPTION_SECTIONS = ("camera", "bench", "box", "robot", "workspace", "perception")
+#: the sections a session's own config (``config:`` of its ``dataset.yaml`` entry) brings: the
+#: cell as it was built. Tunables (perception's included) stay the training config's, so that
+#: retraining after a perception change perceives every session with the new code and values.
+CELL_GEOMETRY_SECTIONS = ("camera", "bench", "box", "robot", "gun_rest_m", "workspace")
 
 
 @dataclass
@@ -45,6 +49,7 @@ class Session:
     segments: np.ndarray  # (n, 3): label, t_start, t_end
     imu: ImuBatch
     fingerprint: str = ""  # the perception cache it came from
+    config: CellConfig | None = None  # its own cell's config, when the dataset gives it one
 
 
 def perception_fingerprint(cfg: CellConfig) -> str:
@@ -59,6 +64,40 @@ def perception_fingerprint(cfg: CellConfig) -> str:
     return h.hexdigest()[:16]
 
 
+def session_fingerprint(fingerprint: str, cfg: CellConfig | None) -> str:
+    """The cache key of a session perceived with its own cell config ``cfg`` under the dataset's
+    ``fingerprint`` (``fingerprint`` itself for a session without one)."""
+    if cfg is None:
+        return fingerprint
+    d = cfg.to_dict()
+    h = hashlib.sha256(fingerprint.encode())
+    h.update(yaml.safe_dump({k: d[k] for k in PERCEPTION_SECTIONS}, sort_keys=True).encode())
+    return h.hexdigest()[:16]
+
+
+def session_config(data_dir: Path, entry: dict, cfg: CellConfig) -> CellConfig | None:
+    """The config a recording is perceived and trained with: ``cfg`` with the geometry of the
+    recording's own cell config when its ``dataset.yaml`` entry names one (None: ``cfg`` as it is).
+
+    The file is checked against the entry's ``config_sha256``; a missing, changed or invalid
+    file is refused with one line (:class:`agent.config.ConfigError`).
+    """
+    name = entry.get("config")
+    if name is None:
+        return None
+    path = Path(data_dir) / str(name)
+    if Path(str(name)).name != str(name):
+        raise ConfigError(f"{data_dir}/dataset.yaml: config {name!r} must be a file beside the recording")
+    own = load_config(path)
+    want = entry.get("config_sha256")
+    if want is not None and hashlib.sha256(path.read_bytes()).hexdigest() != want:
+        raise ConfigError(f"{path}: differs from the config_sha256 of dataset.yaml")
+    d = cfg.to_dict()
+    mine = own.to_dict()
+    d.update({k: mine[k] for k in CELL_GEOMETRY_SECTIONS})
+    return config_from_dict(d)
+
+
 def load_manifest(data_dir: Path) -> dict:
     path = Path(data_dir) / "dataset.yaml"
     if not path.exists():
@@ -69,10 +108,10 @@ def load_manifest(data_dir: Path) -> dict:
 
 
 def _perceive(args) -> str:
-    rec_path, sha, config_path, cache_path = args
+    rec_path, sha, config_path, cache_path, own = args
     from agent.perception import Perceiver
 
-    cfg = load_config(config_path)
+    cfg = load_config(config_path) if own is None else config_from_dict(own)
     with RecordingReader(rec_path) as rec:
         cfg = cfg.with_camera(rec.camera_config)
         perceiver = Perceiver(cfg)
@@ -134,10 +173,13 @@ def load_sessions(
     CACHE_DIR.mkdir(parents=True, exist_ok=True)
     todo, paths = [], []
     for r in manifest["recordings"]:
-        cache = CACHE_DIR / f"postures-{r['sha256'][:16]}-{fp}.npz"
-        paths.append((r, cache))
+        own = session_config(data_dir, r, cfg)
+        cache = CACHE_DIR / f"postures-{r['sha256'][:16]}-{session_fingerprint(fp, own)}.npz"
+        paths.append((r, cache, own))
         if not cache.exists():
-            todo.append((str(data_dir / r["file"]), r["sha256"], config_path, cache))
+            todo.append(
+                (str(data_dir / r["file"]), r["sha256"], config_path, cache, None if own is None else own.to_dict())
+            )
     if todo:
         bar = None
         if progress:
@@ -154,7 +196,7 @@ def load_sessions(
         if bar:
             bar.close()
     sessions = []
-    for r, cache in paths:
+    for r, cache, own in paths:
         if not cache.exists():
             raise SystemExit(f"{cache}: perception cache missing (fingerprint {fp})")
         with np.load(cache, allow_pickle=False) as z:
@@ -173,6 +215,7 @@ def load_sessions(
                 training_segments(data_dir, r, a["segments"], bool(truth)),
                 imu,
                 fp,
+                own,
             )
         )
     return sessions
@@ -204,7 +247,7 @@ def session_gun_detector(session: Session, cfg: CellConfig | None = None):
 
     from agent.fusion import GunMotionDetector
 
-    cfg = cfg or load_config()
+    cfg = cfg or session.config or load_config()
     span = float(session.imu.host_t[-1] - session.imu.host_t[0]) if len(session.imu) else 0.0
     motion = dataclasses.replace(cfg.gun_motion, history_s=max(cfg.gun_motion.history_s, span + 60.0))
     det = GunMotionDetector(cfg.imu, motion)
