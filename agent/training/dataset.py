@@ -88,10 +88,10 @@ def session_config(data_dir: Path, entry: dict, cfg: CellConfig) -> CellConfig |
     path = Path(data_dir) / str(name)
     if Path(str(name)).name != str(name):
         raise ConfigError(f"{data_dir}/dataset.yaml: config {name!r} must be a file beside the recording")
-    own = load_config(path)
     want = entry.get("config_sha256")
-    if want is not None and hashlib.sha256(path.read_bytes()).hexdigest() != want:
+    if want is not None and path.is_file() and hashlib.sha256(path.read_bytes()).hexdigest() != want:
         raise ConfigError(f"{path}: differs from the config_sha256 of dataset.yaml")
+    own = load_config(path)
     d = cfg.to_dict()
     mine = own.to_dict()
     d.update({k: mine[k] for k in CELL_GEOMETRY_SECTIONS})
