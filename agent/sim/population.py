@@ -54,7 +54,9 @@ def stature_at_percentile(sex: str, q: float, bounds=POPULATION_STATURE_M) -> fl
     return float(np.clip(d.inv_cdf(u), *bounds))
 
 
-def stratified_statures(sex: str, n: int, rng: np.random.Generator, bounds=POPULATION_STATURE_M) -> np.ndarray:
+def stratified_statures(
+    sex: str, n: int, rng: np.random.Generator, bounds=POPULATION_STATURE_M
+) -> np.ndarray:
     """``n`` statures of ``sex``, one from each of ``n`` equal-probability slices (shuffled)."""
     q = (rng.permutation(n) + rng.random(n)) / n
     return np.array([stature_at_percentile(sex, float(x), bounds) for x in q])

@@ -178,7 +178,13 @@ def load_sessions(
         paths.append((r, cache, own))
         if not cache.exists():
             todo.append(
-                (str(data_dir / r["file"]), r["sha256"], config_path, cache, None if own is None else own.to_dict())
+                (
+                    str(data_dir / r["file"]),
+                    r["sha256"],
+                    config_path,
+                    cache,
+                    None if own is None else own.to_dict(),
+                )
             )
     if todo:
         bar = None

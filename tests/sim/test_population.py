@@ -129,4 +129,3 @@ def test_randomised_cells_are_valid_with_fixtures_on_the_bench(cfg):
         assert NOISE_FACTOR_RANGE[0] <= noise_factor(c, cfg) <= NOISE_FACTOR_RANGE[1]
     heights = [WORKCELL_DR.cell(cfg, i).camera.position_m[2] for i in range(40)]
     assert max(heights) - min(heights) > 0.6  # the cells differ
-

@@ -32,7 +32,11 @@ def _make(out: Path) -> Path:
 
 
 def _digests(d: Path) -> dict:
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(d.iterdir()) if p.name != "dataset.yaml"}
+    return {
+        p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(d.iterdir())
+        if p.name != "dataset.yaml"
+    }
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +63,10 @@ def test_each_session_has_its_own_cell(dr_tiny):
         assert (c.camera.width, c.camera.height) == (160, 120)  # the geometry it was rendered with
         assert r["cell"]["camera_height_m"] == pytest.approx(c.camera.position_m[2], abs=1e-4)
     # the hash covers the configs: a session trains on its recording and its cell
-    assert m["dataset_hash"] != hashlib.sha256("".join(r["sha256"] for r in m["recordings"]).encode()).hexdigest()
+    assert (
+        m["dataset_hash"]
+        != hashlib.sha256("".join(r["sha256"] for r in m["recordings"]).encode()).hexdigest()
+    )
 
 
 def _head_error(session) -> float:
