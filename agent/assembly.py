@@ -31,7 +31,7 @@ from transitions import Machine
 
 from agent import GESTURES
 from agent.config import AssemblyConfig
-from agent.records import CLAWS, N_GESTURES, NO_GESTURE
+from agent.records import CLAWS, MAX_LABEL, N_GESTURES, NO_GESTURE
 
 #: Gestures in one complete cycle (both orders of the opening takes, both screwing variants).
 N_STEPS = 8
@@ -270,7 +270,8 @@ class AssemblyMachine:
         Parameters
         ----------
         label : int
-            0 = no gesture (only advances the clock), 1..5 = G1..G5.
+            0 = no gesture (only advances the clock), 1..5 = G1..G5; a label above 5 (a
+            gesture added to the model) only advances the clock too.
         t : float
             When the gesture was decided (its end, or the early decision of a take).
         t_start : float, optional
@@ -281,17 +282,14 @@ class AssemblyMachine:
         events : list of AssemblyEvent
             Everything that happened up to ``t``, in time order.
         """
-        if (
-            isinstance(label, bool)
-            or not isinstance(label, (int, np.integer))
-            or not 0 <= label <= N_GESTURES
-        ):
-            raise ValueError(f"label: must be an integer label 0..{N_GESTURES}, got {label!r}")
+        if isinstance(label, bool) or not isinstance(label, (int, np.integer)) or not 0 <= label <= MAX_LABEL:
+            raise ValueError(f"label: must be an integer label 0..{MAX_LABEL}, got {label!r}")
         label = int(label)
         t = max(_check_time("t", t), self._t)
         t_start = t if t_start is None else min(_check_time("t_start", t_start), t)
         self._advance(t)
-        if label == NO_GESTURE:
+        if label == NO_GESTURE or label > N_GESTURES:
+            # a gesture added to the model (an inspection, ...) is no step of the cycle
             return self._take_events()
         trigger = TRIGGER_OF_LABEL[label]
         for claw in CLAWS:

@@ -13,6 +13,9 @@ import numpy as np
 #: Label value meaning "no gesture" (idle, fidget, between gestures).
 NO_GESTURE = 0
 N_GESTURES = 5
+#: the highest label a recording, a labels file or a model may carry: the assembly's G1..G5 and
+#: up to three gestures added to a model (agent.recognition.add_class), outside the assembly
+MAX_LABEL = 8
 #: The robot's claws, named from the worker's side: the right claw is taken with the right hand (G1).
 CLAWS = ("right", "left")
 

@@ -54,24 +54,51 @@ def _log_posterior(clf, pieces) -> float:
     return float(np.mean(lp[np.arange(len(pieces)), cols]))
 
 
-def choose_tau(train, X, spec, seed, cache, n_inner: int, taus) -> tuple[float, list]:
-    """tau by the training workers only: each of ``n_inner`` of them held out of an inner model."""
+def _accuracy(clf, pieces) -> float:
+    ll = clf.log_likelihoods([p[0] for p in pieces])
+    gest = [int(np.flatnonzero(clf.classes_ == g)[0]) for g in configs.GESTURES]
+    pred = np.array(configs.GESTURES)[np.argmax(ll[:, gest], axis=1)]
+    return float(np.mean(pred == np.array([p[1] for p in pieces])))
+
+
+def choose_tau(train, X, spec, seed, cache, n_inner: int, n_cycles: int) -> tuple[tuple, list]:
+    """(tau, duration_tau) by the training workers only, on what the floor measures: each of
+    ``n_inner`` of them held out of an inner model (classifier and spotter), adapted on its
+    first ``n_cycles`` cycles, its later stream decoded; the best inner event F1 wins, then
+    the segment accuracy, then the mean log-posterior of the true class."""
     if n_inner == 0:
-        return configs.ADAPTATION_TAU, []
+        return (configs.ADAPTATION_TAU, configs.ADAPTATION_DURATION_TAU), []
     fps = float(train[0].fps)
-    scores = np.zeros(len(taus))
+    grid = [(t, d) for t in configs.ADAPTATION_TAUS for d in configs.ADAPTATION_DURATION_TAUS]
+    counts = np.zeros((len(grid), 3))
+    acc, lp = np.zeros(len(grid)), np.zeros(len(grid))
     for v in train[:n_inner]:
         rest = [s for s in train if s is not v]
         segs = _segments(rest, X)
         clf = fit([x for s in rest for x in segs[s.worker_id]], spec, seed)
-        cut = cycle_cut(v, 2)
+        extras = {"spotting": {"segmental": segmental_spotting(rest, clf, X, seed, cache)}}
+        cut = cycle_cut(v, n_cycles)
         pieces = adaptation_segments(v, X[v.worker_id], cut)
         later = [x for x in dataset.gesture_segments(v, X[v.worker_id], False) if x[2] >= cut]
-        for i, tau in enumerate(taus):
-            adapted, _ = adapt_in_memory(clf, {}, pieces, fps, tau)
-            scores[i] += _log_posterior(adapted, later)
-    best = float(taus[int(np.argmax(scores))])
-    return best, [{"tau": float(t), "inner_log_posterior": float(s / n_inner)} for t, s in zip(taus, scores)]
+        for i, (tau, dtau) in enumerate(grid):
+            adapted, a_ex = adapt_in_memory(clf, extras, pieces, fps, tau, dtau)
+            events, truth = _events(adapted, a_ex["spotting"]["segmental"], v, X[v.worker_id], cut, cache)
+            counts[i] += (len(truth), len(events), match_events(events, truth))
+            acc[i] += _accuracy(adapted, later) / n_inner
+            lp[i] += _log_posterior(adapted, later) / n_inner
+    f1 = [OnlineScore(int(a), int(b), int(c)).f1 for a, b, c in counts]
+    best = max(range(len(grid)), key=lambda i: (round(f1[i], 12), round(acc[i], 12), lp[i]))
+    table = [
+        {
+            "tau": t,
+            "duration_tau": d,
+            "inner_event_f1": f1[i],
+            "inner_accuracy": acc[i],
+            "inner_log_posterior": lp[i],
+        }
+        for i, (t, d) in enumerate(grid)
+    ]
+    return grid[best], table
 
 
 def _events(clf, seg, session, x, t_from, cache) -> tuple[list, list]:
@@ -95,7 +122,7 @@ def run_fold(args) -> dict:
     segs = _segments(train, X)
     clf = fit([x for s in train for x in segs[s.worker_id]], spec, seed)
     extras = {"spotting": {"segmental": segmental_spotting(train, clf, X, seed, cache)}}
-    tau, inner = choose_tau(train, X, spec, seed, cache, n_inner, configs.ADAPTATION_TAUS)
+    (tau, dtau), inner = choose_tau(train, X, spec, seed, cache, n_inner, max(cycles))
     x = X[test_worker]
     t_test = cycle_cut(test, max(cycles))
     scored = [p for p in dataset.gesture_segments(test, x, False) if p[2] >= t_test]
@@ -104,12 +131,13 @@ def run_fold(args) -> dict:
         "test_worker": test_worker,
         "spec": spec,
         "tau": tau,
+        "duration_tau": dtau,
         "inner": inner,
         "n_scored": len(scored),
     }
     for k in (0, *cycles):
         pieces = adaptation_segments(test, x, cycle_cut(test, k)) if k else []
-        a_clf, a_ex = adapt_in_memory(clf, extras, pieces, float(test.fps), tau)
+        a_clf, a_ex = adapt_in_memory(clf, extras, pieces, float(test.fps), tau, dtau)
         ll = a_clf.log_likelihoods([p[0] for p in scored])
         gest = [int(np.flatnonzero(a_clf.classes_ == g)[0]) for g in configs.GESTURES]
         pred = np.array(configs.GESTURES)[np.argmax(ll[:, gest], axis=1)]

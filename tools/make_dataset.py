@@ -3,6 +3,7 @@
 
     python tools/make_dataset.py --out data/workcell-7            # the benchmark (about 1,000 gestures)
     python tools/make_dataset.py --out /tmp/wc-quick --quick      # 2 workers x 2 cycles, for CI
+    python tools/make_dataset.py --out data/inspection --inspection 0.6 --workers 5 --cycles 4
 
 Each worker's session goes to ``<worker>.garec``; ``dataset.yaml`` lists the files with their
 sha256, the gesture counts, the seed and the config, so a model can name exactly what it was
@@ -26,6 +27,7 @@ import yaml
 from agent.config import load_config
 from agent.recording import record
 from agent.sim import VirtualCell, workcell7
+from agent.sim.script import INSPECTION
 
 
 def sha256(path: Path) -> str:
@@ -37,13 +39,16 @@ def sha256(path: Path) -> str:
 
 
 def _one(args) -> dict:
-    cfg, worker, n_cycles, seed, out, fps, resolution = args
+    cfg, worker, n_cycles, seed, out, fps, resolution, inspection = args
     if fps is not None:
         cfg = cfg.with_camera(dataclasses.replace(cfg.camera, fps=float(fps)))
-    cell = VirtualCell(cfg, worker, n_cycles=n_cycles, seed=seed, resolution=resolution)
+    cell = VirtualCell(
+        cfg, worker, n_cycles=n_cycles, seed=seed, resolution=resolution, inspection_share=inspection
+    )
     path = Path(out) / f"{worker.worker_id}.garec"
     n = record(cell, path)
-    counts = np.bincount([s.label for s in cell.segments], minlength=6)[1:]
+    n_labels = INSPECTION + 1 if inspection > 0 else 6
+    counts = np.bincount([s.label for s in cell.segments], minlength=n_labels)[1:]
     return {
         "file": path.name,
         "worker_id": worker.worker_id,
@@ -73,7 +78,24 @@ def main(argv=None) -> int:
     ap.add_argument("--resolution", default=None, help="WIDTHxHEIGHT, e.g. 640x480 (default: the config's)")
     ap.add_argument("--config", default=None, help="cell config (default: models/cell.yaml)")
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument(
+        "--inspection",
+        type=float,
+        default=0.0,
+        metavar="SHARE",
+        help=f"share of cycles with an inspection of the assembly (label {INSPECTION}, G{INSPECTION}; default 0: none)",
+    )
+    ap.add_argument("--workers", type=int, default=None, help="only the first N workers (with --inspection)")
+    ap.add_argument("--cycles", type=int, default=None, help="cycles per worker (with --inspection)")
     args = ap.parse_args(argv)
+    if not 0.0 <= args.inspection <= 1.0:
+        ap.error(f"--inspection must be within 0..1, got {args.inspection}")
+    if (args.workers is not None or args.cycles is not None) and args.inspection == 0:
+        ap.error("--workers and --cycles size an inspection dataset: give --inspection SHARE")
+    for name in ("workers", "cycles"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            ap.error(f"--{name} must be >= 1, got {v}")
 
     resolution = None
     if args.resolution:
@@ -88,9 +110,14 @@ def main(argv=None) -> int:
     n_workers = cell.quick_workers if args.quick else cell.n_workers
     cycles = [cell.quick_cycles] * n_workers if args.quick else cell.cycles()
     workers = cell.workers()[:n_workers]
+    if args.workers is not None:
+        n_workers = min(args.workers, n_workers)
+        workers, cycles = workers[:n_workers], cycles[:n_workers]
+    if args.cycles is not None:
+        cycles = [args.cycles] * n_workers
     args.out.mkdir(parents=True, exist_ok=True)
     jobs = [
-        (cfg, w, c, cell.session_seed(i), str(args.out), args.fps, resolution)
+        (cfg, w, c, cell.session_seed(i), str(args.out), args.fps, resolution, args.inspection)
         for i, (w, c) in enumerate(zip(workers, cycles))
     ]
     t0 = time.time()
@@ -112,8 +139,13 @@ def main(argv=None) -> int:
         bar.close()
     results.sort(key=lambda r: r["worker_id"])
     totals = np.sum([r["gesture_counts"] for r in results], axis=0)
+    name = (
+        cell.name
+        + ("-quick" if args.quick else "")
+        + (f"-inspection-{args.inspection:g}" if args.inspection else "")
+    )
     manifest = {
-        "dataset_id": cell.name + ("-quick" if args.quick else ""),
+        "dataset_id": name,
         "seed": args.seed,
         "n_workers": n_workers,
         "fps": args.fps or cfg.camera.fps,
@@ -125,6 +157,8 @@ def main(argv=None) -> int:
         "command": "python tools/make_dataset.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "recordings": results,
     }
+    if args.inspection:
+        manifest["inspection_share"] = args.inspection
     manifest["dataset_hash"] = hashlib.sha256("".join(r["sha256"] for r in results).encode()).hexdigest()
     manifest["generation_s"] = round(time.time() - t0, 1)
     (args.out / "dataset.yaml").write_text(yaml.safe_dump(manifest, sort_keys=False))

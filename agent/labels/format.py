@@ -16,13 +16,22 @@ import yaml
 
 from agent import GESTURES
 from agent.errors import InputError
+from agent.records import MAX_LABEL
 from agent.safe_yaml import YamlLimitError, short
 from agent.safe_yaml import load as safe_load
 
 LABELS_FORMAT = "gesture-agent/labels"
 LABELS_FORMAT_VERSION = 1
-#: the gesture names a segment may carry (``agent.GESTURES`` without the null class)
-LABEL_NAMES = GESTURES[1:]
+#: the gesture names a segment may carry: the assembly's (``agent.GESTURES`` without the null
+#: class), then the gestures a model may have added (G6 .. G{MAX_LABEL})
+LABEL_NAMES = GESTURES[1:] + tuple(f"G{i}" for i in range(len(GESTURES), MAX_LABEL + 1))
+
+
+def label_name(label: int) -> str:
+    """The name of gesture ``label`` (1..MAX_LABEL) in labels files: G1, G2, ..."""
+    return LABEL_NAMES[int(label) - 1]
+
+
 #: far above any session (a day of cycles is a few thousand gestures); bounds the work per file
 MAX_SEGMENTS = 100_000
 #: a labels file larger than this is refused unread
@@ -53,8 +62,8 @@ class LabelSegment:
 
     @property
     def label(self) -> int:
-        """The gesture's label number (1..5 = G1..G5)."""
-        return GESTURES.index(self.gesture)
+        """The gesture's label number (1..5 = G1..G5, above: gestures added to a model)."""
+        return LABEL_NAMES.index(self.gesture) + 1
 
     def to_dict(self) -> dict:
         d: dict = {

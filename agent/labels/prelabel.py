@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent import GESTURES, __version__
-from agent.labels.format import Labels, LabelSegment, check_segments
+from agent import __version__
+from agent.labels.format import LABEL_NAMES, Labels, LabelSegment, check_segments, label_name
 from agent.labels.recordings import recording_span, sha256_of, worker_of
 from agent.stop import check_stop
 
@@ -66,14 +66,14 @@ def gestures_to_labels(gestures: list[dict], span, worker: str, labeller: str) -
     segs: list[LabelSegment] = []
     for g in sorted(gestures, key=lambda d: (d["t_start"], d["t_end"])):
         label = int(g["label"])
-        if not 1 <= label < len(GESTURES):
+        if not 1 <= label <= len(LABEL_NAMES):
             continue
         a, b = max(lo, float(g["t_start"])), min(hi, float(g["t_end"]))
         if segs and a < segs[-1].end:
             a = segs[-1].end
         if b <= a:
             continue
-        segs.append(LabelSegment(a, b, GESTURES[label], worker, labeller))
+        segs.append(LabelSegment(a, b, label_name(label), worker, labeller))
     return check_segments(segs, "pre-labels", span)
 
 

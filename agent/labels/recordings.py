@@ -13,8 +13,7 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
-from agent import GESTURES
-from agent.labels.format import Labels, LabelSegment, LabelsError, check_segments, read_labels
+from agent.labels.format import Labels, LabelSegment, LabelsError, check_segments, label_name, read_labels
 from agent.safe_yaml import short
 
 #: the labeller named in labels exported from a recording's ground truth
@@ -59,7 +58,7 @@ def labels_from_truth(recording, labeller: str = TRUTH_LABELLER) -> Labels:
             raise LabelsError(f"{rec.path.name}: the recording has no ground-truth segments")
         worker = worker_of(rec)
         items = [
-            LabelSegment(float(a), float(b), GESTURES[int(g)], worker, labeller)
+            LabelSegment(float(a), float(b), label_name(int(g)), worker, labeller)
             for g, a, b in zip(seg["label"], seg["t_start"], seg["t_end"])
         ]
         segs = check_segments(items, rec.path.name, recording_span(rec), what="truth segments")

@@ -26,7 +26,7 @@ from agent.online import DEFAULT_SPOTTER
 from agent.online.geometry import GeometryGuard
 from agent.perception import Perceiver
 from agent.recognition.classifier import OnlineScorer
-from agent.records import NO_GESTURE, ImuBatch, Posture, SourceItem
+from agent.records import N_GESTURES, NO_GESTURE, ImuBatch, Posture, SourceItem
 from agent.spotting import (
     GestureEvent,
     HandMotion,
@@ -381,6 +381,13 @@ class CellAgent:
                 covered = self.motion.decided_until_s >= ev.t_end
             if not (covered or final or now - ev.t_end >= self.motion.lag_s + FUSION_EXTRA_WAIT_S):
                 keep.append(ev)
+                continue
+            if ev.label > N_GESTURES:
+                # a gesture added to the model: outside the assembly and its fusion rules; reported,
+                # and the assembly only sees the time pass
+                self.gestures.append({**ev.to_dict(), "label": int(ev.label), "fused": "added gesture"})
+                self._emit(report, "gesture", **self.gestures[-1])
+                self._emit_assembly(report, self.assembly.on_gesture(int(ev.label), ev.t_end, ev.t_start))
                 continue
             verdict = self.motion.segment_verdict(ev.t_start, ev.t_end)  # the verdict and the moving share
             ll = ev.log_likelihoods[self.gesture_cols]

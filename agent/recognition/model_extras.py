@@ -36,7 +36,7 @@ from agent.recognition.extras_checks import (
     _table,
 )
 from agent.recognition.extras_spotting import FeatureExtras, SpottingExtras
-from agent.records import N_GESTURES
+from agent.records import MAX_LABEL, N_GESTURES
 
 from .model_manifest import ModelFileError
 
@@ -195,7 +195,7 @@ class Extras:
         Parameters
         ----------
         d : the manifest's ``extras`` mapping
-        classes : the classifier's classes (the online agent needs exactly 0..5)
+        classes : the classifier's classes (the online agent needs 0..5, then any added gestures)
         n_features, n_symbols, n_states : the classifier's feature count, codebook size (K) and
             HMM states, cross-checked when given
 
@@ -214,10 +214,17 @@ class Extras:
     @classmethod
     def _parse(cls, d, classes, n_features, n_symbols, n_states) -> Extras:
         cl = list(classes) if not isinstance(classes, np.ndarray) else classes.tolist()
-        if any(isinstance(c, bool) or not isinstance(c, int) for c in cl) or tuple(cl) != ONLINE_CLASSES:
+        added = cl[len(ONLINE_CLASSES) :]
+        if (
+            any(isinstance(c, bool) or not isinstance(c, int) for c in cl)
+            or tuple(cl[: len(ONLINE_CLASSES)]) != ONLINE_CLASSES
+            or any(not N_GESTURES < c <= MAX_LABEL for c in added)
+            or sorted(set(added)) != added
+        ):
             raise _fail(
                 "classes",
-                f"the online agent needs the null class 0 and gestures 1..{N_GESTURES}, "
+                f"the online agent needs the null class 0 and gestures 1..{N_GESTURES} "
+                f"(then added gestures up to {MAX_LABEL}, ascending), "
                 f"got {_short(cl) if len(cl) > 12 else cl}",
             )
         _mapping("extras", d, ("features", "spotting", "fusion"))

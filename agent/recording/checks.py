@@ -27,6 +27,7 @@ from agent.recording.format import (
     _Bad,
     _one_line,
 )
+from agent.records import MAX_LABEL
 
 
 def _is_int(v) -> bool:
@@ -256,8 +257,8 @@ def _check_frames(arrays: dict, camera: CameraConfig, t_last: float) -> int:
             )
     if present:
         label = arrays["truth_label"]
-        if ((label < 0) | (label > 5)).any():
-            raise _Bad("truth_label", "labels must be 0..5", label)
+        if ((label < 0) | (label > MAX_LABEL)).any():
+            raise _Bad("truth_label", f"labels must be 0..{MAX_LABEL}", label)
     return n
 
 
@@ -291,7 +292,7 @@ def _check_segments(arrays: dict) -> None:
     t1 = _array(arrays, "t_end", np.float64, (n,))
     _finite("t_start", t0)
     _finite("t_end", t1)
-    if ((label < 1) | (label > 5)).any():
-        raise _Bad("label", "segment labels must be 1..5", label)
+    if ((label < 1) | (label > MAX_LABEL)).any():
+        raise _Bad("label", f"segment labels must be 1..{MAX_LABEL}", label)
     if (t1 < t0).any():
         raise _Bad("t_end", "a segment must not end before it starts", t1)

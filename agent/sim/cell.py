@@ -46,6 +46,7 @@ class VirtualCell:
         n_cycles: int = 2,
         seed: int = 0,
         resolution: tuple[int, int] | None = None,
+        inspection_share: float = 0.0,
     ):
         cam_cfg = cfg.camera if resolution is None else cfg.camera.at_resolution(*resolution)
         self.cfg = cfg.with_camera(cam_cfg)
@@ -54,7 +55,13 @@ class VirtualCell:
         self.worker = worker
         self.seed = int(seed)
         self.n_cycles = n_cycles
-        self.script = SessionScript(self.cfg, worker, n_cycles, np.random.default_rng([self.seed, 1]))
+        self.script = SessionScript(
+            self.cfg,
+            worker,
+            n_cycles,
+            np.random.default_rng([self.seed, 1]),
+            inspection_share=inspection_share,
+        )
         self.fps = cam_cfg.fps
         self.n_frames = int(self.script.duration * self.fps)
         self.imu = synthesize_imu(self.cfg, self.script, worker, np.random.default_rng([self.seed, 2]))
@@ -78,6 +85,8 @@ class VirtualCell:
             "imu_board_drift_ppm": self.imu.board_drift_ppm,
             "imu_sensor": self.imu.sensor,
         }
+        if inspection_share > 0:  # absent by default: existing recordings keep their bytes
+            self.meta["inspection_share"] = float(inspection_share)
 
     @property
     def segments(self):

@@ -22,6 +22,9 @@ from agent.sim.workers import WorkerProfile
 NOMINAL = "nominal"
 SCREW_LATER = "screw-later"
 
+#: the label of the scripted inspection, a gesture outside the assembly's five (off by default)
+INSPECTION = 6
+
 # the cycle's gesture orders (docs/assembly.md); the first two are swapped in "swapped" cycles
 ORDERS = {
     NOMINAL: (1, 2, 3, 4, 2, 3, 4, 5),
@@ -76,10 +79,22 @@ class Carried:
 class SessionScript:
     """Build the whole session's tracks and events for one worker."""
 
-    def __init__(self, cfg: CellConfig, worker: WorkerProfile, n_cycles: int, rng: np.random.Generator):
+    def __init__(
+        self,
+        cfg: CellConfig,
+        worker: WorkerProfile,
+        n_cycles: int,
+        rng: np.random.Generator,
+        *,
+        inspection_share: float = 0.0,
+    ):
         if n_cycles < 1:
             raise ValueError(f"n_cycles must be >= 1, got {n_cycles}")
+        if not 0.0 <= inspection_share <= 1.0:
+            raise ValueError(f"inspection_share must be within 0..1, got {inspection_share}")
         self.cfg, self.w, self.rng = cfg, worker, rng
+        # 0 draws nothing from rng, so sessions without inspections stay bit-identical
+        self.inspection_share = float(inspection_share)
         self.var = worker.variability
         h_b = cfg.bench.top_height_m
         bench_cx = 0.5 * (cfg.bench.x_range_m[0] + cfg.bench.x_range_m[1])
@@ -354,6 +369,47 @@ class SessionScript:
         )
         return start, self.t, move_gun
 
+    def inspect(self) -> tuple[float, float]:
+        """The inspection (label INSPECTION): lift the joined hose off the work point, turn it in
+        front of the eyes, put it back."""
+        start = self.t
+        grab = self.work + self._jit(0.01)
+        self.pose_to(
+            self._dur(0.4), left=grab + np.array([-0.06, 0, 0.02]), right=grab + np.array([0.06, 0, 0.02])
+        )
+        self.hold(self._dur(0.1))
+        if self.assembly is not None:
+            self.assembly.places.append((self.t, "both_hands", None))
+        # chest height a hand's breadth in front of the face: where a person brings a part to look at it
+        eyes = np.array([self.stance[0], self.stance[1] + 0.32, self.w.stature_m - 0.38]) + self._jit(0.02)
+        self.pose_to(
+            self._dur(0.5),
+            left=eyes + np.array([-0.07, 0, 0]),
+            right=eyes + np.array([0.07, 0, 0]),
+            look=eyes,
+        )
+        n_turns = int(self.rng.integers(3, 6))
+        for k in range(n_turns):
+            tilt = 0.045 if k % 2 == 0 else -0.045
+            self.pose_to(
+                self._dur(0.3),
+                left=eyes + np.array([-0.07, -0.5 * tilt, tilt]),
+                right=eyes + np.array([0.07, 0.5 * tilt, -tilt]),
+                look=eyes,
+            )
+        put = self.work + self._jit(0.01)
+        self.pose_to(
+            self._dur(0.5), left=put + np.array([-0.06, 0, 0.02]), right=put + np.array([0.06, 0, 0.02])
+        )
+        if self.assembly is not None:
+            self.assembly.places.append((self.t, "bench", self.work.copy()))
+        self.pose_to(
+            self._dur(0.45),
+            left=self.home["left"] + self._jit(0.015),
+            right=self.home["right"] + self._jit(0.015),
+        )
+        return start, self.t
+
     def idle(self, mean_s: float) -> None:
         """A pause between gestures, with small fidgets of hands, head and trunk."""
         pause = mean_s * float(self.rng.uniform(0.5, 1.8))
@@ -384,6 +440,11 @@ class SessionScript:
             case2_at = int(self.rng.choice([i for i, g in enumerate(order) if g in (3, 5)])) if case2 else -1
             knock = self.rng.random() < sc.knock_share
             knock_at = int(self.rng.choice([i for i, g in enumerate(order) if g == 3])) if knock else -1
+            inspect_after = -1
+            if self.inspection_share > 0 and self.rng.random() < self.inspection_share:
+                # after a join (the assembly on the bench) or just before boxing
+                after = [i for i, g in enumerate(order) if g == 3] + [len(order) - 2]
+                inspect_after = int(self.rng.choice(sorted(set(after))))
             for i, g in enumerate(order):
                 moved = False
                 if g == 1:
@@ -401,6 +462,10 @@ class SessionScript:
                 self.idle(self.w.pause_s)
                 if case2_idle and i == case2_at:
                     self._gun_aside()
+                    self.idle(self.w.pause_s)
+                if i == inspect_after:
+                    a, b = self.inspect()
+                    self.segments.append(Segment(INSPECTION, a, b, cycle))
                     self.idle(self.w.pause_s)
             self.idle(1.2)
         self.idle(0.8)

@@ -7,6 +7,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from agent.records import N_GESTURES, NO_GESTURE
+
 
 @dataclass(frozen=True)
 class GestureEvent:
@@ -76,10 +78,11 @@ class Spotter(Protocol):
 
 
 def belief_over_labels(classes, post_models: np.ndarray) -> np.ndarray:
-    """(6,) belief over none, G1..G5 from a belief over the spotter's models (fillers: none)."""
-    out = np.zeros(6)
+    """(6,) belief over none, G1..G5 from a belief over the spotter's models (fillers: none; a
+    gesture added to the model, outside the assembly, is none of G1..G5 either)."""
+    out = np.zeros(N_GESTURES + 1)
     for i, c in enumerate(classes):
-        out[int(c)] += post_models[i]
+        out[int(c) if int(c) <= N_GESTURES else NO_GESTURE] += post_models[i]
     return out
 
 

@@ -64,8 +64,10 @@ CYCLE_LAST_GESTURE = 5
 #: training workers; this is the value for a new worker's model
 ADAPTATION_TAU = 50.0
 ADAPTATION_TAUS = (10.0, 50.0, 200.0)
-#: the duration prior's weight in gestures' worth of the base model's durations
+#: the duration prior's weight in gestures' worth of the base model's durations (chosen beside
+#: tau among ADAPTATION_DURATION_TAUS the same way)
 ADAPTATION_DURATION_TAU = 5.0
+ADAPTATION_DURATION_TAUS = (1.0, 5.0, 25.0)
 
 
 # the rule the trained model's agent uses, and the one the benchmark's headline figures report

@@ -298,7 +298,7 @@ def _chunk_cases(g):
             frames(truth_pixels=None),
             r"truth_pixels: missing array \(truth arrays come all or none\)",
         ),
-        "truth label 9": (frames(truth_label=np.full(8, 9)), r"truth_label: labels must be 0..5"),
+        "truth label 9": (frames(truth_label=np.full(8, 9)), r"truth_label: labels must be 0..8"),
         "truth points of wrong shape": (
             frames(truth_points_m=np.zeros((8, 3))),
             r"truth_points_m: must be float of shape \(8, 3, 3\)",
@@ -316,7 +316,7 @@ def _chunk_cases(g):
             g.chunk(
                 "segments", {"label": np.array([9], np.int8), "t_start": np.zeros(1), "t_end": np.ones(1)}
             ),
-            r"label: segment labels must be 1..5",
+            r"label: segment labels must be 1..8",
         ),
         "segment ends before it starts": (
             g.chunk(
