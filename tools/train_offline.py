@@ -5,6 +5,7 @@
     python tools/train_offline.py --data data/workcell-7 --jackknife              # Tables I and II
     python tools/train_offline.py --data data/workcell-7 --jackknife --scheduler tcp://HOST:8786
     python tools/train_offline.py --adapt models/default --data NEW_WORKER_DIR --out models/w8   # one worker
+    python tools/train_offline.py --add-class G6 --model models/default --data DIR --out models/g6  # a gesture
 
 Pipeline: recordings -> perception (cached by recording hash) -> features -> segments (the
 ground-truth gestures, and the gaps between them as examples of "no gesture") -> feature
@@ -85,7 +86,28 @@ def _main(argv=None) -> int:
         default=None,
         help="--adapt: prior weight (default agent.training.configs.ADAPTATION_TAU)",
     )
+    ap.add_argument(
+        "--add-class",
+        default=None,
+        metavar="NAME",
+        help="add gesture NAME (G6..G8) to --model from its labelled examples in --data (the other "
+        "classes, the codebook and the fusion kept); needs --out",
+    )
+    ap.add_argument("--model", type=Path, default=None, help="--add-class: the model directory to grow")
     args = ap.parse_args(argv)
+    if args.add_class is not None:
+        if args.model is None or args.out is None:
+            ap.error("--add-class needs --model DIR and --out DIR")
+        if args.adapt is not None:
+            ap.error("--add-class and --adapt are separate steps: run one, then the other on its output")
+        from agent.recognition.model_files import check_model_dir
+        from agent.training.adapting import add_gesture_model
+
+        path = add_gesture_model(
+            args.model, args.data, args.out, args.add_class, seed=args.seed, jobs=args.jobs
+        )
+        print(check_model_dir(path))
+        return 0
     if args.adapt is not None:
         if args.out is None:
             ap.error("--adapt needs --out DIR")

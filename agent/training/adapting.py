@@ -1,8 +1,12 @@
-"""Adapting a trained model to one worker from a few of their labelled cycles.
+"""Adapting a trained model to one worker from a few of their labelled cycles; adding a gesture.
 
 MAP re-estimation (:mod:`agent.recognition.adapt`) of every class's HMM emissions and of the
 segmental spotter's log-normal durations; the scaler, the codebook, the transitions, the null
 fillers and the fusion are kept. ``tools/train_offline.py --adapt MODEL --data DIR --out OUT``.
+
+:func:`add_gesture_model`: one more gesture (G6, ...) from its labelled examples
+(:mod:`agent.recognition.add_class`). ``tools/train_offline.py --add-class G6 --model MODEL
+--data DIR --out OUT``.
 """
 
 from __future__ import annotations
@@ -17,8 +21,10 @@ import numpy as np
 
 from agent.errors import InputError
 from agent.recognition.adapt import adapt_classifier, map_adapt_duration
+from agent.recognition.add_class import NewGesture
 from agent.recognition.classifier import SequenceClassifier
 from agent.recognition.model_extras import Extras
+from agent.records import MAX_LABEL, N_GESTURES
 from agent.training import dataset
 from agent.training.configs import ADAPTATION_DURATION_TAU, ADAPTATION_TAU, CYCLE_LAST_GESTURE
 
@@ -139,6 +145,100 @@ def adapt_model(
         "duration_tau": float(duration_tau),
         "command": "python tools/train_offline.py " + " ".join(sys.argv[1:]),
     }
+    prov = ModelProvenance(
+        p.dataset_id,
+        p.dataset_sha256,
+        config,
+        code_commit(),
+        datetime.now(UTC).replace(microsecond=0).isoformat(),
+    )
+    save_model(out, clf, prov, extras=extras, overwrite=True)
+    return out
+
+
+def gesture_label(name: str) -> int:
+    """``G6`` (or ``6``) -> 6: a gesture to add, above the assembly's five."""
+    from agent.recognition.add_class import AddClassError, check_new_label
+
+    text = str(name).strip()
+    digits = text[1:] if text[:1] in ("G", "g") else text
+    if not digits.isdigit():
+        raise AdaptationError(
+            f"--add-class: a gesture is named G{N_GESTURES + 1}..G{MAX_LABEL}, got {name!r}"
+        )
+    try:
+        return check_new_label(int(digits), ())
+    except AddClassError as exc:
+        raise AdaptationError(f"--add-class: {exc}") from None
+
+
+def new_gesture(sessions: list, X: dict, label: int, cache: dict) -> NewGesture:
+    """The examples of gesture ``label`` in ``sessions`` (features ``X`` by worker) and their sessions."""
+    from agent.training.fitting import _motion_states
+
+    examples, groups, context = [], [], []
+    for s in sessions:
+        found = [p[0] for p in dataset.gesture_segments(s, X[s.worker_id], False) if p[1] == label]
+        if found:
+            examples += found
+            groups += [s.worker_id] * len(found)
+            context.append((s.segments, s.t, _motion_states(s, cache)))
+    return NewGesture(examples, groups, context)
+
+
+def add_gesture_model(
+    base: Path, data_dir: Path, out: Path, name: str, *, seed: int = 0, jobs: int = 2
+) -> Path:
+    """Add gesture ``name`` (G6, ...) to the model directory ``base`` from the labelled examples in
+    ``data_dir``; write ``out``. The existing classes' HMMs, the codebook and the fusion are kept."""
+    from agent.recognition.add_class import AddClassError, add_gesture
+    from agent.recognition.model_files import ModelProvenance, load_model, save_model
+    from agent.recognition.model_manifest import MANIFEST_NAME, _sha256_file
+    from agent.training.model import code_commit
+
+    label = gesture_label(name)
+    model = load_model(base)
+    if label in model.classifier.classes_.tolist():
+        raise AdaptationError(f"{base}: G{label} is already a class of the model")
+    feature_set = model.extras.get("features", {}).get("name")
+    if not feature_set:
+        raise AdaptationError(f"{base}: the model names no feature set (extras.features.name)")
+    sessions = dataset.load_sessions(data_dir, jobs=jobs)
+    X = {s.worker_id: dataset.session_features(s, feature_set) for s in sessions}
+    new = new_gesture(sessions, X, label, {})
+    if len(new.examples) < 2:
+        raise AdaptationError(
+            f"{data_dir}: {len(new.examples)} labelled G{label} example(s); at least 2 are needed"
+        )
+    try:
+        clf, extras = add_gesture(
+            model.classifier, model.extras, new, label, float(sessions[0].fps), seed=seed
+        )
+    except AddClassError as exc:
+        raise AdaptationError(f"{data_dir}: {exc}") from None
+    Extras.from_manifest(
+        extras,
+        clf.classes_.tolist(),
+        n_features=int(clf.n_features_in_),
+        n_symbols=int(clf.bank_.n_symbols),
+        n_states=int(clf.bank_.n_states),
+    )
+    dataset_id, dataset_hash = dataset.dataset_identity(data_dir)
+    p = model.provenance
+    config = dict(p.training_config)
+    config["added_classes"] = list(config.get("added_classes", [])) + [
+        {
+            "label": label,
+            "name": f"G{label}",
+            "base_model_sha256": _sha256_file(Path(base) / MANIFEST_NAME),
+            "base_dataset": [p.dataset_id, p.dataset_sha256],
+            "data": [dataset_id, dataset_hash],
+            "n_examples": len(new.examples),
+            "workers": sorted(set(new.groups)),
+            "seed": int(seed),
+            "command": "python tools/train_offline.py " + " ".join(sys.argv[1:]),
+        }
+    ]
     prov = ModelProvenance(
         p.dataset_id,
         p.dataset_sha256,
