@@ -86,4 +86,11 @@ def belief_over_labels(classes, post_models: np.ndarray) -> np.ndarray:
     return out
 
 
-__all__ = ["GestureEvent", "Spotter", "SpotterParams", "SpotterStep", "belief_over_labels"]
+def prior_index(classes) -> np.ndarray:
+    """Where each model's label reads the assembly's (6,) prior over none, G1..G5: a gesture
+    added to the model, outside the assembly, reads none's."""
+    c = np.asarray(classes, int)
+    return np.where(c > N_GESTURES, NO_GESTURE, c)
+
+
+__all__ = ["GestureEvent", "Spotter", "SpotterParams", "SpotterStep", "belief_over_labels", "prior_index"]

@@ -14,7 +14,7 @@ from collections import deque
 import numpy as np
 
 from agent.records import NO_GESTURE
-from agent.spotting.interface import SpotterParams, SpotterStep, belief_over_labels
+from agent.spotting.interface import SpotterParams, SpotterStep, belief_over_labels, prior_index
 from agent.spotting.network_kernels import model_posterior, network_step
 from agent.spotting.runs import RunTracker
 
@@ -66,7 +66,7 @@ class NetworkSpotter:
         w = np.ones(self.n_models)
         if log_prior6 is not None:
             lp = np.asarray(log_prior6, float)
-            w = np.exp(lp[self.classes] - lp.max())
+            w = np.exp(lp[prior_index(self.classes)] - lp.max())
         gest = np.ones(self.n_models, bool)
         gest[self.null_index] = False
         entry = np.zeros((self.n_models, self.n_models))

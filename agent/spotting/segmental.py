@@ -41,8 +41,8 @@ from collections import deque
 import numpy as np
 
 from agent.fusion.late import G4
-from agent.records import N_GESTURES, NO_GESTURE
-from agent.spotting.interface import GestureEvent, SpotterStep, belief_over_labels
+from agent.records import NO_GESTURE
+from agent.spotting.interface import GestureEvent, SpotterStep, belief_over_labels, prior_index
 from agent.spotting.models import NULL_HOLD, GunModel, MotionModel, SegmentModel, null_hmm_from_manifest
 from agent.spotting.segmental_kernels import advance_segments, decode_frame
 from agent.spotting.segmental_pace import (
@@ -166,8 +166,7 @@ class SegmentalSpotter:
         self.hmms = stream_hmms(bank, segment_model, null_hmm, hold_hmm, end_in_last_state, topology)
         # labels as the rest of the agent knows them (both fillers are "no gesture")
         self.labels = np.where(self.classes == NULL_HOLD, NO_GESTURE, self.classes)
-        # the assembly's prior is over none, G1..G5: an added gesture takes none's
-        self._prior_index = np.where(self.labels > N_GESTURES, NO_GESTURE, self.labels)
+        self._prior_index = prior_index(self.labels)
         self.gesture_idx = [i for i, c in enumerate(self.bank_classes) if int(c) != NO_GESTURE]
         # every segment of the best path that ended lag frames ago is committed, so the
         # uncommitted window lo..e is at most one segment plus the lag

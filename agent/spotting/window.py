@@ -10,7 +10,7 @@ from collections import deque
 
 import numpy as np
 
-from agent.spotting.interface import SpotterParams, SpotterStep, belief_over_labels
+from agent.spotting.interface import SpotterParams, SpotterStep, belief_over_labels, prior_index
 from agent.spotting.runs import RunTracker
 
 
@@ -45,7 +45,7 @@ class WindowSpotter:
         # the window's posterior over models (raw log-likelihoods, plus the assembly prior)
         ll = self.bank.score(np.fromiter(self.buf, dtype=np.int64))
         if log_prior6 is not None:
-            ll = ll + np.asarray(log_prior6, float)[self.classes]
+            ll = ll + np.asarray(log_prior6, float)[prior_index(self.classes)]
         z = np.exp(ll - ll.max())
         belief = belief_over_labels(self.classes, z / z.sum())
         events = []

@@ -25,3 +25,18 @@ def quick_dataset(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def perception_cache(tmp_path_factory):
     return tmp_path_factory.mktemp("cache")
+
+
+@pytest.fixture(scope="session")
+def inspection_dataset(tmp_path_factory) -> Path:
+    """The quick dataset's two workers, two cycles each, inspecting the assembly (G6) in every cycle."""
+    out = tmp_path_factory.mktemp("data") / "wc-inspection"
+    r = subprocess.run(
+        [sys.executable, "tools/make_dataset.py", "--out", str(out), "--quick", "--inspection", "1", "--jobs", "1"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    return out
