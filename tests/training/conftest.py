@@ -32,7 +32,17 @@ def inspection_dataset(tmp_path_factory) -> Path:
     """The quick dataset's two workers, two cycles each, inspecting the assembly (G6) in every cycle."""
     out = tmp_path_factory.mktemp("data") / "wc-inspection"
     r = subprocess.run(
-        [sys.executable, "tools/make_dataset.py", "--out", str(out), "--quick", "--inspection", "1", "--jobs", "1"],
+        [
+            sys.executable,
+            "tools/make_dataset.py",
+            "--out",
+            str(out),
+            "--quick",
+            "--inspection",
+            "1",
+            "--jobs",
+            "1",
+        ],
         cwd=ROOT,
         capture_output=True,
         text=True,
