@@ -10,9 +10,11 @@ spotter fitted on those six), then MAP-adapted (agent.training.adapting) on the 
 worker's first 0, 1, 2 and 4 cycles, and scored on its cycles after the fourth (the same cycles
 for every condition): Table I accuracy on the isolated gestures, and event F1 of the segmental
 spotter decoding those cycles' stream (agent.spotting.evaluation, no null rejection). The prior
-weight tau is chosen per fold on its training workers only: an inner model without one training
-worker, adapted on that worker's first cycles, judged by the mean log-posterior of the true class
-on its later gestures.
+weights (tau for the emissions, duration_tau for the durations) are chosen per fold on its
+training workers only, on what the floor measures: an inner model (classifier and spotter)
+without one training worker, adapted on that worker's first cycles (as many as the most the
+benchmark adapts on), its later stream decoded; the best inner event F1, then the inner segment
+accuracy, then the mean log-posterior of the true class.
 
 ``--labels-only``: the quick dataset trained on its truth and, stripped of truth, on labels files
 exported from it (agent.training.relabel): ``truth_vs_labels_model_identical`` in labels.json.
@@ -87,7 +89,9 @@ def choose_tau(train, X, spec, seed, cache, n_inner: int, n_cycles: int) -> tupl
             acc[i] += _accuracy(adapted, later) / n_inner
             lp[i] += _log_posterior(adapted, later) / n_inner
     f1 = [OnlineScore(int(a), int(b), int(c)).f1 for a, b, c in counts]
-    best = max(range(len(grid)), key=lambda i: (round(f1[i], 12), round(acc[i], 12), lp[i]))
+    best = max(
+        range(len(grid)), key=lambda i: (round(float(f1[i]), 12), round(float(acc[i]), 12), float(lp[i]))
+    )
     table = [
         {
             "tau": t,
@@ -185,6 +189,7 @@ def labels_identity(data_dir: Path) -> bool:
 
 def write_markdown(r: dict) -> None:
     rows = ["| cycles adapted on | Table I accuracy | event F1 |", "|---|---|---|"]
+    chosen = ", ".join(f"({f['tau']:g}, {f['duration_tau']:g})" for f in r["folds"])
     for k in (0, *r["cycles"]):
         name = "unadapted" if k == 0 else f"adapted_{k}_cycles"
         rows.append(f"| {k} | {r['accuracy_' + name]:.4f} | {r['event_f1_' + name]:.4f} |")
@@ -193,8 +198,9 @@ def write_markdown(r: dict) -> None:
         "",
         f"`{r['command']}`: {r['n_folds']} folds ({', '.join(r['workers'])}) of {r['dataset'][0]}; each "
         "fold's model trained on the other workers, MAP-adapted (emissions and durations) on the held-out "
-        f"worker's first cycles, scored on its cycles after the last of them ({r['n_scored']} gestures); tau chosen per "
-        f"fold on its training workers (chosen: {', '.join(str(f['tau']) for f in r['folds'])}). "
+        f"worker's first cycles, scored on its cycles after the last of them ({r['n_scored']} gestures); (tau, "
+        "duration_tau) chosen per fold on its training workers by inner event F1 (chosen: "
+        f"{chosen}). "
         f"{r['minutes']:.1f} min.",
         "",
         *rows,

@@ -112,7 +112,8 @@ def summarise(folds: list) -> dict:
         return sum(f[key] for f in folds)
 
     def score(key) -> OnlineScore:
-        return OnlineScore(*(sum(f[key][k] for f in folds) for k in ("n_true", "n_events", "n_matched")))
+        n = [int(sum(f[key][k] for f in folds)) for k in ("n_true", "n_events", "n_matched")]
+        return OnlineScore(n[0], n[1], n[2])
 
     n_old = max(total("n_old_scored"), 1)
     before, after = total("old_correct_before") / n_old, total("old_correct_after") / n_old

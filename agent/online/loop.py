@@ -52,7 +52,12 @@ def status_line(agent: CellAgent, report, fps: float) -> str:
     claws = "-"
     if b is not None:
         claws = f"R:{b.claw_state('right')} L:{b.claw_state('left')}" + ("" if b.healthy else " (link down)")
-    gesture = GESTURES[report.label] if report.label else "-"
+    # a label past G5 is a gesture added to the model
+    gesture = (
+        (GESTURES[report.label] if report.label < len(GESTURES) else f"G{report.label}")
+        if report.label
+        else "-"
+    )
     return (
         f"{fps:6.1f} fps | t {report.t:7.2f} s | gesture {gesture:>4} | step {a.step}/{a.n_steps} "
         f"({a.state}) | cycles {a.n_cycles_complete} | claws {claws}" + geometry_note(agent)

@@ -50,3 +50,10 @@ def inspection_dataset(tmp_path_factory) -> Path:
     )
     assert r.returncode == 0, r.stderr[-2000:]
     return out
+
+
+@pytest.fixture(scope="session")
+def cfg_default():
+    from agent.config import load_config
+
+    return load_config()

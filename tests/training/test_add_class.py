@@ -110,7 +110,7 @@ def test_manifest_and_provenance(base, grown, inspection_dataset):
         man["provenance"]["dataset_id"]
         == yaml.safe_load((base / "manifest.yaml").read_text())["provenance"]["dataset_id"]
     )
-    assert "7 classes" in check_model_dir(grown) or "6" in check_model_dir(grown)
+    assert "7 classes [0, 1, 2, 3, 4, 5, 6]" in check_model_dir(grown)
 
 
 @pytest.mark.parametrize("model", ["base", "grown"])
@@ -216,3 +216,34 @@ def test_take_belief_never_names_the_added_gesture():
     belief = belief_over_labels(np.where(np.array(classes) == -1, 0, classes), post)
     assert belief.shape == (6,) and belief[0] == 1.0 and belief[1] == belief[2] == 0.0
     assert prior_index(classes).tolist() == [0, 1, 2, 3, 4, 5, 0, -1]
+
+
+def test_agent_with_six_classes_opens_only_on_true_takes(grown, cfg_default):
+    """The grown model in the running agent over a session with inspections: it runs, and every
+    claw open has the hand at that claw by the scene's own geometry, none during an inspection."""
+    from agent.board.link import BoardLink
+    from agent.board.virtual_board import VirtualBoard
+    from agent.online.demo import SimClock
+    from agent.online.runtime import CellAgent
+    from agent.sim import VirtualCell, workcell7
+
+    cell = VirtualCell(cfg_default, workcell7().workers()[0], n_cycles=1, seed=23, inspection_share=1.0)
+    assert any(s.label == 6 for s in cell.segments)
+    clock = SimClock()
+    vb = VirtualBoard(clock=clock)
+    agent = CellAgent(cfg_default, load_model(grown), BoardLink(vb.serial(), cfg_default.board, clock=clock))
+    truth_at = {}
+    for k in range(cell.n_frames):
+        it = cell.item(k)
+        clock.t = it.frame.t
+        truth_at[it.frame.t] = it.truth
+        if len(it.imu):
+            vb.feed_imu(it.imu.accel_mps2, it.imu.gyro_rps)
+        agent.process(it)
+    agent.finish(clock.t)
+    assert agent.counters["frames"] == cell.n_frames
+    for o in agent.claw_opens:
+        tr = truth_at[o["t"]]
+        assert tr.label != 6, o
+        assert tr.hand_at_right_claw if o["claw"] == "right" else tr.hand_at_left_claw, o
+    assert {g["label"] for g in agent.gestures} <= {1, 2, 3, 4, 5, 6}
