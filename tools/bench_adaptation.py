@@ -262,7 +262,10 @@ def main(argv=None) -> int:
         "folds": folds,
         "minutes": (time.time() - t0) / 60,
     }
-    args.out.write_text(json.dumps(r, indent=1, default=float) + "\n")
+    # other benchmarks' keys in the same file (tools/bench_new_gesture.py) are kept
+    doc = json.loads(args.out.read_text()) if args.out.exists() else {}
+    doc.update(r)
+    args.out.write_text(json.dumps(doc, indent=1, default=float) + "\n")
     if not args.no_markdown:
         write_markdown(r)
     print({k: v for k, v in r.items() if k.startswith(("accuracy", "event_f1"))})
