@@ -361,7 +361,7 @@ def test_a_floor_of_one_is_a_flat_prior():
 # ---------------------------------------------------------------------------- inputs
 
 
-@pytest.mark.parametrize("label", [-1, 6, True, 1.0, "G1", None])
+@pytest.mark.parametrize("label", [-1, 9, True, 1.0, "G1", None])
 def test_a_bad_label_is_a_clear_error(label):
     with pytest.raises(ValueError, match="^label: "):
         machine().on_gesture(label, 1.0)

@@ -51,7 +51,11 @@ def edited(tmp_path, old: str, new: str, count: int = 1):
 @pytest.mark.parametrize(
     "old, new, words",
     [
-        (">G2<", ">G7<", "gestures[1] at 2.000 s: unknown gesture 'G7' (known: G1, G2, G3, G4, G5)"),
+        (
+            ">G2<",
+            ">G9<",
+            "gestures[1] at 2.000 s: unknown gesture 'G9' (known: G1, G2, G3, G4, G5, G6, G7, G8)",
+        ),
         (">G2<", "><", "unknown gesture ''"),
         ('TIME_VALUE="2000"', 'TIME_VALUE="1500"', "gestures[1]: G2 at 1.500-3.100 s overlaps gestures[0]"),
         ('TIME_VALUE="9999"', 'TIME_VALUE="10500"', "G5 at 8.000-10.500 s is outside the recording"),

@@ -68,7 +68,10 @@ def test_touching_segments_are_allowed():
         (doc(seg(2.0, 3.0, "G2"), seg(1.0, 2.5)), "segments[0]: G2 at 2.000-3.000 s overlaps segments[1]"),
         (doc(seg(1.0, 1.0)), "segments[0].end: 1.0 s must be after the start"),
         (doc(seg(2.0, 1.0)), "must be after the start"),
-        (doc(seg(gesture="G6")), "segments[0].gesture: unknown gesture 'G6' (known: G1, G2, G3, G4, G5)"),
+        (
+            doc(seg(gesture="G9")),
+            "segments[0].gesture: unknown gesture 'G9' (known: G1, G2, G3, G4, G5, G6, G7, G8)",
+        ),
         (doc(seg(gesture="none")), "unknown gesture 'none'"),
         (doc(seg(gesture=1)), "unknown gesture 1"),
         (doc(seg(-0.5, 1.0)), "segments[0]: G1 at -0.500-1.000 s is outside the recording (0.000-10.000 s)"),
@@ -141,3 +144,11 @@ def test_writer_output_is_plain_yaml(tmp_path):
     d = yaml.safe_load(p.read_text())
     assert d == doc(seg(1.0, 2.0, "G3", confidence=0.75))
     assert not (tmp_path / "l.yaml.tmp").exists()
+
+
+def test_added_gestures_are_labels_too():
+    from agent.labels.format import LABEL_NAMES, LabelSegment, label_name
+
+    assert LABEL_NAMES[:5] == ("G1", "G2", "G3", "G4", "G5") and LABEL_NAMES[5:] == ("G6", "G7", "G8")
+    for label in range(1, 9):
+        assert LabelSegment(0.0, 1.0, label_name(label), "w1", "me").label == label
