@@ -13,7 +13,7 @@ spotter decoding those cycles' stream (agent.spotting.evaluation, no null reject
 weights (tau for the emissions, duration_tau for the durations) are chosen per fold on its
 training workers only, on what the floor measures: an inner model (classifier and spotter)
 without one training worker, adapted on that worker's first cycles (as many as the most the
-benchmark adapts on), its later stream decoded; the best inner event F1, then the inner segment
+benchmark adapts on), the stream of its next 8 cycles decoded; the best inner event F1, then the inner segment
 accuracy, then the mean log-posterior of the true class.
 
 ``--labels-only``: the quick dataset trained on its truth and, stripped of truth, on labels files
@@ -37,7 +37,7 @@ from agent.online.evaluate import OnlineScore, match_events
 from agent.spotting.evaluation import decode_symbols
 from agent.spotting.segmental import spotter_from_manifest
 from agent.training import configs, dataset
-from agent.training.adapting import adapt_in_memory, adaptation_segments, cycle_cut
+from agent.training.adapting import adapt_in_memory, adaptation_segments, cycle_cut, cycle_ends
 from agent.training.fitting import _features, _gun_states, _motion_states, _segments, fit, segmental_spotting
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -45,6 +45,9 @@ OUT = ROOT / "docs" / "benchmarks" / "adaptation.json"
 LABELS_OUT = ROOT / "docs" / "benchmarks" / "labels.json"
 SPECS = ROOT / "docs" / "benchmarks" / "tables" / "spotting_specs.json"
 CYCLES = (1, 2, 4)
+#: the inner worker's cycles after those adapted on that judge the candidates (a part of its
+#: session, as the tau grid multiplies the decodes)
+INNER_SCORED_CYCLES = 8
 
 
 def _log_posterior(clf, pieces) -> float:
@@ -66,7 +69,7 @@ def _accuracy(clf, pieces) -> float:
 def choose_tau(train, X, spec, seed, cache, n_inner: int, n_cycles: int) -> tuple[tuple, list]:
     """(tau, duration_tau) by the training workers only, on what the floor measures: each of
     ``n_inner`` of them held out of an inner model (classifier and spotter), adapted on its
-    first ``n_cycles`` cycles, its later stream decoded; the best inner event F1 wins, then
+    first ``n_cycles`` cycles, the stream of its next INNER_SCORED_CYCLES decoded; the best inner event F1 wins, then
     the segment accuracy, then the mean log-posterior of the true class."""
     if n_inner == 0:
         return (configs.ADAPTATION_TAU, configs.ADAPTATION_DURATION_TAU), []
@@ -80,11 +83,17 @@ def choose_tau(train, X, spec, seed, cache, n_inner: int, n_cycles: int) -> tupl
         clf = fit([x for s in rest for x in segs[s.worker_id]], spec, seed)
         extras = {"spotting": {"segmental": segmental_spotting(rest, clf, X, seed, cache)}}
         cut = cycle_cut(v, n_cycles)
+        ends = cycle_ends(v.segments)
+        stop = float(ends[min(n_cycles + INNER_SCORED_CYCLES, len(ends)) - 1])
         pieces = adaptation_segments(v, X[v.worker_id], cut)
-        later = [x for x in dataset.gesture_segments(v, X[v.worker_id], False) if x[2] >= cut]
+        later = [
+            x for x in dataset.gesture_segments(v, X[v.worker_id], False) if cut <= x[2] and x[3] <= stop
+        ]
         for i, (tau, dtau) in enumerate(grid):
             adapted, a_ex = adapt_in_memory(clf, extras, pieces, fps, tau, dtau)
-            events, truth = _events(adapted, a_ex["spotting"]["segmental"], v, X[v.worker_id], cut, cache)
+            events, truth = _events(
+                adapted, a_ex["spotting"]["segmental"], v, X[v.worker_id], cut, cache, stop
+            )
             counts[i] += (len(truth), len(events), match_events(events, truth))
             acc[i] += _accuracy(adapted, later) / n_inner
             lp[i] += _log_posterior(adapted, later) / n_inner
@@ -105,13 +114,13 @@ def choose_tau(train, X, spec, seed, cache, n_inner: int, n_cycles: int) -> tupl
     return grid[best], table
 
 
-def _events(clf, seg, session, x, t_from, cache) -> tuple[list, list]:
+def _events(clf, seg, session, x, t_from, cache, t_to=np.inf) -> tuple[list, list]:
     spotter = spotter_from_manifest(clf, seg, {}, float(session.fps))
-    ok = np.all(np.isfinite(x), axis=1) & (session.t >= t_from)
+    ok = np.all(np.isfinite(x), axis=1) & (session.t >= t_from) & (session.t <= t_to)
     gun, mo = _gun_states(session, cache), _motion_states(session, cache)
     ev = decode_symbols(spotter, clf.quantize([x[ok]])[0], session.t[ok], gun[ok], mo[ok])
     events = [(e.label, e.t_start, e.t_end) for e in ev]
-    truth = [(int(g), a, b) for g, a, b in session.segments if int(g) != 0 and a >= t_from]
+    truth = [(int(g), a, b) for g, a, b in session.segments if int(g) != 0 and a >= t_from and b <= t_to]
     return events, truth
 
 
