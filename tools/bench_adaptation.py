@@ -10,9 +10,11 @@ spotter fitted on those six), then MAP-adapted (agent.training.adapting) on the 
 worker's first 0, 1, 2 and 4 cycles, and scored on its cycles after the fourth (the same cycles
 for every condition): Table I accuracy on the isolated gestures, and event F1 of the segmental
 spotter decoding those cycles' stream (agent.spotting.evaluation, no null rejection). The prior
-weight tau is chosen per fold on its training workers only: an inner model without one training
-worker, adapted on that worker's first cycles, judged by the mean log-posterior of the true class
-on its later gestures.
+weights (tau for the emissions, duration_tau for the durations) are chosen per fold on its
+training workers only, on what the floor measures: an inner model (classifier and spotter)
+without one training worker, adapted on that worker's first cycles (as many as the most the
+benchmark adapts on), the stream of its next 8 cycles decoded; the best inner event F1, then the inner segment
+accuracy, then the mean log-posterior of the true class.
 
 ``--labels-only``: the quick dataset trained on its truth and, stripped of truth, on labels files
 exported from it (agent.training.relabel): ``truth_vs_labels_model_identical`` in labels.json.
@@ -35,7 +37,7 @@ from agent.online.evaluate import OnlineScore, match_events
 from agent.spotting.evaluation import decode_symbols
 from agent.spotting.segmental import spotter_from_manifest
 from agent.training import configs, dataset
-from agent.training.adapting import adapt_in_memory, adaptation_segments, cycle_cut
+from agent.training.adapting import adapt_in_memory, adaptation_segments, cycle_cut, cycle_ends
 from agent.training.fitting import _features, _gun_states, _motion_states, _segments, fit, segmental_spotting
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -43,6 +45,9 @@ OUT = ROOT / "docs" / "benchmarks" / "adaptation.json"
 LABELS_OUT = ROOT / "docs" / "benchmarks" / "labels.json"
 SPECS = ROOT / "docs" / "benchmarks" / "tables" / "spotting_specs.json"
 CYCLES = (1, 2, 4)
+#: the inner worker's cycles after those adapted on that judge the candidates (a part of its
+#: session, as the tau grid multiplies the decodes)
+INNER_SCORED_CYCLES = 8
 
 
 def _log_posterior(clf, pieces) -> float:
@@ -54,33 +59,68 @@ def _log_posterior(clf, pieces) -> float:
     return float(np.mean(lp[np.arange(len(pieces)), cols]))
 
 
-def choose_tau(train, X, spec, seed, cache, n_inner: int, taus) -> tuple[float, list]:
-    """tau by the training workers only: each of ``n_inner`` of them held out of an inner model."""
+def _accuracy(clf, pieces) -> float:
+    ll = clf.log_likelihoods([p[0] for p in pieces])
+    gest = [int(np.flatnonzero(clf.classes_ == g)[0]) for g in configs.GESTURES]
+    pred = np.array(configs.GESTURES)[np.argmax(ll[:, gest], axis=1)]
+    return float(np.mean(pred == np.array([p[1] for p in pieces])))
+
+
+def choose_tau(train, X, spec, seed, cache, n_inner: int, n_cycles: int) -> tuple[tuple, list]:
+    """(tau, duration_tau) by the training workers only, on what the floor measures: each of
+    ``n_inner`` of them held out of an inner model (classifier and spotter), adapted on its
+    first ``n_cycles`` cycles, the stream of its next INNER_SCORED_CYCLES decoded; the best inner event F1 wins, then
+    the segment accuracy, then the mean log-posterior of the true class."""
     if n_inner == 0:
-        return configs.ADAPTATION_TAU, []
+        return (configs.ADAPTATION_TAU, configs.ADAPTATION_DURATION_TAU), []
     fps = float(train[0].fps)
-    scores = np.zeros(len(taus))
+    grid = [(t, d) for t in configs.ADAPTATION_TAUS for d in configs.ADAPTATION_DURATION_TAUS]
+    counts = np.zeros((len(grid), 3))
+    acc, lp = np.zeros(len(grid)), np.zeros(len(grid))
     for v in train[:n_inner]:
         rest = [s for s in train if s is not v]
         segs = _segments(rest, X)
         clf = fit([x for s in rest for x in segs[s.worker_id]], spec, seed)
-        cut = cycle_cut(v, 2)
+        extras = {"spotting": {"segmental": segmental_spotting(rest, clf, X, seed, cache)}}
+        cut = cycle_cut(v, n_cycles)
+        ends = cycle_ends(v.segments)
+        stop = float(ends[min(n_cycles + INNER_SCORED_CYCLES, len(ends)) - 1])
         pieces = adaptation_segments(v, X[v.worker_id], cut)
-        later = [x for x in dataset.gesture_segments(v, X[v.worker_id], False) if x[2] >= cut]
-        for i, tau in enumerate(taus):
-            adapted, _ = adapt_in_memory(clf, {}, pieces, fps, tau)
-            scores[i] += _log_posterior(adapted, later)
-    best = float(taus[int(np.argmax(scores))])
-    return best, [{"tau": float(t), "inner_log_posterior": float(s / n_inner)} for t, s in zip(taus, scores)]
+        later = [
+            x for x in dataset.gesture_segments(v, X[v.worker_id], False) if cut <= x[2] and x[3] <= stop
+        ]
+        for i, (tau, dtau) in enumerate(grid):
+            adapted, a_ex = adapt_in_memory(clf, extras, pieces, fps, tau, dtau)
+            events, truth = _events(
+                adapted, a_ex["spotting"]["segmental"], v, X[v.worker_id], cut, cache, stop
+            )
+            counts[i] += (len(truth), len(events), match_events(events, truth))
+            acc[i] += _accuracy(adapted, later) / n_inner
+            lp[i] += _log_posterior(adapted, later) / n_inner
+    f1 = [OnlineScore(int(a), int(b), int(c)).f1 for a, b, c in counts]
+    best = max(
+        range(len(grid)), key=lambda i: (round(float(f1[i]), 12), round(float(acc[i]), 12), float(lp[i]))
+    )
+    table = [
+        {
+            "tau": t,
+            "duration_tau": d,
+            "inner_event_f1": f1[i],
+            "inner_accuracy": acc[i],
+            "inner_log_posterior": lp[i],
+        }
+        for i, (t, d) in enumerate(grid)
+    ]
+    return grid[best], table
 
 
-def _events(clf, seg, session, x, t_from, cache) -> tuple[list, list]:
+def _events(clf, seg, session, x, t_from, cache, t_to=np.inf) -> tuple[list, list]:
     spotter = spotter_from_manifest(clf, seg, {}, float(session.fps))
-    ok = np.all(np.isfinite(x), axis=1) & (session.t >= t_from)
+    ok = np.all(np.isfinite(x), axis=1) & (session.t >= t_from) & (session.t <= t_to)
     gun, mo = _gun_states(session, cache), _motion_states(session, cache)
     ev = decode_symbols(spotter, clf.quantize([x[ok]])[0], session.t[ok], gun[ok], mo[ok])
     events = [(e.label, e.t_start, e.t_end) for e in ev]
-    truth = [(int(g), a, b) for g, a, b in session.segments if int(g) != 0 and a >= t_from]
+    truth = [(int(g), a, b) for g, a, b in session.segments if int(g) != 0 and a >= t_from and b <= t_to]
     return events, truth
 
 
@@ -95,7 +135,7 @@ def run_fold(args) -> dict:
     segs = _segments(train, X)
     clf = fit([x for s in train for x in segs[s.worker_id]], spec, seed)
     extras = {"spotting": {"segmental": segmental_spotting(train, clf, X, seed, cache)}}
-    tau, inner = choose_tau(train, X, spec, seed, cache, n_inner, configs.ADAPTATION_TAUS)
+    (tau, dtau), inner = choose_tau(train, X, spec, seed, cache, n_inner, max(cycles))
     x = X[test_worker]
     t_test = cycle_cut(test, max(cycles))
     scored = [p for p in dataset.gesture_segments(test, x, False) if p[2] >= t_test]
@@ -104,12 +144,13 @@ def run_fold(args) -> dict:
         "test_worker": test_worker,
         "spec": spec,
         "tau": tau,
+        "duration_tau": dtau,
         "inner": inner,
         "n_scored": len(scored),
     }
     for k in (0, *cycles):
         pieces = adaptation_segments(test, x, cycle_cut(test, k)) if k else []
-        a_clf, a_ex = adapt_in_memory(clf, extras, pieces, float(test.fps), tau)
+        a_clf, a_ex = adapt_in_memory(clf, extras, pieces, float(test.fps), tau, dtau)
         ll = a_clf.log_likelihoods([p[0] for p in scored])
         gest = [int(np.flatnonzero(a_clf.classes_ == g)[0]) for g in configs.GESTURES]
         pred = np.array(configs.GESTURES)[np.argmax(ll[:, gest], axis=1)]
@@ -157,6 +198,7 @@ def labels_identity(data_dir: Path) -> bool:
 
 def write_markdown(r: dict) -> None:
     rows = ["| cycles adapted on | Table I accuracy | event F1 |", "|---|---|---|"]
+    chosen = ", ".join(f"({f['tau']:g}, {f['duration_tau']:g})" for f in r["folds"])
     for k in (0, *r["cycles"]):
         name = "unadapted" if k == 0 else f"adapted_{k}_cycles"
         rows.append(f"| {k} | {r['accuracy_' + name]:.4f} | {r['event_f1_' + name]:.4f} |")
@@ -165,8 +207,9 @@ def write_markdown(r: dict) -> None:
         "",
         f"`{r['command']}`: {r['n_folds']} folds ({', '.join(r['workers'])}) of {r['dataset'][0]}; each "
         "fold's model trained on the other workers, MAP-adapted (emissions and durations) on the held-out "
-        f"worker's first cycles, scored on its cycles after the last of them ({r['n_scored']} gestures); tau chosen per "
-        f"fold on its training workers (chosen: {', '.join(str(f['tau']) for f in r['folds'])}). "
+        f"worker's first cycles, scored on its cycles after the last of them ({r['n_scored']} gestures); (tau, "
+        "duration_tau) chosen per fold on its training workers by inner event F1 (chosen: "
+        f"{chosen}). "
         f"{r['minutes']:.1f} min.",
         "",
         *rows,
@@ -228,7 +271,10 @@ def main(argv=None) -> int:
         "folds": folds,
         "minutes": (time.time() - t0) / 60,
     }
-    args.out.write_text(json.dumps(r, indent=1, default=float) + "\n")
+    # other benchmarks' keys in the same file (tools/bench_new_gesture.py) are kept
+    doc = json.loads(args.out.read_text()) if args.out.exists() else {}
+    doc.update(r)
+    args.out.write_text(json.dumps(doc, indent=1, default=float) + "\n")
     if not args.no_markdown:
         write_markdown(r)
     print({k: v for k, v in r.items() if k.startswith(("accuracy", "event_f1"))})

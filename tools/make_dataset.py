@@ -4,6 +4,7 @@
     python tools/make_dataset.py --out data/workcell-7            # the benchmark (about 1,000 gestures)
     python tools/make_dataset.py --out /tmp/wc-quick --quick      # 2 workers x 2 cycles, for CI
     python tools/make_dataset.py --out data/workcell-dr-16 --randomised 16   # domain randomisation
+    python tools/make_dataset.py --out data/inspection --inspection 0.6 --workers 5 --cycles 4
 
 ``--randomised N``: N sessions of population workers, each in a cell of its own (camera pose,
 bench, fixtures, depth noise drawn by ``agent.sim.population.WORKCELL_DR``); each session's cell
@@ -32,6 +33,7 @@ import yaml
 from agent.config import load_config
 from agent.recording import record
 from agent.sim import VirtualCell, workcell7
+from agent.sim.script import INSPECTION
 
 
 def sha256(path: Path) -> str:
@@ -43,13 +45,16 @@ def sha256(path: Path) -> str:
 
 
 def _one(args) -> dict:
-    cfg, worker, n_cycles, seed, out, fps, resolution, own_config = args
+    cfg, worker, n_cycles, seed, out, fps, resolution, own_config, inspection = args
     if fps is not None:
         cfg = cfg.with_camera(dataclasses.replace(cfg.camera, fps=float(fps)))
-    cell = VirtualCell(cfg, worker, n_cycles=n_cycles, seed=seed, resolution=resolution)
+    cell = VirtualCell(
+        cfg, worker, n_cycles=n_cycles, seed=seed, resolution=resolution, inspection_share=inspection
+    )
     path = Path(out) / f"{worker.worker_id}.garec"
     n = record(cell, path)
-    counts = np.bincount([s.label for s in cell.segments], minlength=6)[1:]
+    n_labels = INSPECTION + 1 if inspection > 0 else 6
+    counts = np.bincount([s.label for s in cell.segments], minlength=n_labels)[1:]
     extra = {}
     if own_config:
         # the session's true geometry, at the resolution it was rendered at
@@ -109,9 +114,26 @@ def main(argv=None) -> int:
         help="N population workers, each in a randomised cell (agent.sim.population.WORKCELL_DR)",
     )
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
+    ap.add_argument(
+        "--inspection",
+        type=float,
+        default=0.0,
+        metavar="SHARE",
+        help=f"share of cycles with an inspection of the assembly (label {INSPECTION}, G{INSPECTION}; default 0: none)",
+    )
+    ap.add_argument("--workers", type=int, default=None, help="only the first N workers (with --inspection)")
+    ap.add_argument("--cycles", type=int, default=None, help="cycles per worker (with --inspection)")
     args = ap.parse_args(argv)
     if args.randomised is not None and args.randomised < 1:
         ap.error(f"--randomised must be >= 1, got {args.randomised}")
+    if not 0.0 <= args.inspection <= 1.0:
+        ap.error(f"--inspection must be within 0..1, got {args.inspection}")
+    if (args.workers is not None or args.cycles is not None) and args.inspection == 0:
+        ap.error("--workers and --cycles size an inspection dataset: give --inspection SHARE")
+    for name in ("workers", "cycles"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            ap.error(f"--{name} must be >= 1, got {v}")
 
     resolution = None
     if args.resolution:
@@ -127,22 +149,34 @@ def main(argv=None) -> int:
     if args.randomised is not None:
         from agent.sim.population import WORKCELL_DR as dr
 
+        if args.inspection or args.workers is not None or args.cycles is not None:
+            ap.error("--randomised draws its own workers and cycles: no --inspection, --workers or --cycles")
         n_workers = args.randomised
         n_cycles = dr.quick_cycles if args.quick else dr.cycles_per_session
         dataset_id = f"{dr.name}-{n_workers}" + ("-quick" if args.quick else "")
         seed = dr.workers_seed
         jobs = [
-            (dr.cell(cfg, i), w, n_cycles, dr.session_seed(i), str(args.out), args.fps, resolution, True)
+            (dr.cell(cfg, i), w, n_cycles, dr.session_seed(i), str(args.out), args.fps, resolution, True, 0.0)
             for i, w in enumerate(dr.workers(n_workers))
         ]
     else:
         n_workers = cell.quick_workers if args.quick else cell.n_workers
         cycles = [cell.quick_cycles] * n_workers if args.quick else cell.cycles()
-        dataset_id = cell.name + ("-quick" if args.quick else "")
+        workers = cell.workers()[:n_workers]
+        if args.workers is not None:
+            n_workers = min(args.workers, n_workers)
+            workers, cycles = workers[:n_workers], cycles[:n_workers]
+        if args.cycles is not None:
+            cycles = [args.cycles] * n_workers
+        dataset_id = (
+            cell.name
+            + ("-quick" if args.quick else "")
+            + (f"-inspection-{args.inspection:g}" if args.inspection else "")
+        )
         seed = args.seed
         jobs = [
-            (cfg, w, c, cell.session_seed(i), str(args.out), args.fps, resolution, False)
-            for i, (w, c) in enumerate(zip(cell.workers()[:n_workers], cycles))
+            (cfg, w, c, cell.session_seed(i), str(args.out), args.fps, resolution, False, args.inspection)
+            for i, (w, c) in enumerate(zip(workers, cycles))
         ]
     t0 = time.time()
     results = []
@@ -176,6 +210,8 @@ def main(argv=None) -> int:
         "command": "python tools/make_dataset.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "recordings": results,
     }
+    if args.inspection:
+        manifest["inspection_share"] = args.inspection
     # a session's own config is part of what it trains on
     manifest["dataset_hash"] = hashlib.sha256(
         "".join(r["sha256"] + r.get("config_sha256", "") for r in results).encode()

@@ -42,7 +42,7 @@ import numpy as np
 
 from agent.fusion.late import G4
 from agent.records import NO_GESTURE
-from agent.spotting.interface import GestureEvent, SpotterStep, belief_over_labels
+from agent.spotting.interface import GestureEvent, SpotterStep, belief_over_labels, prior_index
 from agent.spotting.models import NULL_HOLD, GunModel, MotionModel, SegmentModel, null_hmm_from_manifest
 from agent.spotting.segmental_kernels import advance_segments, decode_frame
 from agent.spotting.segmental_pace import (
@@ -166,6 +166,7 @@ class SegmentalSpotter:
         self.hmms = stream_hmms(bank, segment_model, null_hmm, hold_hmm, end_in_last_state, topology)
         # labels as the rest of the agent knows them (both fillers are "no gesture")
         self.labels = np.where(self.classes == NULL_HOLD, NO_GESTURE, self.classes)
+        self._prior_index = prior_index(self.labels)
         self.gesture_idx = [i for i, c in enumerate(self.bank_classes) if int(c) != NO_GESTURE]
         # every segment of the best path that ended lag frames ago is committed, so the
         # uncommitted window lo..e is at most one segment plus the lag
@@ -378,7 +379,7 @@ class SegmentalSpotter:
                 redo = k
             self._sums(MOTION, redo)
             redo = max(redo, self.lo)
-        la.prior[row] = 0.0 if log_prior6 is None else np.asarray(log_prior6, float)[self.labels]
+        la.prior[row] = 0.0 if log_prior6 is None else np.asarray(log_prior6, float)[self._prior_index]
         h, s = self.hmms, self.scores
         advance_segments(
             h.startprobs,
