@@ -6,6 +6,7 @@ Writes ``docs/benchmarks/perception.json`` and the "Perception" section of
 
     python tools/bench_perception.py            # full run: workcell-7's 7 workers (agent.sim.workcell7())
     python tools/bench_perception.py --quick    # a few seconds: 2 workers, a few frames
+    python tools/bench_perception.py --variants paper --json /tmp/p.json   # chosen and paper only
 """
 
 from __future__ import annotations
@@ -179,6 +180,8 @@ def variants(cfg: CellConfig) -> dict:
         "behind_head_limit": False,
         "velocity_gate": False,
         "short_arm_rule": False,
+        "body_scale": False,
+        "hand_core_border_inside": False,
     }
     return {
         "chosen": (
@@ -226,6 +229,16 @@ def variants(cfg: CellConfig) -> dict:
             chosen_cfg,
             r(chosen, bent_over_step=False),
             "chosen, |d depth| weights when bent over too",
+        ),
+        "no_body_scale": (
+            chosen_cfg,
+            r(chosen, body_scale=False),
+            "chosen, the body's lengths fixed (not scaled by the worker's upright head height)",
+        ),
+        "no_core_border_inside": (
+            chosen_cfg,
+            r(chosen, hand_core_border_inside=False),
+            "chosen, the image border an edge of the body for the opening",
         ),
         "no_short_arm_rule": (
             chosen_cfg,
@@ -546,6 +559,12 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--md", type=Path, default=None, help="markdown file (default docs/benchmarks.md)")
     ap.add_argument("--no-figure", action="store_true", help="skip docs/figures/perception_geodesics.png")
+    ap.add_argument(
+        "--variants",
+        nargs="+",
+        default=None,
+        help="only these variants (chosen is always run); a check, writes nothing unless --json/--md",
+    )
     args = ap.parse_args(argv)
 
     cfg = load_config()
@@ -557,6 +576,11 @@ def main(argv=None) -> int:
     t_start = time.perf_counter()
 
     vs = variants(cfg)
+    if args.variants is not None:
+        unknown = sorted(set(args.variants) - set(vs))
+        if unknown:
+            ap.error(f"unknown variant(s) {', '.join(unknown)}; known: {', '.join(vs)}")
+        vs = {k: v for k, v in vs.items() if k == "chosen" or k in args.variants}
     runs = {name: Run(c, params) for name, (c, params, _) in vs.items()}
     truth = {"t": [], "session": [], "label": [], "points": [], "visible": [], "torso": []}
     speed_frames = []
@@ -670,16 +694,17 @@ def main(argv=None) -> int:
         v = res[key]
         ok = v <= target if op == "<=" else v >= target
         print(f"{key:28s} {v:10.4f}  target {op} {target:<6g} {'ok' if ok else 'NOT MET'}")
+    check = quick or args.variants is not None
     json_path = (
-        args.json if args.json is not None else (None if quick else REPO / "docs/benchmarks/perception.json")
+        args.json if args.json is not None else (None if check else REPO / "docs/benchmarks/perception.json")
     )
-    md_path = args.md if args.md is not None else (None if quick else REPO / "docs/benchmarks.md")
+    md_path = args.md if args.md is not None else (None if check else REPO / "docs/benchmarks.md")
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)
         json_path.write_text(json.dumps(res, indent=2, default=float) + "\n", encoding="utf-8")
     if md_path is not None:
         write_section(md_path, "perception", markdown(res))
-    if not quick and not args.no_figure:
+    if not check and not args.no_figure:
         make_figure(cfg, REPO / "docs/figures/perception_geodesics.png")
     print(f"done in {time.perf_counter() - t_start:.0f} s")
     return 0

@@ -65,7 +65,14 @@ def hand_search_region(
         edge_mm = p.hand_core_edge_mm if p.hand_core_step_edges else 0.0
         radius_mm = p.hand_core_radius_m * 1000.0
         allowed = body_hand_core(
-            depth, body.mask, cell.inv_focal_px, radius_mm, body.h_mm, edge_mm, cell.core_edge_low_mm
+            depth,
+            body.mask,
+            cell.inv_focal_px,
+            radius_mm,
+            body.h_mm,
+            edge_mm,
+            cell.core_edge_low_mm,
+            border_inside=p.hand_core_border_inside,
         ).ravel()
     if p.behind_head_limit:
         fx_, fy_ = torso.forward

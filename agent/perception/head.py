@@ -76,6 +76,13 @@ class UprightHeight:
     def is_bent_over(self, z_m: float) -> bool:
         return is_bent_over(self._z[: self._n], z_m, self.p)
 
+    def stature_m(self, z_m: float) -> float:
+        """His stature: the upright height, or, before there is one, the head top ``z_m`` now."""
+        n = self._n
+        if n < self.p.head_ref_min_frames:
+            return z_m
+        return upright_height(self._z[:n], self.p)
+
     def add(self, z_m: float) -> None:
         self._z[self._i] = z_m
         self._i = (self._i + 1) % self._z.size
@@ -86,9 +93,14 @@ def is_bent_over(head_z_m: np.ndarray, z_m: float, p: PerceptionParams) -> bool:
     """True if a head top at height ``z_m`` (m) is more than ``p.bent_head_drop_m`` below the
     ``p.head_ref_percentile`` percentile of ``head_z_m`` (the worker's last head-top heights, any
     order); False with fewer than ``p.head_ref_min_frames`` of them (no reference yet)."""
-    n = head_z_m.shape[0]
-    if n < p.head_ref_min_frames:
+    if head_z_m.shape[0] < p.head_ref_min_frames:
         return False
+    return bool(z_m < upright_height(head_z_m, p) - p.bent_head_drop_m)
+
+
+def upright_height(head_z_m: np.ndarray, p: PerceptionParams) -> float:
+    """The ``p.head_ref_percentile`` percentile of the head-top heights ``head_z_m`` (non-empty)."""
+    n = head_z_m.shape[0]
     # the nearest-rank order statistic: np.percentile costs ~40 us per call, this ~3 us
     k = int(round(p.head_ref_percentile / 100.0 * (n - 1)))
-    return bool(z_m < float(np.partition(head_z_m, k)[k]) - p.bent_head_drop_m)
+    return float(np.partition(head_z_m, k)[k])

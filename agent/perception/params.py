@@ -20,6 +20,19 @@ from dataclasses import dataclass, field
 from typing import Any
 
 HAND_STRATEGIES = ("per_side", "paper")
+#: The lengths of the body (m, and max_jump_mm) that scale with the worker's stature; the rest
+#: are the cell's (parts, the gun, the bench) or the camera's and do not.
+BODY_LENGTHS = (
+    "head_to_shoulder_drop_m",
+    "shoulder_radius_m",
+    "jump_zone_radius_m",
+    "max_jump_mm",
+    "bent_head_drop_m",
+    "side_below_shoulder_m",
+    "side_radius_m",
+    "side_dead_zone_m",
+    "hand_max_behind_head_m",
+)
 
 
 def _f(
@@ -98,7 +111,11 @@ class PerceptionParams:
     #: in-plane step of bent_step_weight_mm_per_px: the flat arms then are no plateau and the
     #: far end of the arm is the hand again. Upright the step would cost accuracy.
     bent_over_step: bool = _f(True)
-    bent_step_weight_mm_per_px: int = _f(6, 1)
+    #: The bent-over step is this many pixel footprints (mm), taken at the arms' height
+    #: bent_arm_above_bench_m over the bench from the camera model: one footprint weighs a pixel
+    #: step like a depth step of its own length, at any camera height, pose and resolution.
+    bent_step_px_footprints: float = _f(1.0, 0.0, lo_open=True)
+    bent_arm_above_bench_m: float = _f(0.15, 0.0)
     bent_head_drop_m: float = _f(0.04, 0.0)
     #: The upright height is this percentile of the head-top heights of the last
     #: head_ref_window_frames frames (as agent/features.py measures the stature) ...
@@ -106,6 +123,20 @@ class PerceptionParams:
     head_ref_window_frames: int = _f(300, 1)
     #: ... and there is none before head_ref_min_frames frames.
     head_ref_min_frames: int = _f(30, 1)
+
+    # ---- body scale: the body's lengths follow the worker's stature
+    #: The body's lengths (BODY_LENGTHS) are set for a worker whose upright head top is at
+    #: reference_head_height_m; each frame they are scaled by his own upright head-top height
+    #: (his stature, as agent/features.py measures it) over it: the body's segment lengths are
+    #: close to fixed fractions of stature (docs/perception.md, "Body scale"). The reference is
+    #: the mean upright head-top height of workcell-7's workers (1.56-1.78 m), the lengths'
+    #: tuning set.
+    body_scale: bool = _f(True)
+    reference_head_height_m: float = _f(1.63, 0.0, lo_open=True)
+    #: The scale is clipped to this range (head tops 1.30-2.04 m): beyond it is a bent-over
+    #: first frame or no worker.
+    body_scale_min: float = _f(0.8, 0.0, 1.0, lo_open=True)
+    body_scale_max: float = _f(1.25, 1.0)
 
     # ---- arm sides (which arm each geodesic came down)
     #: A geodesic belongs to an arm once it is this far below the shoulder level ...
@@ -121,6 +152,9 @@ class PerceptionParams:
     #: jump; unopened, its far end would be the arm's farthest pixel.
     hand_core: bool = _f(True)
     hand_core_radius_m: float = _f(0.034, 0.0, lo_open=True)
+    #: For the opening, beyond the image border is body, not its edge: a hand the field of view
+    #: cuts is as wide as it is, and would otherwise lose its core at the border.
+    hand_core_border_inside: bool = _f(True)
     #: For the opening, a step up of more than hand_core_edge_mm from a pixel lower than
     #: hand_core_edge_low_m above the bench is an edge: the gun on the bench beside a forearm
     #: would otherwise widen the forearm enough for the disc.
@@ -169,6 +203,11 @@ class PerceptionParams:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             _check(f, getattr(self, f.name))
+        if self.body_scale_min > self.body_scale_max:
+            raise ValueError(
+                f"perception.body_scale_min: must be <= body_scale_max ({self.body_scale_max:g}), "
+                f"got {self.body_scale_min!r}"
+            )
         if self.hand_strategy not in HAND_STRATEGIES:
             raise ValueError(
                 f"perception.hand_strategy: must be one of {', '.join(HAND_STRATEGIES)}, got {self.hand_strategy!r}"
@@ -190,6 +229,26 @@ class PerceptionParams:
                 raise ValueError(f"perception.{f.name}: not a perception parameter")
             values[f.name] = getattr(pc, f.name)
         return cls(**values)
+
+    def body_scale_of(self, head_height_m: float) -> float:
+        """The scale of the body's lengths for a worker whose upright head top is at ``head_height_m``
+        (1 with body_scale off)."""
+        if not self.body_scale or not math.isfinite(head_height_m):
+            return 1.0
+        return min(
+            self.body_scale_max, max(self.body_scale_min, head_height_m / self.reference_head_height_m)
+        )
+
+    def scaled(self, scale: float) -> PerceptionParams:
+        """These parameters with the BODY_LENGTHS times ``scale`` (a worker ``scale`` times the
+        reference stature)."""
+        if scale == 1.0:
+            return self
+        values: dict[str, Any] = {}
+        for name in BODY_LENGTHS:
+            v = getattr(self, name)
+            values[name] = int(round(v * scale)) if isinstance(v, int) else v * scale
+        return dataclasses.replace(self, **values)
 
     @property
     def geodesic_jumps_mm(self) -> tuple[int, int]:

@@ -51,6 +51,7 @@ class PerceptionDebug:
     hand_blob: dict = field(default_factory=dict)  # "left"/"right" -> (n,) flat indices used
     hand_region: np.ndarray | None = None  # (H, W) uint8, where hands were searched (None = everywhere)
     bent_over: bool = False  # the geodesics had the bent-over step weight
+    body_scale: float = 1.0  # the body's lengths were scaled by this (his stature / the reference)
     short_arm: int = 0  # the arm (1 left, 2 right) whose hand a hand check dropped, 0 none
     reason: str = ""  # why nobody is there: the failed check
 
@@ -88,6 +89,8 @@ class Perceiver:
         )
         self.shape = self.segmenter.shape
         self.upright = UprightHeight(p)
+        self._scaled: dict[int, PerceptionParams] = {}
+        self._scale = 1.0
         self.tracker = HandTracker(p)
         self.keep_debug = keep_debug
         self.debug = PerceptionDebug()
@@ -122,6 +125,15 @@ class Perceiver:
             self.debug = dbg
         return posture
 
+    def _body_params(self, scale: float) -> PerceptionParams:
+        """The parameters with the body's lengths scaled; scales 0.005 apart share them."""
+        key = round(scale * 200.0)
+        self._scale = key / 200.0
+        got = self._scaled.get(key)
+        if got is None:
+            got = self._scaled[key] = self.params.scaled(key / 200.0)
+        return got
+
     def _check(self, checks, subject) -> None:
         reason = first_failure(checks, subject, self.params, self.cell)
         if reason is not None:
@@ -146,6 +158,10 @@ class Perceiver:
         if dbg is not None:
             dbg.head_px = head.px(w)
         head_m = head.point_m
+        # the body's lengths follow his stature (his upright head-top height)
+        p = self._body_params(p.body_scale_of(self.upright.stature_m(head_m[2])))
+        if dbg is not None:
+            dbg.body_scale = self._scale
 
         # 3. shoulders and torso angle (paper IV-A 1)
         torso = shoulder_line(px, head_m, p)
@@ -155,7 +171,7 @@ class Perceiver:
         if p.bent_over_step:
             bent = self.upright.is_bent_over(head_m[2])
             if bent:
-                step = p.bent_step_weight_mm_per_px
+                step = cell.bent_step_mm_per_px
             if dbg is not None:
                 dbg.bent_over = bent
         self.upright.add(head_m[2])

@@ -24,6 +24,7 @@ class CellFrame:
     box_mm: np.ndarray  # (6,) the workspace box, see segment.workspace_box_mm
     head_max_y_mm: float  # the head is searched at y <= this
     core_edge_low_mm: float  # only pixels lower than this can be the low side of a hand-core edge
+    bent_step_mm_per_px: int  # the bent-over in-plane step (params.bent_step_px_footprints)
 
     @classmethod
     def from_config(cls, cfg: CellConfig, camera: Camera, p: PerceptionParams) -> CellFrame:
@@ -47,12 +48,32 @@ class CellFrame:
             box_mm=box,
             head_max_y_mm=(cfg.bench.y_range_m[0] + p.head_max_over_bench_m) * 1000.0,
             core_edge_low_mm=bench_top_mm + p.hand_core_edge_low_m * 1000.0,
+            bent_step_mm_per_px=bent_step_mm_per_px(camera, cfg.bench.top_height_m, p),
         )
 
     @property
     def height_range_mm(self) -> tuple[int, int]:
         """Integer bounds of the body's heights (the head-top histogram's range)."""
         return int(math.floor(self.box_mm[4])), int(math.ceil(self.box_mm[5]))
+
+
+def pixel_footprint_mm(camera: Camera, height_m: float) -> float:
+    """The footprint (mm) of a pixel at the optical axis where it meets the plane ``z = height_m``:
+    the distance along the axis over the focal length (px)."""
+    axis_z = float(camera.rotation[2, 2])  # the optical axis' vertical component (down: < 0)
+    if axis_z >= -1e-6:
+        raise ValueError(f"camera: its optical axis must point down, got a vertical component {axis_z:.3f}")
+    dist_mm = (float(camera.position[2]) - height_m) / -axis_z * 1000.0
+    if dist_mm <= 0:
+        raise ValueError(f"camera: must be above {height_m:.2f} m, got {camera.position[2]:.2f} m")
+    return dist_mm / math.sqrt(camera.fx * camera.fy)
+
+
+def bent_step_mm_per_px(camera: Camera, bench_top_m: float, p: PerceptionParams) -> int:
+    """The bent-over step weight (mm per pixel step, >= 1): ``p.bent_step_px_footprints`` pixel
+    footprints at the arms' height over the bench."""
+    fp = pixel_footprint_mm(camera, bench_top_m + p.bent_arm_above_bench_m)
+    return max(1, int(round(p.bent_step_px_footprints * fp)))
 
 
 @dataclass(frozen=True)

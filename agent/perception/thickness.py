@@ -62,6 +62,7 @@ def body_hand_core(
     height_mm=None,
     edge_mm: float = 0.0,
     low_mm: float = np.inf,
+    border_inside: bool = False,
 ) -> np.ndarray:
     """(H, W) uint8: :func:`open_by_radius` of a body mask on its bounding box, from the depth.
 
@@ -81,6 +82,8 @@ def body_hand_core(
     height_mm : (H, W) int32, height of each pixel (mm); needed when ``edge_mm > 0``.
     edge_mm : float >= 0, 0 = steps are no edge.
     low_mm : float, only pixels lower than this can be the low side of an edge.
+    border_inside : bool, beyond the image border counts as inside (the body goes on there):
+        the disc fits a hand the border cuts.
     """
     d = _check_2d(depth, "depth", (np.uint16,))
     m = _check_2d(mask, "mask", (np.bool_, np.uint8), d.shape)
@@ -106,19 +109,25 @@ def body_hand_core(
     if rows.size == 0:
         return out
     cols = np.flatnonzero(m.any(axis=0))
+    # The image border is no edge of the body (a hand at the border goes on beyond the field of
+    # view), the window's edges inside the image are: with the window grown by the disc's
+    # largest radius in pixels, the only edges within a disc of the mask are the image's.
+    grow = int(np.ceil(radius_mm / (float(d[m != 0].min()) * inv_focal_px))) + 1 if border_inside else 0
+    h, w = d.shape
     _open_body_kernel(
         d,
         m,
         hgt,
-        int(rows[0]),
-        int(rows[-1]) + 1,
-        int(cols[0]),
-        int(cols[-1]) + 1,
+        max(0, int(rows[0]) - grow),
+        min(h, int(rows[-1]) + 1 + grow),
+        max(0, int(cols[0]) - grow),
+        min(w, int(cols[-1]) + 1 + grow),
         inv_focal_px,
         radius_mm,
         edge_mm,
         low_mm,
         out,
+        border_inside,
     )
     return out
 

@@ -42,12 +42,13 @@ def _column_distance(img, src_value, border_is_src, cap, out):
 
 
 @njit(cache=True)
-def open_by_radius(inside, mask, mm_per_px, radius_mm, opened):
+def open_by_radius(inside, mask, mm_per_px, radius_mm, opened, border_inside=False):
     """Mask pixels covered by a disc of metric radius ``radius_mm`` lying inside ``inside``.
 
     A morphological opening with a disc whose size in pixels follows the local scale: a mask
     pixel is a *core* pixel when its Euclidean distance (px) to the nearest pixel outside
-    ``inside`` (the image border counts as outside), times its ``mm_per_px``, is at least
+    ``inside`` (beyond the image border counts as outside, or with ``border_inside`` as
+    inside: a body cut by the field of view goes on beyond it), times its ``mm_per_px``, is at least
     ``radius_mm``; a mask pixel is *opened* when a core pixel lies within ``radius_mm`` of it at
     its own scale. Thin things (narrower than ``2 radius_mm``) lose all their pixels; wide ones
     keep theirs up to rounded corners.
@@ -84,7 +85,8 @@ def open_by_radius(inside, mask, mm_per_px, radius_mm, opened):
     k_max = int(np.ceil(radius_mm / s_min))
     cap = k_max + 1
     col = np.empty((h, w), np.int32)
-    _column_distance(inside, False, True, cap, col)  # distance to the outside
+    _column_distance(inside, False, not border_inside, cap, col)  # distance to the outside
+    beyond = cap if border_inside else 0
     r2 = radius_mm * radius_mm
     core = np.zeros((h, w), np.uint8)
     n_core = 0
@@ -105,7 +107,7 @@ def open_by_radius(inside, mask, mm_per_px, radius_mm, opened):
                     break
                 for cc in (c - du, c + du):
                     if cc < 0 or cc >= w:
-                        gg = 0  # beyond the image: outside
+                        gg = beyond
                     else:
                         gg = col[r, cc]
                     if d2 + gg * gg < t2:
@@ -148,14 +150,17 @@ def open_by_radius(inside, mask, mm_per_px, radius_mm, opened):
 
 
 @njit(cache=True)
-def open_body_by_radius(depth, mask, height, v0, v1, u0, u1, inv_f, radius_mm, edge_mm, low_mm, out):
+def open_body_by_radius(
+    depth, mask, height, v0, v1, u0, u1, inv_f, radius_mm, edge_mm, low_mm, out, border_inside=False
+):
     """:func:`open_by_radius` on the window ``[v0:v1, u0:u1]`` of a depth frame's body mask.
 
     ``inside`` = mask or no reading (a pixel without a reading is no edge of the body), except,
     with ``edge_mm > 0``, a mask pixel lower than ``low_mm`` with a 4-neighbour in the mask more
     than ``edge_mm`` higher (``height``, (H, W) mm; read only then): the lower side of a step
     from something lying low to a body part over it; ``mm_per_px`` = depth * ``inv_f``
-    (``inv_f`` = 1 / focal length in px); the window's edge is outside. Writes the window of
+    (``inv_f`` = 1 / focal length in px); the window's edge is outside, or with
+    ``border_inside`` inside (for a window reaching the image border). Writes the window of
     ``out`` ((H, W) uint8, zero elsewhere left as it is). Returns the number of core pixels.
     """
     hh = v1 - v0
@@ -190,7 +195,7 @@ def open_body_by_radius(depth, mask, height, v0, v1, u0, u1, inv_f, radius_mm, e
                         inside[r, c] = 0
                         break
     opened = np.empty((hh, ww), np.uint8)
-    n_core = open_by_radius(inside, m, s, radius_mm, opened)
+    n_core = open_by_radius(inside, m, s, radius_mm, opened, border_inside)
     for r in range(hh):
         for c in range(ww):
             out[v0 + r, u0 + c] = opened[r, c]
