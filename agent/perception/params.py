@@ -203,11 +203,6 @@ class PerceptionParams:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             _check(f, getattr(self, f.name))
-        if self.body_scale_min > self.body_scale_max:
-            raise ValueError(
-                f"perception.body_scale_min: must be <= body_scale_max ({self.body_scale_max:g}), "
-                f"got {self.body_scale_min!r}"
-            )
         if self.hand_strategy not in HAND_STRATEGIES:
             raise ValueError(
                 f"perception.hand_strategy: must be one of {', '.join(HAND_STRATEGIES)}, got {self.hand_strategy!r}"

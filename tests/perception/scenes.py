@@ -135,6 +135,9 @@ class Worker:
     #: False: the upper arms hang straight down, hidden under the shoulders; from above each
     #: forearm starts far below the shoulder surface (a depth jump the paper's graph cuts)
     upper_arms: bool = True
+    #: The body's lengths and widths times this (1: a 1.62 m head top); the hands stay where
+    #: they are on the bench
+    scale: float = 1.0
 
     def _at(self, p):
         return rotate((p[0] + self.x, p[1] + self.y, p[2]), self.turn_rad, about=(self.x, self.y))
@@ -148,22 +151,26 @@ class Worker:
         return np.array(rotate((hx, hy, self.bench_top_m + 0.04), self.turn_rad, about=(self.x, self.y)))
 
     def parts(self) -> list:
-        sh_z = self.height_m - 0.25
+        k = self.scale
+        sh_z = self.height_m - 0.25 * k
         a = self._at
         parts = [
-            Head(a((0.0, 0.0, self.height_m)), skirt_to_z=sh_z - 0.02),
-            Capsule(a((-0.17, 0.0, sh_z - 0.06)), a((0.17, 0.0, sh_z - 0.06)), 0.07),  # shoulders
+            Head(a((0.0, 0.0, self.height_m)), r=0.09 * k, skirt_to_z=sh_z - 0.02 * k),
+            Capsule(a((-0.17 * k, 0.0, sh_z - 0.06 * k)), a((0.17 * k, 0.0, sh_z - 0.06 * k)), 0.07 * k),
         ]
         for sx, (hx, hy) in ((-1.0, self.left_hand), (1.0, self.right_hand)):
-            shoulder = a((sx * 0.19, 0.0, sh_z - 0.07))
-            elbow = a((sx * 0.24, 0.02, sh_z - 0.30)) if self.upper_arms else a((sx * 0.19, 0.0, sh_z - 0.32))
+            shoulder = a((sx * 0.19 * k, 0.0, sh_z - 0.07 * k))
+            if self.upper_arms:
+                elbow = a((sx * 0.24 * k, 0.02 * k, sh_z - 0.30 * k))
+            else:
+                elbow = a((sx * 0.19 * k, 0.0, sh_z - 0.32 * k))
             # the hand lies on the bench, its centre line just above the top
             wrist = rotate((hx, hy - 0.07, self.bench_top_m + 0.035), self.turn_rad, about=(self.x, self.y))
             tip = rotate((hx, hy + 0.03, self.bench_top_m + 0.01), self.turn_rad, about=(self.x, self.y))
             if self.upper_arms:
-                parts.append(Capsule(shoulder, elbow, 0.05))
+                parts.append(Capsule(shoulder, elbow, 0.05 * k))
             parts += [
-                Capsule(elbow, wrist, 0.04),
+                Capsule(elbow, wrist, 0.04 * k),
                 Capsule(wrist, tip, 0.045),
             ]
         return parts
