@@ -108,7 +108,7 @@ class PerceptionParams:
     #: out a jump leads to a tool, a part or the box.
     jump_zone_radius_m: float = _f(0.30, 0.0)
     #: When bent over (head top bent_head_drop_m below his upright height), the geodesics get an
-    #: in-plane step of bent_step_weight_mm_per_px: the flat arms then are no plateau and the
+    #: in-plane step (bent_step_px_footprints): the flat arms then are no plateau and the
     #: far end of the arm is the hand again. Upright the step would cost accuracy.
     bent_over_step: bool = _f(True)
     #: The bent-over step is this many pixel footprints (mm), taken at the arms' height
@@ -169,6 +169,11 @@ class PerceptionParams:
     # ---- hand candidates (paper IV-A 3)
     #: Share of the search region, the geodesically farthest, that hands are taken from.
     hand_far_fraction: float = _f(0.06, 0.0, 1.0, lo_open=True)
+    #: "per_side": the share is of the region's area (summed pixel footprints), not its pixel
+    #: count, so that it does not follow the camera's height and resolution; 0.093 is the area
+    #: the 6 % of pixels cover in the default cell (median over its frames).
+    hand_far_by_area: bool = _f(True)
+    hand_far_area_fraction: float = _f(0.093, 0.0, 1.0, lo_open=True)
     #: "per_side": the largest far blob of each arm; "paper": the two largest far blobs.
     hand_strategy: str = _f("per_side")
     #: "paper": one blob with this share of its pixels on each arm is both hands touching.
@@ -195,7 +200,11 @@ class PerceptionParams:
     hand_gate_max_frames: int = _f(5, 0)
     #: A track's velocity = this share of the previous one + the rest of the last step's.
     hand_velocity_smoothing: float = _f(0.5, 0.0, 1.0)
-    #: Left and right are swapped only when that matches the previous frame better by this.
+    #: The arms' labels decide left and right: the track never swaps them. Off, left and right
+    #: are swapped when that matches the previous frame better by swap_margin_m; out of
+    #: workcell-7 (a tilted camera, a random cell) such a swap, made while the hands touch, was
+    #: then kept by every later frame (docs/decisions/perception-body-scale.md).
+    arm_labels_decide: bool = _f(True)
     swap_margin_m: float = _f(0.05, 0.0)
     #: Tracks (and the upright height) older than this are forgotten: a new session.
     track_max_gap_s: float = _f(0.5, 0.0, lo_open=True)

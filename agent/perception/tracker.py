@@ -70,9 +70,11 @@ class HandTracker:
         return hands
 
     def _keep_sides(self, hands: dict[int, Hand]) -> dict[int, Hand]:
-        """Swap when the previous frame's hands say so by a clear margin."""
+        """Swap when the previous frame's hands say so by a clear margin (not when the arms'
+        labels decide)."""
         pl, pr = self._prev[LEFT], self._prev[RIGHT]
-        if LEFT in hands and RIGHT in hands and pl is not None and pr is not None:
+        track_may_swap = not self.p.arm_labels_decide
+        if track_may_swap and LEFT in hands and RIGHT in hands and pl is not None and pr is not None:
             left, right = hands[LEFT].point_m, hands[RIGHT].point_m
             straight = np.linalg.norm(left - pl) + np.linalg.norm(right - pr)
             swapped = np.linalg.norm(left - pr) + np.linalg.norm(right - pl)

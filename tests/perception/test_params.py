@@ -88,8 +88,10 @@ def test_switches_are_fields_not_sentinel_values():
         "hand_core_border_inside",
         "hand_core_step_edges",
         "behind_head_limit",
+        "hand_far_by_area",
         "short_arm_rule",
         "velocity_gate",
+        "arm_labels_decide",
     ]
     assert all(getattr(p, s) for s in switches)  # every rule is on by default
     assert p.geodesic_jumps_mm == (p.max_jump_mm, p.jump_penalty_mm)

@@ -11,6 +11,8 @@ from agent.perception.tracker import HandTracker
 from agent.perception.tree_kernels import LEFT, RIGHT
 
 P = PerceptionParams()
+#: The tracker allowed to swap the arms' labels (the rule before arm_labels_decide)
+TRACK_SWAPS = dataclasses.replace(P, arm_labels_decide=False)
 
 
 def _hand(x, y, side, tag=0):
@@ -60,15 +62,27 @@ def test_the_gate_gives_way_after_its_frame_limit_and_nothing_is_invented():
     assert hands == {} and not replaced
 
 
-def test_left_and_right_swap_back_only_by_a_clear_margin():
+def test_the_arms_labels_decide_left_and_right():
+    # the frame's arms call the hands the other way round from the previous frame (hands that
+    # crossed, or a previous frame that had them wrong): the labels stand, the track follows
     tr = HandTracker(P)
+    tr.update({LEFT: _hand(-0.2, 0.0, LEFT), RIGHT: _hand(0.2, 0.0, RIGHT)}, 0.0)
+    out = tr.update({LEFT: _hand(0.2, 0.0, LEFT), RIGHT: _hand(-0.2, 0.0, RIGHT)}, 0.1)
+    assert out[LEFT].point_m[0] > 0 > out[RIGHT].point_m[0]
+    # and a wrong previous frame is not carried on: the next frame's labels stand too
+    out = tr.update({LEFT: _hand(-0.2, 0.0, LEFT), RIGHT: _hand(0.2, 0.0, RIGHT)}, 0.2)
+    assert out[LEFT].point_m[0] < 0 < out[RIGHT].point_m[0]
+
+
+def test_left_and_right_swap_back_only_by_a_clear_margin():
+    tr = HandTracker(TRACK_SWAPS)
     tr.update({LEFT: _hand(-0.2, 0.0, LEFT), RIGHT: _hand(0.2, 0.0, RIGHT)}, 0.0)
     # the frame calls the hands the other way round: the previous frame wins
     out = tr.update({LEFT: _hand(0.2, 0.0, LEFT), RIGHT: _hand(-0.2, 0.0, RIGHT)}, 0.1)
     assert out[LEFT].point_m[0] < 0 < out[RIGHT].point_m[0]
     assert out[LEFT].side == LEFT and out[RIGHT].side == RIGHT
     # hands close together: swapping would gain less than the margin, the frame's labels stay
-    tr = HandTracker(P)
+    tr = HandTracker(TRACK_SWAPS)
     tr.update({LEFT: _hand(-0.01, 0.0, LEFT), RIGHT: _hand(0.01, 0.0, RIGHT)}, 0.0)
     out = tr.update({LEFT: _hand(0.01, 0.0, LEFT), RIGHT: _hand(-0.01, 0.0, RIGHT)}, 0.1)
     assert out[LEFT].point_m[0] > 0
