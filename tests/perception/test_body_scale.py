@@ -57,15 +57,21 @@ def test_the_body_scale_follows_the_upright_head_height(cfg):
 
 @pytest.mark.parametrize("scale", [0.88, 1.2])
 def test_a_short_and_a_tall_worker_have_their_hands_found(cfg, scale):
-    # head tops 1.43 m and 1.94 m (statures about 1.50 and 2.00 m), hands on the bench
-    worker = Worker(height_m=0.92 + scale * (1.62 - 0.92), scale=scale)
+    # head tops 1.43 m and 1.94 m (statures about 1.50 and 2.00 m), the body's lengths and
+    # widths in proportion, hands on the bench
+    worker = Worker(height_m=1.62 * scale, scale=scale)
     post, p = _hands_after_upright(cfg, worker)
-    assert p.debug.body_scale == pytest.approx(worker.height_m / p.params.reference_head_height_m, abs=0.01)
+    # his upright head-top height over the reference: the lengths grow or shrink with him
+    assert p.debug.body_scale == pytest.approx(post.head_m[2] / p.params.reference_head_height_m, abs=0.01)
+    assert abs(p.debug.body_scale - 1.0) > 0.08 and (p.debug.body_scale - 1.0) * (scale - 1.0) > 0
     assert post.left_found and post.right_found
     for side in ("left", "right"):
         assert _hand_err(post, worker, side) < HAND_TOL_M, side
-    # the shoulders measured where his are: at his own drop below the head top
-    assert np.all(np.abs(post.shoulders_m[:, 0]) > 0.12 * scale)
+    # the shoulder band at his own drop below the head top finds his shoulders, level, either
+    # side of his head
+    assert np.all(np.isfinite(post.shoulders_m))
+    assert abs(post.shoulders_m[:, 0].sum()) < 0.02 and np.ptp(post.shoulders_m[:, 1]) < 0.02
+    assert post.shoulders_m[1, 0] - post.shoulders_m[0, 0] > 2 * 0.17 * scale
 
 
 def test_a_close_camera_finds_the_hands_and_weighs_steps_by_its_footprint(cfg):
