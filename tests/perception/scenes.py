@@ -18,6 +18,8 @@ from agent.geometry import Camera, bench_plane_depth_mm
 #: Spacing (m) of the rendered surface points at 320 px across: well under a pixel's footprint
 #: (~4 mm at 1 m); finer in proportion for wider images.
 GRID_M = 0.0025
+#: The highest a scene's head top reaches (m), for the grid of a camera nearer than 2.8 m.
+HEAD_HEIGHT_M = 1.9
 
 
 @dataclass(frozen=True)
@@ -96,7 +98,8 @@ class Scene:
     def render(self, cfg) -> np.ndarray:
         """(H, W) uint16 depth (mm) of the scene in ``cfg``'s camera, the bench plane elsewhere."""
         cam = Camera.from_config(cfg.camera)
-        grid_m = GRID_M * 320 / cam.width
+        # under a pixel's footprint at head height too when the camera is nearer than 2.8 m
+        grid_m = min(GRID_M * 320 / cam.width, 0.8 * (cam.position[2] - HEAD_HEIGHT_M) / cam.fx)
         depth = np.nan_to_num(bench_plane_depth_mm(cam, cfg.bench.top_height_m), nan=0.0, posinf=0.0)
         for part in self.parts:
             lo, hi = part.bounds()
