@@ -182,7 +182,6 @@ def variants(cfg: CellConfig) -> dict:
         "short_arm_rule": False,
         "body_scale": False,
         "hand_core_border_inside": False,
-        "hand_far_by_area": False,
         "arm_labels_decide": False,
     }
     return {
@@ -241,11 +240,6 @@ def variants(cfg: CellConfig) -> dict:
             chosen_cfg,
             r(chosen, hand_core_border_inside=False),
             "chosen, the image border an edge of the body for the opening",
-        ),
-        "far_share_by_count": (
-            chosen_cfg,
-            r(chosen, hand_far_by_area=False),
-            "chosen, the far candidates a share of the region's pixels, not of its area",
         ),
         "track_swaps": (
             chosen_cfg,

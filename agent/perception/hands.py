@@ -85,31 +85,6 @@ def hand_search_region(
     return allowed
 
 
-def _far_goal_m2(order: np.ndarray, depth: np.ndarray, cell: CellFrame, p: PerceptionParams) -> float:
-    """The area (m^2) each arm's far candidates cover: ``hand_far_area_fraction / 2`` of the
-    search region's (0 when the share is counted in pixels)."""
-    if not p.hand_far_by_area:
-        return 0.0
-    d = depth.ravel()[order].astype(np.float64)
-    return 0.5 * p.hand_far_area_fraction * float((d * d).sum()) * cell.area_per_mm2
-
-
-def _far_count(
-    px: np.ndarray, depth: np.ndarray, cell: CellFrame, p: PerceptionParams, n: int, goal_m2: float
-) -> int:
-    """How many of ``px`` (settling order), the farthest, are an arm's far candidates: those
-    covering ``goal_m2``, or by count ``hand_far_fraction / 2`` of the region's ``n`` pixels.
-
-    By area the share is the camera's to no degree: a nearer camera sees the head and shoulders
-    in more pixels than the hands (footprints grow with depth squared), and a share of the
-    pixel count would reach farther up the forearms."""
-    if not p.hand_far_by_area:
-        return max(1, int(math.ceil(0.5 * p.hand_far_fraction * n)))
-    d = depth.ravel()[px[::-1]].astype(np.float64)
-    cum = np.cumsum(d * d) * cell.area_per_mm2
-    return max(1, int(np.searchsorted(cum, goal_m2)) + 1)
-
-
 def hand_candidates(
     fld: GeodesicField,
     side: np.ndarray,
@@ -122,21 +97,16 @@ def hand_candidates(
     """Hand blobs among the farthest pixels -> ({side: Hand}, hands merged, candidate pixels).
 
     ``order``: the reached pixels of the search region in settling order (nearest first); the
-    farthest of them are the candidates: per arm ("per_side": half ``hand_far_area_fraction`` of
-    the region's area each, see :func:`_far_count`) or the farthest ``hand_far_fraction`` of the
-    whole body's pixels ("paper": the two largest blobs, sides by the arms their geodesics came
-    down).
+    farthest ``hand_far_fraction`` of them are the candidates: per arm ("per_side") or of the
+    whole body ("paper": the two largest blobs, sides by the arms their geodesics came down).
     """
     h, w = cell.shape
     n = order.shape[0]
     frac = p.hand_far_fraction
     if p.hand_strategy == "per_side":
         s_ord = side[order]
-        goal = _far_goal_m2(order, depth, cell, p)
-        cands = []
-        for s in ARMS:
-            mine = order[s_ord == s]
-            cands.append(mine[-_far_count(mine, depth, cell, p, n, goal) :])
+        k = max(1, int(math.ceil(0.5 * frac * n)))
+        cands = [order[s_ord == s][-k:] for s in ARMS]
         far = np.concatenate(cands)
         far_cls = np.concatenate([np.full(c.size, s, np.uint8) for c, s in zip(cands, ARMS)])
     else:
@@ -222,8 +192,8 @@ def hand_near(
     xm = body.x_mm.ravel()[mine] - pred_m[0] * 1000.0
     ym = body.y_mm.ravel()[mine] - pred_m[1] * 1000.0
     near = mine[xm * xm + ym * ym <= (p.hand_gate_m * 1000.0) ** 2]
-    # settling order: the farthest last
-    near = near[-_far_count(near, depth, cell, p, n, _far_goal_m2(order, depth, cell, p)) :]
+    k = max(1, int(math.ceil(0.5 * p.hand_far_fraction * n)))
+    near = near[-k:]  # settling order: the farthest last
     if near.size == 0:
         return None
     lab, n_blobs = label_pixels(near, (h, w))

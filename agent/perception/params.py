@@ -169,11 +169,6 @@ class PerceptionParams:
     # ---- hand candidates (paper IV-A 3)
     #: Share of the search region, the geodesically farthest, that hands are taken from.
     hand_far_fraction: float = _f(0.06, 0.0, 1.0, lo_open=True)
-    #: "per_side": the share is of the region's area (summed pixel footprints), not its pixel
-    #: count, so that it does not follow the camera's height and resolution; 0.093 is the area
-    #: the 6 % of pixels cover in the default cell (median over its frames).
-    hand_far_by_area: bool = _f(True)
-    hand_far_area_fraction: float = _f(0.093, 0.0, 1.0, lo_open=True)
     #: "per_side": the largest far blob of each arm; "paper": the two largest far blobs.
     hand_strategy: str = _f("per_side")
     #: "paper": one blob with this share of its pixels on each arm is both hands touching.

@@ -88,7 +88,6 @@ def test_switches_are_fields_not_sentinel_values():
         "hand_core_border_inside",
         "hand_core_step_edges",
         "behind_head_limit",
-        "hand_far_by_area",
         "short_arm_rule",
         "velocity_gate",
         "arm_labels_decide",
