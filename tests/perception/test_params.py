@@ -83,11 +83,14 @@ def test_switches_are_fields_not_sentinel_values():
     assert switches == [
         "penalised_jumps",
         "bent_over_step",
+        "body_scale",
         "hand_core",
+        "hand_core_border_inside",
         "hand_core_step_edges",
         "behind_head_limit",
         "short_arm_rule",
         "velocity_gate",
+        "arm_labels_decide",
     ]
     assert all(getattr(p, s) for s in switches)  # every rule is on by default
     assert p.geodesic_jumps_mm == (p.max_jump_mm, p.jump_penalty_mm)
