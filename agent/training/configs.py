@@ -45,9 +45,16 @@ CANDIDATES = [
     },
 ]
 N_RESTARTS = 2
-#: the configurations the online spotter is chosen among (:func:`select_for_spotting`): those
-#: with an order (left-right); a segment's boundaries are where its HMM's chain begins and ends
-SPOTTING_CANDIDATES = [c for c in CANDIDATES if c["topology"] == "left-right"]
+#: the configurations the online spotter is chosen among (:func:`select_for_spotting`), simplest
+#: first: left-right chains (a segment's boundaries are where its chain begins and ends) on
+#: body-normalised features with velocity (a gesture starts and ends where the hands start and
+#: stop moving; normalised positions hold across statures), at two sizes
+SPOTTING_CANDIDATES = [CANDIDATES[2], CANDIDATES[5]]
+#: K-means/HMM seeds each spotting candidate is scored with; the choice is on their mean
+SPOTTING_SELECTION_SEEDS = 3
+#: inner event F1 differences below this (or below the candidates' own spread over the seeds)
+#: are noise: about 4 events of the ~870 of six training workers
+SPOTTING_F1_TIE = 0.005
 NULL_QUANTILE = 0.01  # null rejection: keep a span if it scores above this quantile of its class
 #: ... minus this many nats per frame. The cross-validated scores are of workers the model has
 #: seen five others of; the fastest worker's box puts score 0.2-0.6 nats below the 0.5 margin's

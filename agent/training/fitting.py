@@ -38,7 +38,9 @@ from agent.training.configs import (
     NULL_MARGIN,
     NULL_QUANTILE,
     SPOTTING_CANDIDATES,
+    SPOTTING_F1_TIE,
     SPOTTING_NULL_STATES,
+    SPOTTING_SELECTION_SEEDS,
 )
 
 
@@ -150,22 +152,67 @@ def spotting_scores(sessions, spec, seed, cache, n_groups: int = 3) -> dict:
     }
 
 
+def spotting_seeds(seed: int) -> list[int]:
+    """The seeds each spotting candidate is scored with, derived from the training seed."""
+    return [seed + k for k in range(SPOTTING_SELECTION_SEEDS)]
+
+
+def spotting_complexity(spec: dict) -> int:
+    """Emission parameters per gesture HMM: the simpler candidate has fewer."""
+    return int(spec["n_clusters"]) * int(spec["n_states"])
+
+
+def choose_spotting(results: list[dict]) -> int:
+    """The index of the chosen candidate among ``results`` (``spec``, mean ``inner_event_f1``
+    over the seeds and its ``inner_event_f1_spread``): the simplest of those whose mean is within
+    the noise of the best mean. The noise is :data:`SPOTTING_F1_TIE` or the seeds' spread of
+    either candidate, whichever is larger; a lead smaller than that is no evidence for the
+    candidate with more parameters."""
+    f1 = [float(r["inner_event_f1"]) for r in results]
+    best = int(np.argmax(f1))
+
+    def ties(i: int) -> bool:
+        spread = max(
+            float(results[i]["inner_event_f1_spread"]), float(results[best]["inner_event_f1_spread"])
+        )
+        return f1[best] - f1[i] <= max(SPOTTING_F1_TIE, spread)
+
+    within = [i for i in range(len(results)) if ties(i)]
+    return min(within, key=lambda i: (spotting_complexity(results[i]["spec"]), -f1[i], i))
+
+
 def select_for_spotting(sessions, seed, cache) -> tuple[dict, list]:
-    """Pick the candidate whose segmental spotter finds the most events on ``sessions`` only
-    (out of fold, as :func:`select_best` but on the unsegmented stream: the candidates tie at
-    about 99 % on pre-cut gestures and differ by up to 0.1 in event F1)."""
+    """Pick the configuration the segmental spotter runs with, on ``sessions`` only.
+
+    Each candidate is scored out of fold (as :func:`select_best` but on the unsegmented stream:
+    the candidates tie at about 99 % on pre-cut gestures) once per seed of :func:`spotting_seeds`;
+    :func:`choose_spotting` decides on the means. One seed's inner event F1 moves as much
+    between K-means seeds as the candidates differ, so a choice on one seed flips with it."""
     results = []
     for spec in SPOTTING_CANDIDATES:
         # leave-one-worker-out inside too: trained on three or four workers, the richer models
         # are under-rated (w6's fold: 60 clusters and 10 states 0.903 against 40 and 6 0.906 with
         # three groups, 0.912 against 0.888 one worker out)
-        sc = spotting_scores(sessions, spec, seed, cache, n_groups=len(sessions))
-        results.append((sc["event_f1"], spec, sc))
-    best = max(results, key=lambda r: r[0])
-    return best[1], [
-        {"spec": sp, "inner_event_f1": f, **{k: v for k, v in sc.items() if k != "event_f1"}}
-        for f, sp, sc in results
-    ]
+        runs = [
+            spotting_scores(sessions, spec, k, cache, n_groups=len(sessions)) for k in spotting_seeds(seed)
+        ]
+        f1 = [float(r["event_f1"]) for r in runs]
+        results.append(
+            {
+                "spec": spec,
+                "inner_event_f1": float(np.mean(f1)),
+                "inner_event_f1_spread": float(np.max(f1) - np.min(f1)),
+                "inner_event_f1_seeds": f1,
+                "seeds": spotting_seeds(seed),
+                "n_true": runs[0]["n_true"],
+                "n_events": [int(r["n_events"]) for r in runs],
+                "n_matched": [int(r["n_matched"]) for r in runs],
+            }
+        )
+    chosen = choose_spotting(results)
+    for i, r in enumerate(results):
+        r["chosen"] = i == chosen
+    return results[chosen]["spec"], results
 
 
 def _gun_states(session, cache) -> np.ndarray:

@@ -28,11 +28,18 @@ from agent.training.fitting import (
 from agent.training.tables import TITLES, accuracy, confusion
 
 
+def fold_spotting_choice(sessions, test_worker: str, seed: int) -> dict:
+    """One fold's spotting configuration, chosen on every worker of ``sessions`` but
+    ``test_worker``: the held-out worker's sessions are dropped before anything is computed."""
+    train = [s for s in sessions if s.worker_id != test_worker]
+    spec, inner = select_for_spotting(train, seed, {})
+    return {"test_worker": test_worker, "spec": spec, "inner": inner}
+
+
 def spotting_fold(args) -> dict:
     data_dir, test_worker, seed, fingerprint = args
     sessions = dataset.load_sessions(data_dir, progress=False, fingerprint=fingerprint)
-    spec, inner = select_for_spotting([s for s in sessions if s.worker_id != test_worker], seed, {})
-    return {"test_worker": test_worker, "spec": spec, "inner": inner}
+    return fold_spotting_choice(sessions, test_worker, seed)
 
 
 def spotting_specs(data_dir: Path, seed: int = 0, jobs: int = 2, scheduler: str | None = None) -> dict:
