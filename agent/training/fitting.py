@@ -123,33 +123,53 @@ def select_best(sessions, seed, cache) -> tuple[dict, list]:
     return best[1], [{"spec": s, "inner_accuracy": a} for a, s in results]
 
 
-def spotting_scores(sessions, spec, seed, cache, n_groups: int = 3) -> dict:
-    """Out-of-fold event counts of the segmental spotter (decoder alone, gun included, no null
-    rejection) on the whole sessions of ``sessions``, grouped by worker as :func:`cross_val_scores`."""
-    X = _features(sessions, spec, cache)
-    segs = _segments(sessions, X)
-    workers = [s.worker_id for s in sessions]
+def spotting_counts(sessions, train_ids, held_out, spec, seed, cache) -> dict:
+    """Per worker of ``held_out``: (true gestures, events, matched) of the segmental spotter
+    (decoder alone, gun included, no null rejection) trained on the workers ``train_ids`` of
+    ``sessions``, over the worker's whole session. Depends on nothing but those workers."""
     by_id = {s.worker_id: s for s in sessions}
+    used = [by_id[w] for w in by_id if w in train_ids or w in held_out]
+    X = _features(used, spec, cache)
+    segs = _segments([by_id[w] for w in by_id if w in train_ids], X)
+    train = [by_id[w] for w in by_id if w in train_ids]  # the dataset's order, whoever asks
+    clf = fit([x for s in train for x in segs[s.worker_id]], spec, seed)
+    seg = segmental_spotting(train, clf, X, seed, cache)
+    spotter = spotter_from_manifest(clf, seg, {}, float(train[0].fps))
+    out = {}
+    for w in held_out:
+        s = by_id[w]
+        ok = np.all(np.isfinite(X[w]), axis=1)
+        gun, mo = _gun_states(s, cache), _motion_states(s, cache)
+        ev = decode_symbols(spotter, clf.quantize([X[w][ok]])[0], s.t[ok], gun[ok], mo[ok])
+        events = [(e.label, e.t_start, e.t_end) for e in ev]
+        truth = [(int(l), a, b) for l, a, b in s.segments if int(l) != 0]
+        out[w] = (len(truth), len(events), match_events(events, truth))
+    return out
+
+
+def pooled_scores(counts) -> dict:
+    """Event F1 and counts pooled over (true, events, matched) triples."""
     score = OnlineScore()
-    for g in _worker_groups(workers, n_groups):
-        train_ids = [w for w in workers if w not in g or len(workers) == 1]
-        clf = fit([x for w in train_ids for x in segs[w]], spec, seed)
-        seg = segmental_spotting([by_id[w] for w in train_ids], clf, X, seed, cache)
-        spotter = spotter_from_manifest(clf, seg, {}, float(sessions[0].fps))
-        for w in g:
-            s = by_id[w]
-            ok = np.all(np.isfinite(X[w]), axis=1)
-            gun, mo = _gun_states(s, cache), _motion_states(s, cache)
-            ev = decode_symbols(spotter, clf.quantize([X[w][ok]])[0], s.t[ok], gun[ok], mo[ok])
-            events = [(e.label, e.t_start, e.t_end) for e in ev]
-            truth = [(int(l), a, b) for l, a, b in s.segments if int(l) != 0]
-            score.add(OnlineScore(len(truth), len(events), match_events(events, truth)))
+    for c in counts:
+        score.add(OnlineScore(*c))
     return {
         "event_f1": score.f1,
         "n_true": score.n_true,
         "n_events": score.n_events,
         "n_matched": score.n_matched,
     }
+
+
+def spotting_scores(sessions, spec, seed, cache, n_groups: int = 3) -> dict:
+    """Out-of-fold event counts of the segmental spotter on the whole sessions of ``sessions``,
+    grouped by worker as :func:`cross_val_scores`."""
+    workers = [s.worker_id for s in sessions]
+    counts = []
+    for g in _worker_groups(workers, n_groups):
+        # a single training worker cannot be split: its scores are then in-sample (smoke runs only)
+        train_ids = [w for w in workers if w not in g or len(workers) == 1]
+        counts += spotting_counts(sessions, train_ids, g, spec, seed, cache).values()
+    return pooled_scores(counts)
 
 
 def spotting_seeds(seed: int) -> list[int]:
@@ -188,14 +208,23 @@ def select_for_spotting(sessions, seed, cache) -> tuple[dict, list]:
     the candidates tie at about 99 % on pre-cut gestures) once per seed of :func:`spotting_seeds`;
     :func:`choose_spotting` decides on the means. One seed's inner event F1 moves as much
     between K-means seeds as the candidates differ, so a choice on one seed flips with it."""
-    results = []
-    for spec in SPOTTING_CANDIDATES:
+    scores = {
         # leave-one-worker-out inside too: trained on three or four workers, the richer models
         # are under-rated (w6's fold: 60 clusters and 10 states 0.903 against 40 and 6 0.906 with
         # three groups, 0.912 against 0.888 one worker out)
-        runs = [
-            spotting_scores(sessions, spec, k, cache, n_groups=len(sessions)) for k in spotting_seeds(seed)
-        ]
+        (i, k): spotting_scores(sessions, spec, k, cache, n_groups=len(sessions))
+        for i, spec in enumerate(SPOTTING_CANDIDATES)
+        for k in spotting_seeds(seed)
+    }
+    return spotting_choice(scores, seed)
+
+
+def spotting_choice(scores: dict, seed: int) -> tuple[dict, list]:
+    """The chosen candidate and every candidate's record, from ``scores[(candidate index,
+    seed)]`` (:func:`pooled_scores`) over :func:`spotting_seeds`."""
+    results = []
+    for i, spec in enumerate(SPOTTING_CANDIDATES):
+        runs = [scores[(i, k)] for k in spotting_seeds(seed)]
         f1 = [float(r["event_f1"]) for r in runs]
         results.append(
             {
@@ -204,7 +233,7 @@ def select_for_spotting(sessions, seed, cache) -> tuple[dict, list]:
                 "inner_event_f1_spread": float(np.max(f1) - np.min(f1)),
                 "inner_event_f1_seeds": f1,
                 "seeds": spotting_seeds(seed),
-                "n_true": runs[0]["n_true"],
+                "n_true": int(runs[0]["n_true"]),
                 "n_events": [int(r["n_events"]) for r in runs],
                 "n_matched": [int(r["n_matched"]) for r in runs],
             }

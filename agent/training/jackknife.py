@@ -6,13 +6,14 @@ a local process pool or a Dask cluster, with the same results."""
 from __future__ import annotations
 
 import time
+from itertools import combinations
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from agent.training import dataset
-from agent.training.configs import GESTURES, PAPER
+from agent.training.configs import GESTURES, PAPER, SPOTTING_CANDIDATES
 from agent.training.executors import open_executor
 from agent.training.fitting import (
     _features,
@@ -22,8 +23,13 @@ from agent.training.fitting import (
     gesture_scores,
     gun_verdicts,
     learn_fusion,
+    pooled_scores,
     select_best,
     select_for_spotting,
+    spotting_choice,
+    spotting_complexity,
+    spotting_counts,
+    spotting_seeds,
 )
 from agent.training.tables import TITLES, accuracy, confusion
 
@@ -42,13 +48,66 @@ def spotting_fold(args) -> dict:
     return fold_spotting_choice(sessions, test_worker, seed)
 
 
+_PROCESS_SESSIONS: dict = {}
+_PROCESS_CACHE: dict = {}
+
+
+def spotting_pair(args) -> tuple:
+    """One (candidate, seed, pair of workers) of :func:`spotting_specs`: the spotter trained on
+    every worker but the pair, decoding each of the two."""
+    data_dir, fingerprint, i, seed, pair = args
+    key = (str(data_dir), fingerprint)
+    if key not in _PROCESS_SESSIONS:  # once per process: the pairs share sessions and features
+        _PROCESS_SESSIONS.clear()
+        _PROCESS_CACHE.clear()
+        _PROCESS_SESSIONS[key] = dataset.load_sessions(data_dir, progress=False, fingerprint=fingerprint)
+    sessions = _PROCESS_SESSIONS[key]
+    train = [s.worker_id for s in sessions if s.worker_id not in pair]
+    counts = spotting_counts(sessions, train, pair, SPOTTING_CANDIDATES[i], seed, _PROCESS_CACHE)
+    return (i, seed, pair), counts
+
+
+def spotting_pair_tasks(workers, seed: int) -> list[tuple]:
+    """(candidate, seed, pair) of every score the folds' choices need, the larger models first."""
+    order = sorted(
+        range(len(SPOTTING_CANDIDATES)), key=lambda i: -spotting_complexity(SPOTTING_CANDIDATES[i])
+    )
+    return [(i, k, pair) for i in order for k in spotting_seeds(seed) for pair in combinations(workers, 2)]
+
+
+def folds_from_pairs(workers, seed: int, counts: dict) -> list[dict]:
+    """Each fold's choice from the pairs' counts: fold ``o``'s inner leave-one-worker-out holds out
+    each other worker ``w`` from a spotter trained on every worker but ``o`` and ``w``, the pair
+    (o, w)'s; the counts of ``o`` itself are never read."""
+    folds = []
+    for o in workers:
+        scores = {
+            (i, k): pooled_scores(
+                counts[(i, k, tuple(sorted((o, w), key=workers.index)))][w] for w in workers if w != o
+            )
+            for i in range(len(SPOTTING_CANDIDATES))
+            for k in spotting_seeds(seed)
+        }
+        spec, inner = spotting_choice(scores, seed)
+        folds.append({"test_worker": o, "spec": spec, "inner": inner})
+    return folds
+
+
 def spotting_specs(data_dir: Path, seed: int = 0, jobs: int = 2, scheduler: str | None = None) -> dict:
-    """Leave-one-worker-out: per fold, the spotting configuration chosen on its training workers."""
+    """Leave-one-worker-out: per fold, the spotting configuration chosen on its training workers
+    (:func:`agent.training.fitting.select_for_spotting`, which :func:`fold_spotting_choice` runs
+    fold by fold). Two folds' inner models coincide (fold o holding out w trains on the same
+    workers as fold w holding out o), so each is trained once, on a pair of workers left out."""
     t0 = time.time()
     sessions = dataset.load_sessions(data_dir, jobs=jobs)
     workers = [s.worker_id for s in sessions]
-    with open_executor(scheduler, jobs) as pool:
-        folds = list(pool.map(spotting_fold, [(data_dir, w, seed, sessions[0].fingerprint) for w in workers]))
+    if len(workers) < 3:  # no pair leaves a worker to train on
+        folds = [fold_spotting_choice(sessions, w, seed) for w in workers]
+    else:
+        tasks = [(data_dir, sessions[0].fingerprint, *t) for t in spotting_pair_tasks(workers, seed)]
+        with open_executor(scheduler, jobs) as pool:
+            counts = dict(pool.map(spotting_pair, tasks))
+        folds = folds_from_pairs(workers, seed, counts)
     return {
         "dataset": dataset.dataset_identity(data_dir),
         "workers": workers,

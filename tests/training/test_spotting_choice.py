@@ -109,3 +109,31 @@ def test_the_real_choice_is_deterministic_and_blind_to_the_held_out_worker(quick
     assert next(r["spec"] for r in ref["inner"] if r["chosen"]) == ref["spec"]
     perturbed = [*quick_sessions[:-1], _scrambled(quick_sessions[-1], 0)]
     assert fold_spotting_choice(perturbed, held_out, 3) == ref
+
+
+def _counts_of_the_data(sessions, train_ids, held_out, spec, seed, cache):
+    """Counts that move with every posture of the training workers and of the one decoded."""
+    by_id = {s.worker_id: s for s in sessions}
+    base = sum(float(np.sum(by_id[w].postures["right_hand_m"])) for w in train_ids)
+    out = {}
+    for w in held_out:
+        x = base + float(np.sum(by_id[w].postures["right_hand_m"])) + seed + spec["n_clusters"]
+        out[w] = (100, 100, int(90 + 9 * np.sin(x)))
+    return out
+
+
+def test_the_pairs_shared_by_two_folds_give_each_folds_own_choice(monkeypatch):
+    """spotting_specs trains each inner model once for the two folds that share it: the same
+    choices and scores as choosing fold by fold."""
+    from agent.training import jackknife
+
+    monkeypatch.setattr(fitting, "spotting_counts", _counts_of_the_data)
+    sessions = _fake_sessions(1)
+    workers = [s.worker_id for s in sessions]
+    counts = {}
+    for i, k, pair in jackknife.spotting_pair_tasks(workers, 5):
+        train = [w for w in workers if w not in pair]
+        counts[(i, k, pair)] = _counts_of_the_data(sessions, train, pair, SPOTTING_CANDIDATES[i], k, {})
+    assert len(counts) == len(SPOTTING_CANDIDATES) * SPOTTING_SELECTION_SEEDS * 6
+    shared = jackknife.folds_from_pairs(workers, 5, counts)
+    assert shared == [fold_spotting_choice(sessions, w, 5) for w in workers]
