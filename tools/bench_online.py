@@ -225,6 +225,41 @@ def startup_and_rss(model_dir: Path, recording: Path) -> dict:
     }
 
 
+def _selection(inner: list) -> list:
+    """A fold's candidates as the selection scored them on its training workers."""
+    return [
+        {
+            "spec": _spec_name(c["spec"]),
+            "inner_event_f1_mean": c["inner_event_f1"],
+            "inner_event_f1_spread": c.get("inner_event_f1_spread"),
+            "inner_event_f1_seeds": c.get("inner_event_f1_seeds"),
+            "chosen": c.get("chosen"),
+        }
+        for c in inner
+    ]
+
+
+def _selection_lines(result: dict) -> list[str]:
+    """How each fold's configuration was chosen, when the specs file recorded the seeds."""
+    sel = result.get("selection") or {}
+    if not sel or any(c["inner_event_f1_seeds"] is None for f in sel.values() for c in f):
+        return []
+
+    def cand(c) -> str:
+        name = "/".join(c["spec"].split("/")[1:3])
+        text = f"{name} {c['inner_event_f1_mean']:.3f} ({min(c['inner_event_f1_seeds']):.3f}-{max(c['inner_event_f1_seeds']):.3f})"
+        return f"**{text}**" if c["chosen"] else text
+
+    per_fold = "; ".join(f"{w} " + ", ".join(cand(c) for c in f) for w, f in sel.items())
+    tested = ", ".join(f"{w} {f:.3f}" for w, f in result["fold_event_f1"].items())
+    return [
+        f"Each fold's configuration: {result['selection_rule']} (`docs/decisions/spotting-choice.md`). "
+        f"Inner event F1, mean (seeds' range), clusters/states, the chosen in bold: {per_fold}. "
+        f"Event F1 per held-out worker: {tested}.",
+        "",
+    ]
+
+
 def _spec_name(spec: dict) -> str:
     return f"{spec['feature_set']}/{spec['n_clusters']}/{spec['n_states']}/{spec['topology']}"
 
@@ -239,6 +274,7 @@ def write_markdown(result: dict, path: Path) -> None:
         + ", ".join(f"{w} {_spec_name(sp)}" for w, sp in result["specs"].items())
         + ".",
         "",
+        *_selection_lines(result),
         "| spotter | event precision | event recall | event F1 | opens correct | wrong opens | takes opened | latency median / p95 |",
         "|---|---|---|---|---|---|---|---|",
     ]
@@ -325,8 +361,11 @@ def main(argv=None) -> int:
         return 0
     workers = [s.worker_id for s in sessions]
     chosen, source = {}, "paper"
+    selection = {}
     if args.spec == "best" and args.spotting_specs.exists():
-        chosen = {f["test_worker"]: f["spec"] for f in json.loads(args.spotting_specs.read_text())["folds"]}
+        spec_folds = json.loads(args.spotting_specs.read_text())["folds"]
+        chosen = {f["test_worker"]: f["spec"] for f in spec_folds}
+        selection = {f["test_worker"]: _selection(f["inner"]) for f in spec_folds}
         source = "train_offline.py --spotting-specs (chosen per fold on its training workers by event F1)"
     elif args.spec == "best" and args.jackknife.exists():
         jk = json.loads(args.jackknife.read_text())
@@ -344,7 +383,15 @@ def main(argv=None) -> int:
         "specs": specs,
         "spec_source": source,
         "spotters": {sp: _merge(folds, sp).summary() for sp in SPOTTERS},
+        "fold_event_f1": {f["test_worker"]: OnlineScore(**f[DEFAULT_SPOTTER]).f1 for f in folds},
     }
+    if selection:
+        result["selection"] = selection
+        result["selection_rule"] = (
+            f"the simplest of {len(configs.SPOTTING_CANDIDATES)} candidates whose mean inner event F1 over "
+            f"{configs.SPOTTING_SELECTION_SEEDS} seeds is within max({configs.SPOTTING_F1_TIE}, the seeds' spread) "
+            "of the best mean"
+        )
     # the headline is the agent's own method, not the one that did best on these test workers
     best = DEFAULT_SPOTTER
     result["spotter"] = best
