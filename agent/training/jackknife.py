@@ -105,8 +105,11 @@ def spotting_specs(data_dir: Path, seed: int = 0, jobs: int = 2, scheduler: str 
         folds = [fold_spotting_choice(sessions, w, seed) for w in workers]
     else:
         tasks = [(data_dir, sessions[0].fingerprint, *t) for t in spotting_pair_tasks(workers, seed)]
+        counts = {}
         with open_executor(scheduler, jobs) as pool:
-            counts = dict(pool.map(spotting_pair, tasks))
+            for n, (key, c) in enumerate(pool.map(spotting_pair, tasks), 1):
+                counts[key] = c
+                print(f"spotting pairs: {n}/{len(tasks)} after {(time.time() - t0) / 60:.1f} min", flush=True)
         folds = folds_from_pairs(workers, seed, counts)
     return {
         "dataset": dataset.dataset_identity(data_dir),
