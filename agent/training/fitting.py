@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from typing import Any
 
 import numpy as np
 
@@ -164,7 +165,7 @@ def spotting_scores(sessions, spec, seed, cache, n_groups: int = 3) -> dict:
     """Out-of-fold event counts of the segmental spotter on the whole sessions of ``sessions``,
     grouped by worker as :func:`cross_val_scores`."""
     workers = [s.worker_id for s in sessions]
-    counts = []
+    counts: list[tuple[int, int, int]] = []
     for g in _worker_groups(workers, n_groups):
         # a single training worker cannot be split: its scores are then in-sample (smoke runs only)
         train_ids = [w for w in workers if w not in g or len(workers) == 1]
@@ -222,7 +223,7 @@ def select_for_spotting(sessions, seed, cache) -> tuple[dict, list]:
 def spotting_choice(scores: dict, seed: int) -> tuple[dict, list]:
     """The chosen candidate and every candidate's record, from ``scores[(candidate index,
     seed)]`` (:func:`pooled_scores`) over :func:`spotting_seeds`."""
-    results = []
+    results: list[dict[str, Any]] = []
     for i, spec in enumerate(SPOTTING_CANDIDATES):
         runs = [scores[(i, k)] for k in spotting_seeds(seed)]
         f1 = [float(r["event_f1"]) for r in runs]
