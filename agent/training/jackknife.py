@@ -5,6 +5,8 @@ a local process pool or a Dask cluster, with the same results."""
 
 from __future__ import annotations
 
+import hashlib
+import json
 import time
 from itertools import combinations
 from pathlib import Path
@@ -67,6 +69,41 @@ def spotting_pair(args) -> tuple:
     return (i, seed, pair), counts
 
 
+class PairLog:
+    """The pairs already scored, in the perception cache: an interrupted run resumes where it
+    stopped. A line counts only for the same dataset, perception and agent code."""
+
+    def __init__(self, data_dir: Path, fingerprint: str):
+        h = hashlib.sha256(repr(dataset.dataset_identity(data_dir)).encode() + fingerprint.encode())
+        for p in sorted((dataset.ROOT / "agent").rglob("*.py")):
+            h.update(p.read_bytes())
+        self.path = dataset.CACHE_DIR / f"spotting-pairs-{h.hexdigest()[:16]}.jsonl"
+
+    @staticmethod
+    def _key(i: int, seed: int, pair) -> str:
+        return json.dumps([SPOTTING_CANDIDATES[i], seed, list(pair)], sort_keys=True)
+
+    def read(self, tasks: list[tuple]) -> dict:
+        """The counts of those of ``tasks`` (candidate, seed, pair) already in the log."""
+        if not self.path.exists():
+            return {}
+        wanted = {self._key(*t): t for t in tasks}
+        out = {}
+        for line in self.path.read_text().splitlines():
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue  # a line cut by an interrupted write
+            if rec.get("key") in wanted:
+                out[wanted[rec["key"]]] = {w: tuple(c) for w, c in rec["counts"].items()}
+        return out
+
+    def write(self, key: tuple, counts: dict) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self.path.open("a") as f:
+            f.write(json.dumps({"key": self._key(*key), "counts": counts}) + "\n")
+
+
 def spotting_pair_tasks(workers, seed: int) -> list[tuple]:
     """(candidate, seed, pair) of every score the folds' choices need, the larger models first."""
     order = sorted(
@@ -104,11 +141,15 @@ def spotting_specs(data_dir: Path, seed: int = 0, jobs: int = 2, scheduler: str 
     if len(workers) < 3:  # no pair leaves a worker to train on
         folds = [fold_spotting_choice(sessions, w, seed) for w in workers]
     else:
-        tasks = [(data_dir, sessions[0].fingerprint, *t) for t in spotting_pair_tasks(workers, seed)]
-        counts = {}
+        log = PairLog(data_dir, sessions[0].fingerprint)
+        every = spotting_pair_tasks(workers, seed)
+        counts = log.read(every)
+        todo = [t for t in every if t not in counts]
+        tasks = [(data_dir, sessions[0].fingerprint, *t) for t in todo]
         with open_executor(scheduler, jobs) as pool:
             for n, (key, c) in enumerate(pool.map(spotting_pair, tasks), 1):
                 counts[key] = c
+                log.write(key, c)
                 print(f"spotting pairs: {n}/{len(tasks)} after {(time.time() - t0) / 60:.1f} min", flush=True)
         folds = folds_from_pairs(workers, seed, counts)
     return {

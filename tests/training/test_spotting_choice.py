@@ -137,3 +137,23 @@ def test_the_pairs_shared_by_two_folds_give_each_folds_own_choice(monkeypatch):
     assert len(counts) == len(SPOTTING_CANDIDATES) * SPOTTING_SELECTION_SEEDS * 6
     shared = jackknife.folds_from_pairs(workers, 5, counts)
     assert shared == [fold_spotting_choice(sessions, w, 5) for w in workers]
+
+
+def test_the_pair_log_resumes_only_the_same_pairs_of_the_same_data(monkeypatch, tmp_path):
+    from agent.training import jackknife
+
+    monkeypatch.setattr(dataset, "CACHE_DIR", tmp_path / "cache")
+    quick_dataset = tmp_path / "data"
+    quick_dataset.mkdir()
+    (quick_dataset / "dataset.yaml").write_text("dataset_id: d\ndataset_hash: '0123'\nrecordings: []\n")
+    tasks = jackknife.spotting_pair_tasks(["w1", "w2", "w3"], 0)
+    log = jackknife.PairLog(quick_dataset, "f" * 16)
+    assert log.read(tasks) == {}
+    log.write(tasks[0], {"w1": (10, 9, 8), "w2": (11, 12, 10)})
+    with log.path.open("a") as f:
+        f.write('{"key": "cut sho')  # an interrupted write
+    assert log.read(tasks) == {tasks[0]: {"w1": (10, 9, 8), "w2": (11, 12, 10)}}
+    assert log.read(jackknife.spotting_pair_tasks(["w1", "w2", "w3"], 1)) == {}  # other seeds
+    assert jackknife.PairLog(quick_dataset, "e" * 16).path != log.path  # other perception
+    (quick_dataset / "dataset.yaml").write_text("dataset_id: d\ndataset_hash: '4567'\nrecordings: []\n")
+    assert jackknife.PairLog(quick_dataset, "f" * 16).path != log.path  # other recordings
