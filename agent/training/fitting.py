@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from typing import Any
 
 import numpy as np
 
@@ -38,7 +39,9 @@ from agent.training.configs import (
     NULL_MARGIN,
     NULL_QUANTILE,
     SPOTTING_CANDIDATES,
+    SPOTTING_F1_TIE,
     SPOTTING_NULL_STATES,
+    SPOTTING_SELECTION_SEEDS,
 )
 
 
@@ -121,27 +124,35 @@ def select_best(sessions, seed, cache) -> tuple[dict, list]:
     return best[1], [{"spec": s, "inner_accuracy": a} for a, s in results]
 
 
-def spotting_scores(sessions, spec, seed, cache, n_groups: int = 3) -> dict:
-    """Out-of-fold event counts of the segmental spotter (decoder alone, gun included, no null
-    rejection) on the whole sessions of ``sessions``, grouped by worker as :func:`cross_val_scores`."""
-    X = _features(sessions, spec, cache)
-    segs = _segments(sessions, X)
-    workers = [s.worker_id for s in sessions]
+def spotting_counts(sessions, train_ids, held_out, spec, seed, cache) -> dict:
+    """Per worker of ``held_out``: (true gestures, events, matched) of the segmental spotter
+    (decoder alone, gun included, no null rejection) trained on the workers ``train_ids`` of
+    ``sessions``, over the worker's whole session. Depends on nothing but those workers."""
     by_id = {s.worker_id: s for s in sessions}
+    used = [by_id[w] for w in by_id if w in train_ids or w in held_out]
+    X = _features(used, spec, cache)
+    segs = _segments([by_id[w] for w in by_id if w in train_ids], X)
+    train = [by_id[w] for w in by_id if w in train_ids]  # the dataset's order, whoever asks
+    clf = fit([x for s in train for x in segs[s.worker_id]], spec, seed)
+    seg = segmental_spotting(train, clf, X, seed, cache)
+    spotter = spotter_from_manifest(clf, seg, {}, float(train[0].fps))
+    out = {}
+    for w in held_out:
+        s = by_id[w]
+        ok = np.all(np.isfinite(X[w]), axis=1)
+        gun, mo = _gun_states(s, cache), _motion_states(s, cache)
+        ev = decode_symbols(spotter, clf.quantize([X[w][ok]])[0], s.t[ok], gun[ok], mo[ok])
+        events = [(e.label, e.t_start, e.t_end) for e in ev]
+        truth = [(int(l), a, b) for l, a, b in s.segments if int(l) != 0]
+        out[w] = (len(truth), len(events), match_events(events, truth))
+    return out
+
+
+def pooled_scores(counts) -> dict:
+    """Event F1 and counts pooled over (true, events, matched) triples."""
     score = OnlineScore()
-    for g in _worker_groups(workers, n_groups):
-        train_ids = [w for w in workers if w not in g or len(workers) == 1]
-        clf = fit([x for w in train_ids for x in segs[w]], spec, seed)
-        seg = segmental_spotting([by_id[w] for w in train_ids], clf, X, seed, cache)
-        spotter = spotter_from_manifest(clf, seg, {}, float(sessions[0].fps))
-        for w in g:
-            s = by_id[w]
-            ok = np.all(np.isfinite(X[w]), axis=1)
-            gun, mo = _gun_states(s, cache), _motion_states(s, cache)
-            ev = decode_symbols(spotter, clf.quantize([X[w][ok]])[0], s.t[ok], gun[ok], mo[ok])
-            events = [(e.label, e.t_start, e.t_end) for e in ev]
-            truth = [(int(l), a, b) for l, a, b in s.segments if int(l) != 0]
-            score.add(OnlineScore(len(truth), len(events), match_events(events, truth)))
+    for c in counts:
+        score.add(OnlineScore(*c))
     return {
         "event_f1": score.f1,
         "n_true": score.n_true,
@@ -150,22 +161,88 @@ def spotting_scores(sessions, spec, seed, cache, n_groups: int = 3) -> dict:
     }
 
 
+def spotting_scores(sessions, spec, seed, cache, n_groups: int = 3) -> dict:
+    """Out-of-fold event counts of the segmental spotter on the whole sessions of ``sessions``,
+    grouped by worker as :func:`cross_val_scores`."""
+    workers = [s.worker_id for s in sessions]
+    counts: list[tuple[int, int, int]] = []
+    for g in _worker_groups(workers, n_groups):
+        # a single training worker cannot be split: its scores are then in-sample (smoke runs only)
+        train_ids = [w for w in workers if w not in g or len(workers) == 1]
+        counts += spotting_counts(sessions, train_ids, g, spec, seed, cache).values()
+    return pooled_scores(counts)
+
+
+def spotting_seeds(seed: int) -> list[int]:
+    """The seeds each spotting candidate is scored with, derived from the training seed."""
+    return [seed + k for k in range(SPOTTING_SELECTION_SEEDS)]
+
+
+def spotting_complexity(spec: dict) -> int:
+    """Emission parameters per gesture HMM: the simpler candidate has fewer."""
+    return int(spec["n_clusters"]) * int(spec["n_states"])
+
+
+def choose_spotting(results: list[dict]) -> int:
+    """The index of the chosen candidate among ``results`` (``spec``, mean ``inner_event_f1``
+    over the seeds and its ``inner_event_f1_spread``): the simplest of those whose mean is within
+    the noise of the best mean. The noise is :data:`SPOTTING_F1_TIE` or the seeds' spread of
+    either candidate, whichever is larger; a lead smaller than that is no evidence for the
+    candidate with more parameters."""
+    f1 = [float(r["inner_event_f1"]) for r in results]
+    best = int(np.argmax(f1))
+
+    def ties(i: int) -> bool:
+        spread = max(
+            float(results[i]["inner_event_f1_spread"]), float(results[best]["inner_event_f1_spread"])
+        )
+        return f1[best] - f1[i] <= max(SPOTTING_F1_TIE, spread)
+
+    within = [i for i in range(len(results)) if ties(i)]
+    return min(within, key=lambda i: (spotting_complexity(results[i]["spec"]), -f1[i], i))
+
+
 def select_for_spotting(sessions, seed, cache) -> tuple[dict, list]:
-    """Pick the candidate whose segmental spotter finds the most events on ``sessions`` only
-    (out of fold, as :func:`select_best` but on the unsegmented stream: the candidates tie at
-    about 99 % on pre-cut gestures and differ by up to 0.1 in event F1)."""
-    results = []
-    for spec in SPOTTING_CANDIDATES:
+    """Pick the configuration the segmental spotter runs with, on ``sessions`` only.
+
+    Each candidate is scored out of fold (as :func:`select_best` but on the unsegmented stream:
+    the candidates tie at about 99 % on pre-cut gestures) once per seed of :func:`spotting_seeds`;
+    :func:`choose_spotting` decides on the means. One seed's inner event F1 moves as much
+    between K-means seeds as the candidates differ, so a choice on one seed flips with it."""
+    scores = {
         # leave-one-worker-out inside too: trained on three or four workers, the richer models
         # are under-rated (w6's fold: 60 clusters and 10 states 0.903 against 40 and 6 0.906 with
         # three groups, 0.912 against 0.888 one worker out)
-        sc = spotting_scores(sessions, spec, seed, cache, n_groups=len(sessions))
-        results.append((sc["event_f1"], spec, sc))
-    best = max(results, key=lambda r: r[0])
-    return best[1], [
-        {"spec": sp, "inner_event_f1": f, **{k: v for k, v in sc.items() if k != "event_f1"}}
-        for f, sp, sc in results
-    ]
+        (i, k): spotting_scores(sessions, spec, k, cache, n_groups=len(sessions))
+        for i, spec in enumerate(SPOTTING_CANDIDATES)
+        for k in spotting_seeds(seed)
+    }
+    return spotting_choice(scores, seed)
+
+
+def spotting_choice(scores: dict, seed: int) -> tuple[dict, list]:
+    """The chosen candidate and every candidate's record, from ``scores[(candidate index,
+    seed)]`` (:func:`pooled_scores`) over :func:`spotting_seeds`."""
+    results: list[dict[str, Any]] = []
+    for i, spec in enumerate(SPOTTING_CANDIDATES):
+        runs = [scores[(i, k)] for k in spotting_seeds(seed)]
+        f1 = [float(r["event_f1"]) for r in runs]
+        results.append(
+            {
+                "spec": spec,
+                "inner_event_f1": float(np.mean(f1)),
+                "inner_event_f1_spread": float(np.max(f1) - np.min(f1)),
+                "inner_event_f1_seeds": f1,
+                "seeds": spotting_seeds(seed),
+                "n_true": int(runs[0]["n_true"]),
+                "n_events": [int(r["n_events"]) for r in runs],
+                "n_matched": [int(r["n_matched"]) for r in runs],
+            }
+        )
+    chosen = choose_spotting(results)
+    for i, r in enumerate(results):
+        r["chosen"] = i == chosen
+    return results[chosen]["spec"], results
 
 
 def _gun_states(session, cache) -> np.ndarray:

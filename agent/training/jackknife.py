@@ -5,14 +5,17 @@ a local process pool or a Dask cluster, with the same results."""
 
 from __future__ import annotations
 
+import hashlib
+import json
 import time
+from itertools import combinations
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from agent.training import dataset
-from agent.training.configs import GESTURES, PAPER
+from agent.training.configs import GESTURES, PAPER, SPOTTING_CANDIDATES
 from agent.training.executors import open_executor
 from agent.training.fitting import (
     _features,
@@ -22,26 +25,133 @@ from agent.training.fitting import (
     gesture_scores,
     gun_verdicts,
     learn_fusion,
+    pooled_scores,
     select_best,
     select_for_spotting,
+    spotting_choice,
+    spotting_complexity,
+    spotting_counts,
+    spotting_seeds,
 )
 from agent.training.tables import TITLES, accuracy, confusion
+
+
+def fold_spotting_choice(sessions, test_worker: str, seed: int) -> dict:
+    """One fold's spotting configuration, chosen on every worker of ``sessions`` but
+    ``test_worker``: the held-out worker's sessions are dropped before anything is computed."""
+    train = [s for s in sessions if s.worker_id != test_worker]
+    spec, inner = select_for_spotting(train, seed, {})
+    return {"test_worker": test_worker, "spec": spec, "inner": inner}
 
 
 def spotting_fold(args) -> dict:
     data_dir, test_worker, seed, fingerprint = args
     sessions = dataset.load_sessions(data_dir, progress=False, fingerprint=fingerprint)
-    spec, inner = select_for_spotting([s for s in sessions if s.worker_id != test_worker], seed, {})
-    return {"test_worker": test_worker, "spec": spec, "inner": inner}
+    return fold_spotting_choice(sessions, test_worker, seed)
+
+
+_PROCESS_SESSIONS: dict = {}
+_PROCESS_CACHE: dict = {}
+
+
+def spotting_pair(args) -> tuple:
+    """One (candidate, seed, pair of workers) of :func:`spotting_specs`: the spotter trained on
+    every worker but the pair, decoding each of the two."""
+    data_dir, fingerprint, i, seed, pair = args
+    key = (str(data_dir), fingerprint)
+    if key not in _PROCESS_SESSIONS:  # once per process: the pairs share sessions and features
+        _PROCESS_SESSIONS.clear()
+        _PROCESS_CACHE.clear()
+        _PROCESS_SESSIONS[key] = dataset.load_sessions(data_dir, progress=False, fingerprint=fingerprint)
+    sessions = _PROCESS_SESSIONS[key]
+    train = [s.worker_id for s in sessions if s.worker_id not in pair]
+    counts = spotting_counts(sessions, train, pair, SPOTTING_CANDIDATES[i], seed, _PROCESS_CACHE)
+    return (i, seed, pair), counts
+
+
+class PairLog:
+    """The pairs already scored, in the perception cache: an interrupted run resumes where it
+    stopped. A line counts only for the same dataset, perception and agent code."""
+
+    def __init__(self, data_dir: Path, fingerprint: str):
+        h = hashlib.sha256(repr(dataset.dataset_identity(data_dir)).encode() + fingerprint.encode())
+        for p in sorted((dataset.ROOT / "agent").rglob("*.py")):
+            h.update(p.read_bytes())
+        self.path = dataset.CACHE_DIR / f"spotting-pairs-{h.hexdigest()[:16]}.jsonl"
+
+    @staticmethod
+    def _key(i: int, seed: int, pair) -> str:
+        return json.dumps([SPOTTING_CANDIDATES[i], seed, list(pair)], sort_keys=True)
+
+    def read(self, tasks: list[tuple]) -> dict:
+        """The counts of those of ``tasks`` (candidate, seed, pair) already in the log."""
+        if not self.path.exists():
+            return {}
+        wanted = {self._key(*t): t for t in tasks}
+        out = {}
+        for line in self.path.read_text().splitlines():
+            try:
+                rec = json.loads(line)
+            except ValueError:
+                continue  # a line cut by an interrupted write
+            if rec.get("key") in wanted:
+                out[wanted[rec["key"]]] = {w: tuple(c) for w, c in rec["counts"].items()}
+        return out
+
+    def write(self, key: tuple, counts: dict) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with self.path.open("a") as f:
+            f.write(json.dumps({"key": self._key(*key), "counts": counts}) + "\n")
+
+
+def spotting_pair_tasks(workers, seed: int) -> list[tuple]:
+    """(candidate, seed, pair) of every score the folds' choices need, the larger models first."""
+    order = sorted(
+        range(len(SPOTTING_CANDIDATES)), key=lambda i: -spotting_complexity(SPOTTING_CANDIDATES[i])
+    )
+    return [(i, k, pair) for i in order for k in spotting_seeds(seed) for pair in combinations(workers, 2)]
+
+
+def folds_from_pairs(workers, seed: int, counts: dict) -> list[dict]:
+    """Each fold's choice from the pairs' counts: fold ``o``'s inner leave-one-worker-out holds out
+    each other worker ``w`` from a spotter trained on every worker but ``o`` and ``w``, the pair
+    (o, w)'s; the counts of ``o`` itself are never read."""
+    folds = []
+    for o in workers:
+        scores = {
+            (i, k): pooled_scores(
+                counts[(i, k, tuple(sorted((o, w), key=workers.index)))][w] for w in workers if w != o
+            )
+            for i in range(len(SPOTTING_CANDIDATES))
+            for k in spotting_seeds(seed)
+        }
+        spec, inner = spotting_choice(scores, seed)
+        folds.append({"test_worker": o, "spec": spec, "inner": inner})
+    return folds
 
 
 def spotting_specs(data_dir: Path, seed: int = 0, jobs: int = 2, scheduler: str | None = None) -> dict:
-    """Leave-one-worker-out: per fold, the spotting configuration chosen on its training workers."""
+    """Leave-one-worker-out: per fold, the spotting configuration chosen on its training workers
+    (:func:`agent.training.fitting.select_for_spotting`, which :func:`fold_spotting_choice` runs
+    fold by fold). Two folds' inner models coincide (fold o holding out w trains on the same
+    workers as fold w holding out o), so each is trained once, on a pair of workers left out."""
     t0 = time.time()
     sessions = dataset.load_sessions(data_dir, jobs=jobs)
     workers = [s.worker_id for s in sessions]
-    with open_executor(scheduler, jobs) as pool:
-        folds = list(pool.map(spotting_fold, [(data_dir, w, seed, sessions[0].fingerprint) for w in workers]))
+    if len(workers) < 3:  # no pair leaves a worker to train on
+        folds = [fold_spotting_choice(sessions, w, seed) for w in workers]
+    else:
+        log = PairLog(data_dir, sessions[0].fingerprint)
+        every = spotting_pair_tasks(workers, seed)
+        counts = log.read(every)
+        todo = [t for t in every if t not in counts]
+        tasks = [(data_dir, sessions[0].fingerprint, *t) for t in todo]
+        with open_executor(scheduler, jobs) as pool:
+            for n, (key, c) in enumerate(pool.map(spotting_pair, tasks), 1):
+                counts[key] = c
+                log.write(key, c)
+                print(f"spotting pairs: {n}/{len(tasks)} after {(time.time() - t0) / 60:.1f} min", flush=True)
+        folds = folds_from_pairs(workers, seed, counts)
     return {
         "dataset": dataset.dataset_identity(data_dir),
         "workers": workers,
