@@ -32,8 +32,10 @@ PART_IDS = {
     "bench": 15,
     "box": 16,
     "floor": 17,
+    "hose": 18,
+    "passer_by": 19,
 }
-N_PART_IDS = 18
+N_PART_IDS = 20
 
 UP = np.array([0.0, 0.0, 1.0])
 

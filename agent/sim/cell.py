@@ -13,6 +13,7 @@ from agent.records import DepthFrame, FrameTruth, ImuBatch, SourceItem
 from agent.sim.body import N_PART_IDS, PART_IDS, Skeleton, solve_skeleton, torso_angle
 from agent.sim.depth_kernels import NORMAL_TABLE, apply_depth_noise
 from agent.sim.imu import gun_pose, synthesize_imu
+from agent.sim.realism import STREAM, CellRealism, Realism
 from agent.sim.render_kernels import part_statistics, render_plane, render_primitives
 from agent.sim.scene import (
     ASSEMBLY_RADIUS_M,
@@ -26,6 +27,7 @@ from agent.sim.scene import (
     static_scene,
 )
 from agent.sim.script import SessionScript
+from agent.sim.variation import GestureVariation
 from agent.sim.workers import WorkerProfile
 
 #: fewer visible pixels than this (at 320x240; scaled with the image area) = "not visible"
@@ -36,8 +38,11 @@ class VirtualCell:
     """Renders ``n_cycles`` assembly cycles of ``worker`` as a camera and a screwgun IMU would.
 
     Iterating yields :class:`agent.records.SourceItem` with ground truth. Same config, worker
-    and seed give identical bytes.
+    and seed give identical bytes. ``realism`` turns on what real cells add (agent.sim.realism);
+    off by default, and off it changes no byte.
     """
+
+    realism: CellRealism | None = None
 
     def __init__(
         self,
@@ -46,6 +51,7 @@ class VirtualCell:
         n_cycles: int = 2,
         seed: int = 0,
         resolution: tuple[int, int] | None = None,
+        realism: Realism | None = None,
     ):
         cam_cfg = cfg.camera if resolution is None else cfg.camera.at_resolution(*resolution)
         self.cfg = cfg.with_camera(cam_cfg)
@@ -54,7 +60,12 @@ class VirtualCell:
         self.worker = worker
         self.seed = int(seed)
         self.n_cycles = n_cycles
-        self.script = SessionScript(self.cfg, worker, n_cycles, np.random.default_rng([self.seed, 1]))
+        variation = None
+        if realism is not None and realism.variation > 0:
+            variation = GestureVariation(realism.variation, np.random.default_rng([self.seed, STREAM + 6]))
+        self.script = SessionScript(
+            self.cfg, worker, n_cycles, np.random.default_rng([self.seed, 1]), variation=variation
+        )
         self.fps = cam_cfg.fps
         self.n_frames = int(self.script.duration * self.fps)
         self.imu = synthesize_imu(self.cfg, self.script, worker, np.random.default_rng([self.seed, 2]))
@@ -78,6 +89,18 @@ class VirtualCell:
             "imu_board_drift_ppm": self.imu.board_drift_ppm,
             "imu_sensor": self.imu.sensor,
         }
+        if realism is not None and realism.enabled:
+            self.realism = CellRealism(
+                realism,
+                self.cfg,
+                self.camera,
+                worker,
+                self.script.stance,
+                self.n_frames,
+                self.script.duration,
+                self.seed,
+            )
+            self.meta["realism"] = realism.to_dict()
 
     @property
     def segments(self):
@@ -105,25 +128,32 @@ class VirtualCell:
             back = claw_offset(s.claw_empty[side], t)
             loaded = not any(a <= t < b for a, b in s.claw_empty[side])
             add_robot_arm(p, self.cfg, np.array(point), back, loaded)
+        extra = self.realism
         if skeleton is not None:
-            add_worker(p, self.worker, skeleton)
+            add_worker(p, self.worker, skeleton, clothing=None if extra is None else extra.clothing)
             centre, rot, _ = gun_pose(s, self.worker, t)
             add_gun(p, centre, rot)
-            for obj in s.objects:
+            if extra is not None:
+                extra.add_hose(p, centre, rot)
+                extra.add_passers(p, t)
+            for index, obj in enumerate(s.objects):
                 entry = obj.place_at(t)
                 if entry is None:
                     continue
                 place, where = entry[1], entry[2]
                 if place in ("left_hand", "right_hand"):
                     i = 0 if place == "left_hand" else 1
+                    if extra is not None and extra.add_held_part(p, index, skeleton, i):
+                        continue
                     hr = skeleton.hand_rots[i]
                     c = skeleton.hands[i] - hr[:, 2] * 0.025
                     p.capsule(c - hr[:, 0] * 0.06, c + hr[:, 0] * 0.06, PART_RADIUS_M, "part")
                 elif place == "both_hands":
                     a, b = skeleton.hands[0], skeleton.hands[1]
-                    p.capsule(
-                        a + np.array([0, 0, -0.03]), b + np.array([0, 0, -0.03]), ASSEMBLY_RADIUS_M, "part"
-                    )
+                    dz = -0.03
+                    if extra is not None and extra.assembly_over_hands(index):
+                        dz = 0.017 + ASSEMBLY_RADIUS_M
+                    p.capsule(a + np.array([0, 0, dz]), b + np.array([0, 0, dz]), ASSEMBLY_RADIUS_M, "part")
                 elif place == "bench" and where is not None:
                     z = self.cfg.bench.top_height_m + ASSEMBLY_RADIUS_M
                     p.capsule(
@@ -144,10 +174,15 @@ class VirtualCell:
         render_primitives(rows, cam.fx, cam.fy, cam.cx, cam.cy, depth, pid)
         return depth, pid, sk
 
-    def _noisy(self, depth_m: np.ndarray, frame_seed: int) -> np.ndarray:
+    def _noisy(self, depth_m: np.ndarray, frame_seed: int, k: int = 0) -> np.ndarray:
+        """The sensor's frame ``k`` of noise-free ``depth_m``: the noise model, and the realism
+        additions of the sensor when they are on."""
         n = self.cfg.virtual_cell.depth_noise
         c = self.cfg.camera
-        return apply_depth_noise(
+        sensor = None if self.realism is None else self.realism.sensor
+        if sensor is not None:
+            depth_m = sensor.before_noise(depth_m, k, self.camera)
+        out = apply_depth_noise(
             depth_m,
             frame_seed,
             n.axial_a_m,
@@ -162,11 +197,12 @@ class VirtualCell:
             c.max_range_m,
             NORMAL_TABLE,
         )
+        return out if sensor is None else sensor.after_noise(out, k)
 
     def empty_frame(self, index: int = 0) -> np.ndarray:
         """(H, W) uint16 depth of the cell with nobody in it (for calibration)."""
         depth, _, _ = self.render_clean(0.0, with_worker=False)
-        return self._noisy(depth, self._frame_seed(index) ^ 0x5A5A)
+        return self._noisy(depth, self._frame_seed(index) ^ 0x5A5A, index)
 
     def _frame_seed(self, k: int) -> int:
         return int((self.seed * 1_000_003 + k * 7919 + 17) % (2**31 - 1))
@@ -219,7 +255,7 @@ class VirtualCell:
             raise IndexError(f"frame {k} out of range 0..{self.n_frames - 1}")
         t = self.frame_time(k)
         depth, pid, sk = self.render_clean(t)
-        frame = DepthFrame(k, t, self._noisy(depth, self._frame_seed(k)))
+        frame = DepthFrame(k, t, self._noisy(depth, self._frame_seed(k), k))
         return SourceItem(frame, self.imu_between(t - 1.0 / self.fps, t), self.truth(t, depth, pid, sk))
 
     def imu_between(self, t0: float, t1: float) -> ImuBatch:

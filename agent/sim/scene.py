@@ -5,6 +5,8 @@ Builders take cell-frame geometry; :func:`to_camera` moves a whole list into the
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from agent.config import CellConfig
@@ -127,19 +129,79 @@ def add_robot_arm(p: Prims, cfg: CellConfig, claw_point: np.ndarray, back_m: flo
         p.capsule(c + np.array([0.0, 0.03, -0.035]), c + np.array([0.0, 0.03, 0.06]), PART_RADIUS_M, "part")
 
 
-def add_worker(p: Prims, w: WorkerProfile, sk: Skeleton) -> None:
+UPPER_ARM_RADIUS_M = 0.047
+FOREARM_RADIUS_M = 0.036
+
+
+@dataclass(frozen=True)
+class Clothing:
+    """Loose sleeves and jacket (agent.sim.realism draws them): extra radius and folds.
+
+    ``fold_*`` arrays are (arm: left, right; segment: upper arm, forearm; fold).
+    """
+
+    sleeve_ease_m: float
+    torso_ease_m: float
+    fold_m: np.ndarray
+    fold_at: np.ndarray
+    fold_angle: np.ndarray
+
+
+def _perpendicular_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    ref = np.array([0.0, 0.0, 1.0]) if abs(axis[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    e1 = np.cross(axis, ref)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(axis, e1)
+
+
+def _add_sleeve(p: Prims, c: Clothing, arm: int, sk: Skeleton, side: str) -> None:
+    ease = c.sleeve_ease_m
+    s, e, w = sk.shoulders[arm], sk.elbows[arm], sk.wrists[arm]
+    upper, fore = e - s, w - e
+    cos = float(upper @ fore / max(np.linalg.norm(upper) * np.linalg.norm(fore), 1e-9))
+    bend = 0.5 * (1.0 - cos)  # 0 straight, 1 folded: cloth bunches in the crook of the arm
+    mid = 0.5 * (e + w)
+    p.capsule(s, e, UPPER_ARM_RADIUS_M + ease, f"{side}_upper_arm")
+    p.capsule(e, mid, FOREARM_RADIUS_M + ease, f"{side}_forearm")
+    p.capsule(mid, w, FOREARM_RADIUS_M + 0.6 * ease, f"{side}_forearm")
+    for seg, (a, b, r, part) in enumerate(
+        ((s, e, UPPER_ARM_RADIUS_M, "upper_arm"), (e, w, FOREARM_RADIUS_M, "forearm"))
+    ):
+        axis = (b - a) / max(float(np.linalg.norm(b - a)), 1e-9)
+        e1, e2 = _perpendicular_basis(axis)
+        for f in range(c.fold_m.shape[2]):
+            at = a + (b - a) * c.fold_at[arm, seg, f]
+            ang = c.fold_angle[arm, seg, f]
+            off = (np.cos(ang) * e1 + np.sin(ang) * e2) * c.fold_m[arm, seg, f] * (0.4 + 0.6 * bend)
+            p.capsule(at + off - axis * 0.015, at + off + axis * 0.015, r + 0.8 * ease, f"{side}_{part}")
+
+
+def add_worker(
+    p: Prims, w: WorkerProfile, sk: Skeleton, clothing: Clothing | None = None, part: str | None = None
+) -> None:
+    """The worker's body; ``part`` draws every solid under that one id (another person)."""
+    start = len(p.rows)
+    ease = 0.0 if clothing is None else clothing.torso_ease_m
     p.ellipsoid(sk.head_centre, sk.head_rot, head_radii(w), "head")
     neck_top = sk.head_centre - sk.head_rot @ np.array([0.0, 0.0, 0.45 * w.head_height_m])
     p.capsule(sk.neck_base, neck_top, 0.055, "neck")
     r = sk.torso_rot
     spine = np.linalg.norm(sk.neck_base - sk.pelvis)
     centre = sk.pelvis + r @ np.array([0.0, 0.01, 0.55 * spine])
-    p.ellipsoid(centre, r, [0.41 * w.shoulder_breadth_m, 0.5 * w.chest_depth_m, 0.55 * spine], "torso")
-    p.capsule(sk.shoulders[0], sk.shoulders[1], 0.058, "shoulders")
+    p.ellipsoid(
+        centre, r, [0.41 * w.shoulder_breadth_m + ease, 0.5 * w.chest_depth_m + ease, 0.55 * spine], "torso"
+    )
+    p.capsule(sk.shoulders[0], sk.shoulders[1], 0.058 + 0.5 * ease, "shoulders")
     for i, side in enumerate(("left", "right")):
-        p.capsule(sk.shoulders[i], sk.elbows[i], 0.047, f"{side}_upper_arm")
-        p.capsule(sk.elbows[i], sk.wrists[i], 0.036, f"{side}_forearm")
+        if clothing is None:
+            p.capsule(sk.shoulders[i], sk.elbows[i], UPPER_ARM_RADIUS_M, f"{side}_upper_arm")
+            p.capsule(sk.elbows[i], sk.wrists[i], FOREARM_RADIUS_M, f"{side}_forearm")
+        else:
+            _add_sleeve(p, clothing, i, sk, side)
         p.ellipsoid(sk.hands[i], sk.hand_rots[i], hand_radii(w), f"{side}_hand")
+    if part is not None:
+        pid = PART_IDS[part]
+        p.rows[start:] = [(row[0], pid, *row[2:]) for row in p.rows[start:]]
 
 
 def gun_rest_rotation(yaw: float) -> np.ndarray:

@@ -17,6 +17,7 @@ import numpy as np
 from agent.config import CellConfig
 from agent.sim.body import BodyPose, arm_reach, rot_x, rot_z, spine_length
 from agent.sim.tracks import SmoothNoise, Track
+from agent.sim.variation import GestureVariation
 from agent.sim.workers import WorkerProfile
 
 NOMINAL = "nominal"
@@ -76,7 +77,15 @@ class Carried:
 class SessionScript:
     """Build the whole session's tracks and events for one worker."""
 
-    def __init__(self, cfg: CellConfig, worker: WorkerProfile, n_cycles: int, rng: np.random.Generator):
+    def __init__(
+        self,
+        cfg: CellConfig,
+        worker: WorkerProfile,
+        n_cycles: int,
+        rng: np.random.Generator,
+        variation: GestureVariation | None = None,
+    ):
+        self.variation = variation  # per-repetition speed, amplitude and path (agent.sim.variation)
         if n_cycles < 1:
             raise ValueError(f"n_cycles must be >= 1, got {n_cycles}")
         self.cfg, self.w, self.rng = cfg, worker, rng
@@ -168,6 +177,8 @@ class SessionScript:
 
     def pose_to(self, duration: float, left=None, right=None, look=None, extra_yaw: float = 0.0) -> float:
         """Move hands (None = stay) to targets over ``duration`` from now; torso and head follow."""
+        if self.variation is not None:
+            left, right, duration = self.variation.adjust(self, left, right, duration)
         t0 = self.t
         t1 = t0 + duration
         lt = self.hand["left"].last if left is None else np.asarray(left, float)
