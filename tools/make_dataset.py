@@ -3,6 +3,7 @@
 
     python tools/make_dataset.py --out data/workcell-7            # the benchmark (about 1,000 gestures)
     python tools/make_dataset.py --out /tmp/wc-quick --quick      # 2 workers x 2 cycles, for CI
+    python tools/make_dataset.py --out data/workcell-7-rough --realism rough   # what real cells add
 
 Each worker's session goes to ``<worker>.garec``; ``dataset.yaml`` lists the files with their
 sha256, the gesture counts, the seed and the config, so a model can name exactly what it was
@@ -26,6 +27,7 @@ import yaml
 from agent.config import load_config
 from agent.recording import record
 from agent.sim import VirtualCell, workcell7
+from agent.sim.realism import Realism, RealismError
 
 
 def sha256(path: Path) -> str:
@@ -37,10 +39,10 @@ def sha256(path: Path) -> str:
 
 
 def _one(args) -> dict:
-    cfg, worker, n_cycles, seed, out, fps, resolution = args
+    cfg, worker, n_cycles, seed, out, fps, resolution, realism = args
     if fps is not None:
         cfg = cfg.with_camera(dataclasses.replace(cfg.camera, fps=float(fps)))
-    cell = VirtualCell(cfg, worker, n_cycles=n_cycles, seed=seed, resolution=resolution)
+    cell = VirtualCell(cfg, worker, n_cycles=n_cycles, seed=seed, resolution=resolution, realism=realism)
     path = Path(out) / f"{worker.worker_id}.garec"
     n = record(cell, path)
     counts = np.bincount([s.label for s in cell.segments], minlength=6)[1:]
@@ -72,8 +74,19 @@ def main(argv=None) -> int:
     ap.add_argument("--fps", type=float, default=None, help="camera frame rate (default: the config's, 15)")
     ap.add_argument("--resolution", default=None, help="WIDTHxHEIGHT, e.g. 640x480 (default: the config's)")
     ap.add_argument("--config", default=None, help="cell config (default: models/cell.yaml)")
+    ap.add_argument(
+        "--realism",
+        default=None,
+        metavar="LEVELS",
+        help="what real cells add (agent/sim/realism.py): 'rough' (all at level 1) or "
+        f"name=level,... with names {', '.join(Realism.names())} (default: none, the plain cell)",
+    )
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     args = ap.parse_args(argv)
+    try:
+        realism = Realism.parse(args.realism) if args.realism is not None else Realism()
+    except RealismError as exc:
+        ap.error(str(exc))
 
     resolution = None
     if args.resolution:
@@ -90,7 +103,7 @@ def main(argv=None) -> int:
     workers = cell.workers()[:n_workers]
     args.out.mkdir(parents=True, exist_ok=True)
     jobs = [
-        (cfg, w, c, cell.session_seed(i), str(args.out), args.fps, resolution)
+        (cfg, w, c, cell.session_seed(i), str(args.out), args.fps, resolution, realism)
         for i, (w, c) in enumerate(zip(workers, cycles))
     ]
     t0 = time.time()
@@ -113,7 +126,9 @@ def main(argv=None) -> int:
     results.sort(key=lambda r: r["worker_id"])
     totals = np.sum([r["gesture_counts"] for r in results], axis=0)
     manifest = {
-        "dataset_id": cell.name + ("-quick" if args.quick else ""),
+        "dataset_id": cell.name
+        + ("" if not realism.enabled else "-" + realism.label())
+        + ("-quick" if args.quick else ""),
         "seed": args.seed,
         "n_workers": n_workers,
         "fps": args.fps or cfg.camera.fps,
@@ -122,6 +137,7 @@ def main(argv=None) -> int:
         "n_gestures": int(totals.sum()),
         "n_frames": int(sum(r["n_frames"] for r in results)),
         "config": cfg.to_dict(),
+        **({"realism": realism.to_dict()} if realism.enabled else {}),
         "command": "python tools/make_dataset.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "recordings": results,
     }

@@ -92,3 +92,62 @@ def apply_depth_noise(
                 continue
             out[v, u] = np.uint16(z * 1000.0 + 0.5)
     return out
+
+
+@njit(cache=True)
+def apply_flicker_multipath(
+    depth_m,
+    fx,
+    fy,
+    cx,
+    cy,
+    rotation,
+    position,
+    edge_y,
+    edge_z,
+    edge_x0,
+    edge_x1,
+    multipath_m,
+    multipath_decay_m,
+    flicker_grid,
+    flicker_ref_m,
+):
+    """Noise-free depth (H, W) metres -> a copy with multipath near the bench edge and flicker.
+
+    Multipath: ``multipath_m * exp(-d / multipath_decay_m)`` more depth at a distance d from the
+    edge segment (x in [edge_x0, edge_x1] at y = edge_y, z = edge_z; cell frame, the camera's
+    ``rotation`` and ``position``). Flicker: ``flicker_grid`` (gh, gw) bilinearly spread over the
+    image, times (z / flicker_ref_m)^2.
+    """
+    height, width = depth_m.shape
+    gh, gw = flicker_grid.shape
+    out = depth_m.copy()
+    for v in range(height):
+        gy = v * (gh - 1.0) / max(height - 1, 1)
+        iy = min(int(gy), gh - 2)
+        fy_ = gy - iy
+        for u in range(width):
+            z = depth_m[v, u]
+            if not np.isfinite(z):
+                continue
+            dz = 0.0
+            if multipath_m > 0.0:
+                xc = (u - cx) / fx * z
+                yc = (v - cy) / fy * z
+                px = rotation[0, 0] * xc + rotation[0, 1] * yc + rotation[0, 2] * z + position[0]
+                py = rotation[1, 0] * xc + rotation[1, 1] * yc + rotation[1, 2] * z + position[1]
+                pz = rotation[2, 0] * xc + rotation[2, 1] * yc + rotation[2, 2] * z + position[2]
+                ex = max(max(edge_x0 - px, px - edge_x1), 0.0)
+                d = np.sqrt(ex * ex + (py - edge_y) ** 2 + (pz - edge_z) ** 2)
+                dz += multipath_m * np.exp(-d / multipath_decay_m)
+            if gh > 1 and gw > 1:
+                gx = u * (gw - 1.0) / max(width - 1, 1)
+                ix = min(int(gx), gw - 2)
+                fx_ = gx - ix
+                f = (1.0 - fy_) * (
+                    (1.0 - fx_) * flicker_grid[iy, ix] + fx_ * flicker_grid[iy, ix + 1]
+                ) + fy_ * ((1.0 - fx_) * flicker_grid[iy + 1, ix] + fx_ * flicker_grid[iy + 1, ix + 1])
+                r = (z + dz) / flicker_ref_m
+                dz += f * r * r
+            out[v, u] = z + dz
+    return out

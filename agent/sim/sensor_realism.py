@@ -14,6 +14,7 @@ import numpy as np
 
 from agent.config import CellConfig
 from agent.geometry import Camera
+from agent.sim.depth_kernels import apply_flicker_multipath
 
 if TYPE_CHECKING:
     from agent.sim.realism import Realism
@@ -23,7 +24,8 @@ if TYPE_CHECKING:
 # S. Fuersattel et al., "A Comparative Error Analysis of Current Time-of-Flight Sensors",
 # IEEE Trans. Computational Imaging 2 (2016); H. Sarbolandi, D. Lefloch, A. Kolb, "Kinect range
 # sensing: Structured-light versus Time-of-Flight Kinect", CVIU 139 (2015)).
-FLICKER_SIGMA_M = 0.003  # at level 1 and 2 m, growing with the square of the depth
+FLICKER_SIGMA_M = 0.003  # at level 1 and FLICKER_REF_M, growing with the square of the depth
+FLICKER_REF_M = 2.0
 FLICKER_GRID = (4, 5)  # patches across the image (rows, columns)
 # --- multipath: light bounced off the bench top reaches surfaces next to its front edge by a
 # longer path, so they read too far: up to a few centimetres in concave corners (same sources)
@@ -43,17 +45,6 @@ IR_BLOCK_PX = 4  # holes come in blocks at 320x240 (scaled with the image)
 FLICKER_STREAM, IR_STREAM = 30, 31
 
 
-def _interp_matrix(n_out: int, n_in: int) -> np.ndarray:
-    """(n_out, n_in) linear interpolation from n_in knots spread over n_out samples."""
-    x = np.linspace(0.0, n_in - 1.0, n_out)
-    i = np.minimum(np.floor(x).astype(int), n_in - 2)
-    f = x - i
-    m = np.zeros((n_out, n_in))
-    m[np.arange(n_out), i] = 1.0 - f
-    m[np.arange(n_out), i + 1] = f
-    return m
-
-
 class SensorRealism:
     def __init__(
         self,
@@ -68,8 +59,6 @@ class SensorRealism:
         self.seed = int(seed)
         self.bench_edge = (cfg.bench.y_range_m[0], cfg.bench.top_height_m, cfg.bench.x_range_m)
         h, w = camera.height, camera.width
-        self._ay = _interp_matrix(h, FLICKER_GRID[0])
-        self._ax = _interp_matrix(w, FLICKER_GRID[1])
         self.block = max(1, int(round(IR_BLOCK_PX * w / 320)))
         self.bursts: list[tuple[int, int, float, float, float, float]] = []
         if realism.ir_interference > 0:
@@ -88,34 +77,37 @@ class SensorRealism:
     def _frame_rng(self, stream: int, k: int) -> np.random.Generator:
         return np.random.default_rng([self.seed, stream, int(k) & 0x7FFFFFFF])
 
-    def flicker_field(self, k: int) -> np.ndarray:
-        """(H, W) offsets (m at 2 m depth) of frame ``k``: zero-mean over frames."""
-        g = self._frame_rng(FLICKER_STREAM, k).standard_normal(FLICKER_GRID)
-        return self.r.flicker * FLICKER_SIGMA_M * (self._ay @ g @ self._ax.T)
-
-    def multipath_bias(self, depth_m: np.ndarray, camera: Camera) -> np.ndarray:
-        """(H, W) extra depth (m) of surfaces next to the bench's front edge."""
-        y0, top, (x0, x1) = self.bench_edge
-        finite = np.isfinite(depth_m)
-        z = np.where(finite, depth_m, 0.0)
-        h, w = depth_m.shape
-        u, v = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
-        x, y = (u - camera.cx) / camera.fx * z, (v - camera.cy) / camera.fy * z
-        pts = np.stack([x, y, z], -1) @ camera.rotation.T + np.asarray(camera.position, float)
-        dx = np.maximum(np.maximum(x0 - pts[..., 0], pts[..., 0] - x1), 0.0)
-        d = np.sqrt(dx**2 + (pts[..., 1] - y0) ** 2 + (pts[..., 2] - top) ** 2)
-        return np.where(finite, self.r.multipath * MULTIPATH_M * np.exp(-d / MULTIPATH_DECAY_M), 0.0)
+    def flicker_grid(self, k: int) -> np.ndarray:
+        """FLICKER_GRID offsets (m at FLICKER_REF_M) of frame ``k``: zero-mean over frames."""
+        return (
+            self.r.flicker
+            * FLICKER_SIGMA_M
+            * self._frame_rng(FLICKER_STREAM, k).standard_normal(FLICKER_GRID)
+        )
 
     def before_noise(self, depth_m: np.ndarray, k: int, camera: Camera) -> np.ndarray:
         """Noise-free depth with flicker and multipath; the input is not changed."""
         if self.r.flicker <= 0 and self.r.multipath <= 0:
             return depth_m
-        out = depth_m.copy()
-        if self.r.multipath > 0:
-            out += self.multipath_bias(depth_m, camera)
-        if self.r.flicker > 0:
-            out += self.flicker_field(k) * (np.where(np.isfinite(out), out, 0.0) / 2.0) ** 2
-        return out
+        y0, top, (x0, x1) = self.bench_edge
+        grid = self.flicker_grid(k) if self.r.flicker > 0 else np.zeros((1, 1))
+        return apply_flicker_multipath(
+            depth_m,
+            camera.fx,
+            camera.fy,
+            camera.cx,
+            camera.cy,
+            np.ascontiguousarray(camera.rotation, dtype=float),
+            np.asarray(camera.position, dtype=float),
+            y0,
+            top,
+            x0,
+            x1,
+            self.r.multipath * MULTIPATH_M,
+            MULTIPATH_DECAY_M,
+            grid,
+            FLICKER_REF_M,
+        )
 
     def after_noise(self, depth_mm: np.ndarray, k: int) -> np.ndarray:
         """The noisy uint16 frame with the IR bursts active at frame ``k``; the input is not changed."""
