@@ -65,7 +65,7 @@ class GestureVariation:
         """The move ``pose_to`` is asked for, as this repetition does it: (left, right, duration)."""
         rep = self.repetition(len(script.segments))
         duration = duration * rep.speed
-        out = []
+        out: list[np.ndarray | None] = []
         for side, target in (("left", left), ("right", right)):
             if target is None:
                 out.append(None)
