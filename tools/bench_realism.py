@@ -57,9 +57,10 @@ def paper_perception(cfg: CellConfig) -> PerceptionParams:
 
 def session(cfg, params, worker, n_cycles, seed, realism: Realism, cache: Path) -> Session:
     """One worker's session in the cell, through the paper's perception (cached)."""
-    fp = hashlib.sha256(
-        (perception_fingerprint(cfg) + repr(params) + json.dumps(realism.to_dict())).encode()
-    ).hexdigest()[:16]
+    h = hashlib.sha256((perception_fingerprint(cfg) + repr(params) + json.dumps(realism.to_dict())).encode())
+    for src in sorted((REPO / "agent" / "sim").glob("*.py")):  # the cell's code renders the frames
+        h.update(src.read_bytes())
+    fp = h.hexdigest()[:16]
     path = cache / f"realism-{worker.worker_id}-s{seed}-c{n_cycles}-{fp}.npz"
     cell = VirtualCell(cfg, worker, n_cycles=n_cycles, seed=seed, realism=realism)
     segments = np.array([[s.label, s.t_start, s.t_end] for s in cell.segments], float)
