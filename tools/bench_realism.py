@@ -116,7 +116,13 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", type=Path, default=CACHE_DIR, help="postures cache directory")
     ap.add_argument("--json", type=Path, default=JSON_PATH)
     ap.add_argument("--markdown", type=Path, default=MD_PATH)
+    ap.add_argument("--render-only", action="store_true", help="rewrite the Markdown section from the JSON")
     args = ap.parse_args(argv)
+    if args.render_only:
+        write_section(
+            args.markdown, MARKER, render_section(json.loads(args.json.read_text(encoding="utf-8")))
+        )
+        return 0
     if args.cycles is not None and args.cycles < 1:
         ap.error(f"--cycles must be >= 1, got {args.cycles}")
     cfg = load_config()
@@ -178,10 +184,12 @@ def render_section(figures: dict) -> str:
         "`tools/bench_realism.py`: the paper's perception (`bench_perception`'s `paper` row) and the paper's "
         "recogniser (K = 15, 4 states, raw features), leave-one-worker-out on depth, on workcell-7's workers "
         "and session seeds in the plain cell and with what `agent/sim/realism.py` adds (docs/virtual-cell.md, "
-        f"Realism). The paper measured 80 % on real workers; the cell is held to {PAPER_BAND[0]:.0%}-"
-        f"{PAPER_BAND[1]:.0%}.",
+        f"What real cells add). The paper measured 80 % on real workers; the cell is held to "
+        f"{100 * PAPER_BAND[0]:.0f}-{100 * PAPER_BAND[1]:.0f} %. Every row of a run has the same workers, "
+        "sessions and cycles; fewer cycles than workcell-7's 18-19 per worker train the HMMs on less, so "
+        "compare rows within a run. ± is the binomial standard error of the accuracy.",
     ]
-    for key, run in sorted(figures.get("runs", {}).items()):
+    for key, run in sorted(figures.get("runs", {}).items(), key=lambda kv: kv[0] != "main"):
         c = run["cycles_per_worker"]
         lines += [
             "",
@@ -191,18 +199,19 @@ def render_section(figures: dict) -> str:
             "| cell | accuracy | gestures | G3→G4 | G4→G3 |",
             "|---|---|---|---|---|",
         ]
-        for name, row in run["cells"].items():
-            m = row["confusion"]
-            lines.append(
-                f"| {name} | {100 * row['accuracy']:.1f} % | {row['n_gestures']} | {m[2][3]} | {m[3][2]} |"
-            )
-        if "rough" in run["cells"]:
-            lines += [
-                "",
-                f"Table I of the rough cell (run `{key}`):",
-                "",
-                _table(run["cells"]["rough"]["confusion"]),
-            ]
+        order = ["plain", "rough", *Realism.names()]
+        for name, row in sorted(run["cells"].items(), key=lambda kv: order.index(kv[0])):
+            m, p, n = row["confusion"], row["accuracy"], row["n_gestures"]
+            se = 100 * (p * (1 - p) / max(n, 1)) ** 0.5
+            lines.append(f"| {name} | {100 * p:.1f} ± {se:.1f} % | {n} | {m[2][3]} | {m[3][2]} |")
+        if key == "main":
+            for name in ("plain", "rough"):
+                lines += [
+                    "",
+                    f"Table I, {name} cell (run `main`):",
+                    "",
+                    _table(run["cells"][name]["confusion"]),
+                ]
     return "\n".join(lines)
 
 
