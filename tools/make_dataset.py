@@ -10,6 +10,7 @@
 bench, fixtures, depth noise drawn by ``agent.sim.population.WORKCELL_DR``); each session's cell
 config goes beside its recording as ``<worker>.yaml`` and ``dataset.yaml`` names it, so training
 perceives every session with its own cell's geometry.
+    python tools/make_dataset.py --out data/workcell-7-rough --realism rough   # what real cells add
 
 Each worker's session goes to ``<worker>.garec``; ``dataset.yaml`` lists the files with their
 sha256, the gesture counts, the seed and the config, so a model can name exactly what it was
@@ -33,6 +34,7 @@ import yaml
 from agent.config import load_config
 from agent.recording import record
 from agent.sim import VirtualCell, workcell7
+from agent.sim.realism import Realism, RealismError
 from agent.sim.script import INSPECTION
 
 
@@ -45,11 +47,17 @@ def sha256(path: Path) -> str:
 
 
 def _one(args) -> dict:
-    cfg, worker, n_cycles, seed, out, fps, resolution, own_config, inspection = args
+    cfg, worker, n_cycles, seed, out, fps, resolution, own_config, inspection, realism = args
     if fps is not None:
         cfg = cfg.with_camera(dataclasses.replace(cfg.camera, fps=float(fps)))
     cell = VirtualCell(
-        cfg, worker, n_cycles=n_cycles, seed=seed, resolution=resolution, inspection_share=inspection
+        cfg,
+        worker,
+        n_cycles=n_cycles,
+        seed=seed,
+        resolution=resolution,
+        inspection_share=inspection,
+        realism=realism,
     )
     path = Path(out) / f"{worker.worker_id}.garec"
     n = record(cell, path)
@@ -113,6 +121,13 @@ def main(argv=None) -> int:
         metavar="N",
         help="N population workers, each in a randomised cell (agent.sim.population.WORKCELL_DR)",
     )
+    ap.add_argument(
+        "--realism",
+        default=None,
+        metavar="LEVELS",
+        help="what real cells add (agent/sim/realism.py): 'rough' (all at level 1) or "
+        f"name=level,... with names {', '.join(Realism.names())} (default: none, the plain cell)",
+    )
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1))
     ap.add_argument(
         "--inspection",
@@ -134,6 +149,10 @@ def main(argv=None) -> int:
         v = getattr(args, name)
         if v is not None and v < 1:
             ap.error(f"--{name} must be >= 1, got {v}")
+    try:
+        realism = Realism.parse(args.realism) if args.realism is not None else Realism()
+    except RealismError as exc:
+        ap.error(str(exc))
 
     resolution = None
     if args.resolution:
@@ -146,6 +165,7 @@ def main(argv=None) -> int:
     cell = dataclasses.replace(cell, seed=args.seed)
     cfg = load_config(args.config)
     args.out.mkdir(parents=True, exist_ok=True)
+    realism_tag = "" if not realism.enabled else "-" + realism.label()
     if args.randomised is not None:
         from agent.sim.population import WORKCELL_DR as dr
 
@@ -153,10 +173,21 @@ def main(argv=None) -> int:
             ap.error("--randomised draws its own workers and cycles: no --inspection, --workers or --cycles")
         n_workers = args.randomised
         n_cycles = dr.quick_cycles if args.quick else dr.cycles_per_session
-        dataset_id = f"{dr.name}-{n_workers}" + ("-quick" if args.quick else "")
+        dataset_id = f"{dr.name}-{n_workers}" + realism_tag + ("-quick" if args.quick else "")
         seed = dr.workers_seed
         jobs = [
-            (dr.cell(cfg, i), w, n_cycles, dr.session_seed(i), str(args.out), args.fps, resolution, True, 0.0)
+            (
+                dr.cell(cfg, i),
+                w,
+                n_cycles,
+                dr.session_seed(i),
+                str(args.out),
+                args.fps,
+                resolution,
+                True,
+                0.0,
+                realism,
+            )
             for i, w in enumerate(dr.workers(n_workers))
         ]
     else:
@@ -170,12 +201,24 @@ def main(argv=None) -> int:
             cycles = [args.cycles] * n_workers
         dataset_id = (
             cell.name
+            + realism_tag
             + ("-quick" if args.quick else "")
             + (f"-inspection-{args.inspection:g}" if args.inspection else "")
         )
         seed = args.seed
         jobs = [
-            (cfg, w, c, cell.session_seed(i), str(args.out), args.fps, resolution, False, args.inspection)
+            (
+                cfg,
+                w,
+                c,
+                cell.session_seed(i),
+                str(args.out),
+                args.fps,
+                resolution,
+                False,
+                args.inspection,
+                realism,
+            )
             for i, (w, c) in enumerate(zip(workers, cycles))
         ]
     t0 = time.time()
@@ -207,6 +250,7 @@ def main(argv=None) -> int:
         "n_gestures": int(totals.sum()),
         "n_frames": int(sum(r["n_frames"] for r in results)),
         "config": cfg.to_dict(),
+        **({"realism": realism.to_dict()} if realism.enabled else {}),
         "command": "python tools/make_dataset.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "recordings": results,
     }
