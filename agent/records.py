@@ -16,6 +16,21 @@ N_GESTURES = 5
 #: the highest label a recording, a labels file or a model may carry: the assembly's G1..G5 and
 #: up to three gestures added to a model (agent.recognition.add_class), outside the assembly
 MAX_LABEL = 8
+
+
+def gesture_name(label) -> str:
+    """The cell's name of gesture ``label``: "none", G1..G5, then G6..G{MAX_LABEL} for gestures
+    added to a model; "?" for anything that is no label."""
+    from agent import GESTURES
+
+    if isinstance(label, bool) or not isinstance(label, (int, np.integer)):
+        return "?"
+    label = int(label)
+    if 0 <= label < len(GESTURES):
+        return GESTURES[label]
+    return f"G{label}" if len(GESTURES) <= label <= MAX_LABEL else "?"
+
+
 #: The robot's claws, named from the worker's side: the right claw is taken with the right hand (G1).
 CLAWS = ("right", "left")
 

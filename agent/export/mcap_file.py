@@ -124,10 +124,9 @@ def _log_message(event: dict, t: float) -> dict:
     kind = str(event.get("kind", "event"))
     details = {k: v for k, v in event.items() if k not in ("kind", "t")}
     if kind == "gesture":
-        from agent import GESTURES
+        from agent.records import gesture_name
 
-        label = event.get("label")
-        name = GESTURES[label] if isinstance(label, int) and 0 <= label < len(GESTURES) else "?"
+        name = gesture_name(event.get("label"))
         text = f"gesture {name} ({event.get('t_start', '?')} s - {event.get('t_end', '?')} s, {event.get('fused', '')})"
     else:
         text = f"{kind}: {json.dumps(details, default=str)[:500]}"

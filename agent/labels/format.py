@@ -14,9 +14,8 @@ from pathlib import Path
 
 import yaml
 
-from agent import GESTURES
 from agent.errors import InputError
-from agent.records import MAX_LABEL
+from agent.records import MAX_LABEL, gesture_name
 from agent.safe_yaml import YamlLimitError, short
 from agent.safe_yaml import load as safe_load
 
@@ -24,7 +23,7 @@ LABELS_FORMAT = "gesture-agent/labels"
 LABELS_FORMAT_VERSION = 1
 #: the gesture names a segment may carry: the assembly's (``agent.GESTURES`` without the null
 #: class), then the gestures a model may have added (G6 .. G{MAX_LABEL})
-LABEL_NAMES = GESTURES[1:] + tuple(f"G{i}" for i in range(len(GESTURES), MAX_LABEL + 1))
+LABEL_NAMES = tuple(gesture_name(i) for i in range(1, MAX_LABEL + 1))
 
 
 def label_name(label: int) -> str:

@@ -14,8 +14,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-from agent import GESTURES
 from agent.online.runtime import CellAgent
+from agent.records import gesture_name
 from agent.stop import StopOnSignal
 
 #: no frame for this long = the source has stalled: claws are closed and the state is degraded
@@ -52,12 +52,7 @@ def status_line(agent: CellAgent, report, fps: float) -> str:
     claws = "-"
     if b is not None:
         claws = f"R:{b.claw_state('right')} L:{b.claw_state('left')}" + ("" if b.healthy else " (link down)")
-    # a label past G5 is a gesture added to the model
-    gesture = (
-        (GESTURES[report.label] if report.label < len(GESTURES) else f"G{report.label}")
-        if report.label
-        else "-"
-    )
+    gesture = gesture_name(report.label) if report.label else "-"
     return (
         f"{fps:6.1f} fps | t {report.t:7.2f} s | gesture {gesture:>4} | step {a.step}/{a.n_steps} "
         f"({a.state}) | cycles {a.n_cycles_complete} | claws {claws}" + geometry_note(agent)

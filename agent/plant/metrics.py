@@ -13,6 +13,7 @@ import time
 
 from agent import GESTURES
 from agent.errors import InputError
+from agent.records import gesture_name
 
 log = logging.getLogger("agent.plant.metrics")
 
@@ -124,8 +125,9 @@ class Metrics:
         self.events.labels(kind).inc()
         if kind == "gesture":
             label = event.get("label")
-            if isinstance(label, int) and 1 <= label < len(GESTURES):
-                self.gestures.labels(GESTURES[label]).inc()
+            name = gesture_name(label)
+            if name not in ("?", GESTURES[0]):
+                self.gestures.labels(name).inc()
         elif kind == "claw_open":
             self.opens.labels(str(event.get("claw"))).inc()
         elif kind == "cycle_complete":

@@ -118,5 +118,9 @@ def test_gestures_are_info_and_alarms_warnings_in_the_log_channel():
         and g["name"] == "gesture-agent/gesture"
     )
     assert g["timestamp"] == {"sec": 3, "nsec": 500_000_000}
+    added = _log_message({"kind": "gesture", "t": 4.0, "label": 6}, 4.0)
+    assert added["message"].startswith("gesture G6 ")
+    junk = _log_message({"kind": "gesture", "t": 4.0, "label": 99}, 4.0)
+    assert junk["message"].startswith("gesture ? ")
     a = _log_message({"kind": "alarm", "t": 9.0, "alarm": "geometry", "what": "camera moved"}, 9.0)
     assert a["level"] == LOG_WARNING and "camera moved" in a["message"]

@@ -28,8 +28,10 @@ def test_events_become_counters_and_histograms():
     m = Metrics()
     assert m.serve("127.0.0.1", 0)
     try:
-        for label in (1, 2, 3, 4, 2, 3, 4, 5):
+        for label in (1, 2, 3, 4, 2, 3, 4, 5, 6):
             m.write({"kind": "gesture", "label": label})
+        for junk in (0, 9, -1, True, "G1", None, 2.0):  # no gesture, or no label at all
+            m.write({"kind": "gesture", "label": junk})
         m.write({"kind": "claw_open", "claw": "right"})
         m.write({"kind": "cycle_complete", "cycle_time_s": 27.5})
         m.write({"kind": "cycle_timeout"})
@@ -41,6 +43,8 @@ def test_events_become_counters_and_histograms():
         m.close()
     assert got['gesture_agent_gestures_total{gesture="G2"}'] == 2
     assert got['gesture_agent_gestures_total{gesture="G5"}'] == 1
+    assert got['gesture_agent_gestures_total{gesture="G6"}'] == 1  # a gesture added to the model
+    assert sum(v for k, v in got.items() if k.startswith("gesture_agent_gestures_total{")) == 9
     assert got['gesture_agent_claw_opens_total{claw="right"}'] == 1
     assert got["gesture_agent_cycle_seconds_count"] == 1 and got["gesture_agent_cycle_seconds_sum"] == 27.5
     assert got['gesture_agent_cycle_seconds_bucket{le="30.0"}'] == 1
