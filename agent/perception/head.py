@@ -78,9 +78,15 @@ class UprightHeight:
 
     def stature_m(self, z_m: float) -> float:
         """His stature: the upright height, or, before there is one, the head top ``z_m`` now."""
+        ref = self.reference_m()
+        return z_m if ref is None else ref
+
+    def reference_m(self) -> float | None:
+        """His upright height, or None before ``head_ref_min_frames`` frames (no reference yet):
+        the frame loop computes it once and asks both questions of it."""
         n = self._n
         if n < self.p.head_ref_min_frames:
-            return z_m
+            return None
         return upright_height(self._z[:n], self.p)
 
     def add(self, z_m: float) -> None:

@@ -159,7 +159,8 @@ class Perceiver:
             dbg.head_px = head.px(w)
         head_m = head.point_m
         # the body's lengths follow his stature (his upright head-top height)
-        p = self._body_params(p.body_scale_of(self.upright.stature_m(head_m[2])))
+        upright_m = self.upright.reference_m()
+        p = self._body_params(p.body_scale_of(head_m[2] if upright_m is None else upright_m))
         if dbg is not None:
             dbg.body_scale = self._scale
 
@@ -169,7 +170,8 @@ class Perceiver:
         # 4. geodesics from the head top (paper IV-A 2-3); bent over, path length counts too
         step = p.step_weight_mm_per_px
         if p.bent_over_step:
-            bent = self.upright.is_bent_over(head_m[2])
+            # as UprightHeight.is_bent_over, on the reference already taken (unscaled drop)
+            bent = upright_m is not None and bool(head_m[2] < upright_m - self.params.bent_head_drop_m)
             if bent:
                 step = cell.bent_step_mm_per_px
             if dbg is not None:
