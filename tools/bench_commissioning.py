@@ -188,11 +188,12 @@ def run_cell(i: int, with_agent: bool = False) -> dict:
         from agent.recognition.model_files import load_model
 
         scene = true.with_camera(empty.camera_config)  # the true cell at the recording's resolution
+        model = load_model(ROOT / "models" / "default")
         try:
             # the agent's own start-up check runs too: a calibrated config it refuses is a failure
             run = run_demo(
                 cal,
-                load_model(ROOT / "models" / "default"),
+                model,
                 scene=scene,
                 fast=True,
                 cycles=1,
@@ -215,7 +216,7 @@ def run_cell(i: int, with_agent: bool = False) -> dict:
             # calibration error from the agent's own
             ctl = run_demo(
                 scene,
-                load_model(ROOT / "models" / "default"),
+                model,
                 scene=scene,
                 fast=True,
                 cycles=1,

@@ -102,9 +102,8 @@ def adapt_model(
     jobs: int = 2,
 ) -> Path:
     """Adapt the model directory ``base`` to the one worker of ``data_dir``; write ``out``."""
-    from agent.recognition.model_files import ModelProvenance, load_model, save_model
+    from agent.recognition.model_files import load_model
     from agent.recognition.model_manifest import MANIFEST_NAME, _sha256_file
-    from agent.training.model import code_commit
 
     model = load_model(base)
     sessions = dataset.load_sessions(data_dir, jobs=jobs)
@@ -145,9 +144,18 @@ def adapt_model(
         "duration_tau": float(duration_tau),
         "command": "python tools/train_offline.py " + " ".join(sys.argv[1:]),
     }
+    return _save_derived(out, clf, p, config, extras)
+
+
+def _save_derived(out: Path, clf, base_provenance, config: dict, extras) -> Path:
+    """Save a model derived from a trained one (adapted, or grown by a gesture): it keeps the
+    base model's dataset in its provenance, with the derivation's ``config`` and this commit."""
+    from agent.recognition.model_files import ModelProvenance, save_model
+    from agent.training.model import code_commit
+
     prov = ModelProvenance(
-        p.dataset_id,
-        p.dataset_sha256,
+        base_provenance.dataset_id,
+        base_provenance.dataset_sha256,
         config,
         code_commit(),
         datetime.now(UTC).replace(microsecond=0).isoformat(),
@@ -192,9 +200,8 @@ def add_gesture_model(
     """Add gesture ``name`` (G6, ...) to the model directory ``base`` from the labelled examples in
     ``data_dir``; write ``out``. The existing classes' HMMs, the codebook and the fusion are kept."""
     from agent.recognition.add_class import AddClassError, add_gesture
-    from agent.recognition.model_files import ModelProvenance, load_model, save_model
+    from agent.recognition.model_files import load_model
     from agent.recognition.model_manifest import MANIFEST_NAME, _sha256_file
-    from agent.training.model import code_commit
 
     label = gesture_label(name)
     model = load_model(base)
@@ -239,12 +246,4 @@ def add_gesture_model(
             "command": "python tools/train_offline.py " + " ".join(sys.argv[1:]),
         }
     ]
-    prov = ModelProvenance(
-        p.dataset_id,
-        p.dataset_sha256,
-        config,
-        code_commit(),
-        datetime.now(UTC).replace(microsecond=0).isoformat(),
-    )
-    save_model(out, clf, prov, extras=extras, overwrite=True)
-    return out
+    return _save_derived(out, clf, p, config, extras)
