@@ -14,6 +14,7 @@ import numpy as np
 from agent.commissioning.errors import CommissioningError
 from agent.commissioning.fixtures import FIXTURES, FixtureFit, locate_fixtures
 from agent.commissioning.pose import PoseFit, calibrate_pose
+from agent.commissioning.view import HEAD_ZONE_HALF_WIDTH_M, STATURES_M, tallest_worker_in_view
 from agent.config import CameraConfig, CellConfig, ConfigError, config_from_dict
 
 
@@ -23,6 +24,8 @@ class CalibrationResult:
     fixtures: FixtureFit
     #: fixtures neither located nor taught, with the reason they were not located
     to_teach: dict = field(default_factory=dict)
+    #: the tallest worker (m) whose head the camera sees over the bench edge (agent.commissioning.view)
+    tallest_worker_m: float | None = None
 
     def report_lines(self) -> list[str]:
         """One line per quantity: its value and its residual (for the CLI's report)."""
@@ -47,6 +50,13 @@ class CalibrationResult:
             ),
         ]
         lines += [f"{key}: from the prior config (not in view)" for key in p.from_prior]
+        if self.tallest_worker_m is not None:
+            tallest = f"workers {STATURES_M[0]:.2f}-{self.tallest_worker_m:.2f} m tall in view"
+            if self.tallest_worker_m < STATURES_M[1]:
+                tallest += (
+                    " (a taller worker's head leaves the image or comes inside the camera's minimum range)"
+                )
+            lines.append(tallest)
         for name in FIXTURES:
             if name in self.fixtures.points:
                 x, y, z = self.fixtures.points[name]
@@ -61,10 +71,18 @@ def calibrate_cell(
 ) -> CalibrationResult:
     """Pose and fixtures from frames of the empty cell; ``taught`` (name -> point) fills the rest."""
     pose = calibrate_pose(frames, camera, prior, seed)
+    tallest = tallest_worker_in_view(pose.camera, pose.bench_x_range_m, pose.bench_y_range_m[0])
+    if tallest is None:
+        c = pose.camera
+        raise CommissioningError(
+            f"the camera does not see a {STATURES_M[0]:.2f} m worker's head over the bench's worker-side "
+            f"edge ({HEAD_ZONE_HALF_WIDTH_M:.2f} m either side of its middle): at {c.position_m[2]:.2f} m, "
+            f"tilted {c.tilt_deg:+.1f} deg towards the robot, it must be raised or tipped towards the worker"
+        )
     fixtures = locate_fixtures(pose, prior)
     taught = taught or {}
     to_teach = {k: v for k, v in fixtures.to_teach.items() if k not in taught}
-    return CalibrationResult(pose, fixtures, to_teach)
+    return CalibrationResult(pose, fixtures, to_teach, tallest)
 
 
 def calibrated_config(

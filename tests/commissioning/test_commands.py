@@ -177,3 +177,16 @@ def test_a_claw_in_view_is_taught_near_its_take_point(scene, calibrated, tmp_pat
     assert "hold your right hand under the right claw" in capsys.readouterr().out
     err = _fixture(load_config(out), "right_claw") - _fixture(load_config(scene), "right_claw")
     assert np.linalg.norm(err) < 0.03
+
+
+def test_calibrate_refuses_a_camera_that_does_not_see_the_workers_head(cfg, tmp_path, capsys):
+    from agent.sim.cells import moved_camera
+
+    away = moved_camera(cfg, shift_m=(0.0, 0.02, -0.46), tilt_deg=9.5, roll_deg=5.0, yaw_deg=-12.0)
+    scene = tmp_path / "away.yaml"
+    scene.write_text(yaml.safe_dump(away.to_dict(), sort_keys=False))
+    out = tmp_path / "never.yaml"
+    assert main(["calibrate", "--scene", str(scene), "--frames", "3", "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "does not see a 1.50 m worker's head" in err[0], err
+    assert not out.exists()

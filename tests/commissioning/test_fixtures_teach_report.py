@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from agent.commissioning import (
+    CalibrationResult,
     CommissioningError,
     TeachError,
     calibrate_cell,
@@ -75,8 +76,12 @@ def test_teach_point_median_and_spread():
 
 
 def test_calibrated_config_is_a_new_valid_config(fitted, cfg):
-    true, cell, _ = fitted[1]  # 640x480 while the prior's camera is 320x240
-    res = calibrate_cell([cell.empty_frame(i) for i in range(5)], cell.camera_config, cfg)
+    true, cell, pose = fitted[1]  # 640x480 while the prior's camera is 320x240
+    # tipped 8.7 deg towards the robot 2.37 m up, its image stops short of the bench's worker-side
+    # edge: calibrate_cell refuses it (tests/commissioning/test_view.py); the config is built anyway
+    with pytest.raises(CommissioningError, match="does not see a 1.50 m worker's head"):
+        calibrate_cell([cell.empty_frame(i) for i in range(5)], cell.camera_config, cfg)
+    res = CalibrationResult(pose, locate_fixtures(pose, cfg), locate_fixtures(pose, cfg).to_teach)
     taught = {
         name: np.array(
             getattr(true.robot, f"{name}_m")
