@@ -41,6 +41,8 @@ from agent.training.tables import accuracy, confusion
 
 REPO = Path(__file__).resolve().parent.parent
 JSON_PATH = REPO / "docs" / "benchmarks" / "realism.json"
+#: the recognition figures' file: the main run's paper-configuration accuracy goes there too
+RECOGNITION_JSON = REPO / "docs" / "benchmarks" / "recognition.json"
 MD_PATH = REPO / "docs" / "benchmarks.md"
 MARKER = "realism"
 #: the band the paper's configuration must stay in (the paper: 80 % on real workers)
@@ -116,6 +118,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", type=Path, default=CACHE_DIR, help="postures cache directory")
     ap.add_argument("--json", type=Path, default=JSON_PATH)
     ap.add_argument("--markdown", type=Path, default=MD_PATH)
+    ap.add_argument(
+        "--recognition-json", type=Path, default=RECOGNITION_JSON, help="where the main run's key also goes"
+    )
     ap.add_argument("--render-only", action="store_true", help="rewrite the Markdown section from the JSON")
     args = ap.parse_args(argv)
     if args.render_only:
@@ -153,8 +158,21 @@ def main(argv=None) -> int:
         figures["paper_band"] = list(PAPER_BAND)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(figures, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    if args.key == "main":
+        write_recognition_keys(args.recognition_json, rows, cycles, run["command"])
     write_section(args.markdown, MARKER, render_section(figures))
     return 0
+
+
+def write_recognition_keys(path: Path, rows: dict, cycles: list[int], command: str) -> None:
+    """The main run's paper-configuration accuracies into recognition.json, its other keys kept:
+    the cell with the realism additions (the key the recognition floors name) and the plain one."""
+    rec = json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
+    rec["lowo_accuracy_depth_paper_perception_paper"] = rows["rough"]["accuracy"]
+    rec["lowo_accuracy_depth_paper_perception_paper_plain"] = rows["plain"]["accuracy"]
+    rec["paper_perception_paper_cycles_per_worker"] = list(cycles)
+    rec["paper_perception_paper_command"] = command
+    path.write_text(json.dumps(rec, indent=2, sort_keys=True) + "\n", encoding="utf-8")
 
 
 def _public(argv: list[str]) -> list[str]:
