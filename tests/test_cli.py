@@ -28,8 +28,23 @@ def test_check_reports_config_and_model_one_line_each():
     r = _run("check")
     assert r.returncode == 0, r.stdout + r.stderr
     lines = r.stdout.strip().splitlines()
-    assert lines[0].startswith("config ok:") and lines[1].startswith("model ok:")
-    assert lines[2].startswith("board: not checked")
+    assert lines[0].startswith("config ok:") and lines[1] == "camera view ok: workers 1.50-2.00 m tall"
+    assert lines[2].startswith("model ok:") and lines[3].startswith("board: not checked")
+
+
+def test_check_fails_on_a_camera_that_does_not_see_the_workers_head(tmp_path):
+    import yaml
+
+    from agent.config import load_config
+    from agent.sim.cells import moved_camera
+
+    away = moved_camera(load_config(), shift_m=(0.0, 0.02, -0.46), tilt_deg=9.5, roll_deg=5.0, yaw_deg=-12.0)
+    path = tmp_path / "away.yaml"
+    path.write_text(yaml.safe_dump(away.to_dict(), sort_keys=False))
+    r = _run("check", "--config", str(path))
+    assert r.returncode == 1
+    errors = [line for line in r.stderr.splitlines() if line.startswith("camera view error:")]
+    assert len(errors) == 1 and "does not see a 1.50 m worker's head" in errors[0]
 
 
 def test_check_fails_on_a_bad_model_dir(tmp_path):

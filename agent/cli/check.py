@@ -23,6 +23,8 @@ def cmd_check(args) -> int:
     except ConfigError as exc:
         print(f"config error: {one_line(exc)}", file=sys.stderr)
         ok = False
+    if cfg is not None:
+        ok &= check_view(cfg)
     from agent.recognition.model_files import ModelFileError, check_model_dir
 
     model = Path(args.model) if args.model else models_dir() / "default"
@@ -37,6 +39,25 @@ def cmd_check(args) -> int:
     else:
         print("board: not checked (no port in the config; give --port)")
     return 0 if ok else 1
+
+
+def check_view(cfg) -> bool:
+    """The statures whose heads the config's camera sees over the bench edge (one line)."""
+    from agent.commissioning.view import STATURES_M, tallest_worker_in_view
+
+    tallest = tallest_worker_in_view(cfg.camera, cfg.bench.x_range_m, cfg.bench.y_range_m[0])
+    if tallest is None:
+        print(
+            f"camera view error: the camera does not see a {STATURES_M[0]:.2f} m worker's head over the "
+            "bench's worker-side edge (docs/commissioning.md, \"The worker's head in view\")",
+            file=sys.stderr,
+        )
+        return False
+    warn = (
+        " (taller heads leave the image or come inside its minimum range)" if tallest < STATURES_M[1] else ""
+    )
+    print(f"camera view ok: workers {STATURES_M[0]:.2f}-{tallest:.2f} m tall{warn}")
+    return True
 
 
 def check_board(port: str, cfg, timeout_s: float) -> bool:
