@@ -23,6 +23,7 @@ exported from it (agent.training.relabel): ``truth_vs_labels_model_identical`` i
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import tempfile
@@ -37,7 +38,13 @@ from agent.online.evaluate import OnlineScore, match_events
 from agent.spotting.evaluation import decode_symbols
 from agent.spotting.segmental import spotter_from_manifest
 from agent.training import configs, dataset
-from agent.training.adapting import adapt_in_memory, adaptation_segments, cycle_cut, cycle_ends
+from agent.training.adapting import (
+    adapt_in_memory,
+    adaptation_segments,
+    cycle_cut,
+    cycle_ends,
+    motion_recording,
+)
 from agent.training.fitting import _features, _gun_states, _motion_states, _segments, fit, segmental_spotting
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -86,11 +93,12 @@ def choose_tau(train, X, spec, seed, cache, n_inner: int, n_cycles: int) -> tupl
         ends = cycle_ends(v.segments)
         stop = float(ends[min(n_cycles + INNER_SCORED_CYCLES, len(ends)) - 1])
         pieces = adaptation_segments(v, X[v.worker_id], cut)
+        motion = [motion_recording(v, _motion_states(v, cache), cut)]
         later = [
             x for x in dataset.gesture_segments(v, X[v.worker_id], False) if cut <= x[2] and x[3] <= stop
         ]
         for i, (tau, dtau) in enumerate(grid):
-            adapted, a_ex = adapt_in_memory(clf, extras, pieces, fps, tau, dtau)
+            adapted, a_ex = adapt_in_memory(clf, extras, pieces, fps, tau, dtau, motion)
             events, truth = _events(
                 adapted, a_ex["spotting"]["segmental"], v, X[v.worker_id], cut, cache, stop
             )
@@ -149,8 +157,10 @@ def run_fold(args) -> dict:
         "n_scored": len(scored),
     }
     for k in (0, *cycles):
-        pieces = adaptation_segments(test, x, cycle_cut(test, k)) if k else []
-        a_clf, a_ex = adapt_in_memory(clf, extras, pieces, float(test.fps), tau, dtau)
+        cut = cycle_cut(test, k)
+        pieces = adaptation_segments(test, x, cut) if k else []
+        motion = [motion_recording(test, _motion_states(test, cache), cut)] if k else None
+        a_clf, a_ex = adapt_in_memory(clf, extras, pieces, float(test.fps), tau, dtau, motion)
         ll = a_clf.log_likelihoods([p[0] for p in scored])
         gest = [int(np.flatnonzero(a_clf.classes_ == g)[0]) for g in configs.GESTURES]
         pred = np.array(configs.GESTURES)[np.argmax(ll[:, gest], axis=1)]
@@ -206,7 +216,7 @@ def write_markdown(r: dict) -> None:
         "## Per-worker adaptation (leave-one-worker-out)",
         "",
         f"`{r['command']}`: {r['n_folds']} folds ({', '.join(r['workers'])}) of {r['dataset'][0]}; each "
-        "fold's model trained on the other workers, MAP-adapted (emissions and durations) on the held-out "
+        "fold's model trained on the other workers, MAP-adapted (emissions, durations and hand-speed model) on the held-out "
         f"worker's first cycles, scored on its cycles after the last of them ({r['n_scored']} gestures); (tau, "
         "duration_tau) chosen per fold on its training workers by inner event F1 (chosen: "
         f"{chosen}). "
@@ -263,6 +273,7 @@ def main(argv=None) -> int:
     r = {
         "command": "python tools/bench_adaptation.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "dataset": list(dataset.dataset_identity(args.data)),
+        "spotting_specs_sha256": hashlib.sha256(SPECS.read_bytes()).hexdigest() if SPECS.exists() else None,
         "n_folds": len(folds),
         "workers": workers,
         "n_scored": sum(f["n_scored"] for f in folds),

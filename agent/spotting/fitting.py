@@ -118,6 +118,27 @@ def _frame_classes(segments, t: np.ndarray, classes) -> list:
     return spans
 
 
+def motion_counts(sessions, classes, zone_frac, delay: int, n_bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """Frames of each hand-speed state in each (class, zone) (M, 3, n_bins), and in all frames
+    (n_bins,), of ``(segments, frame times, states)`` per session (-1: undecided, not counted)."""
+    classes = [int(c) for c in classes]
+    n = np.zeros((len(classes), 3, n_bins))
+    allf = np.zeros(n_bins)
+    for segs, t, st in sessions:
+        st = np.asarray(st)
+        # the state pushed at frame k is frame k - delay's
+        st = np.concatenate([st[delay:], np.full(min(delay, st.size), -1, st.dtype)])
+        for label, i0, i1 in _frame_classes(segs, t, classes):
+            if label not in classes:
+                continue
+            part = st[i0 : i1 + 1]
+            a, b = zone_lengths(part.size, *zone_frac)
+            for z, x in enumerate((part[:a], part[a : part.size - b], part[part.size - b :])):
+                n[classes.index(label), z] += np.bincount(x[x >= 0], minlength=n_bins)[:n_bins]
+        allf += np.bincount(st[st >= 0], minlength=n_bins)[:n_bins]
+    return n, allf
+
+
 def fit_motion_model(
     sessions,
     classes,
@@ -140,20 +161,7 @@ def fit_motion_model(
     delay = MOTION_DELAY_FRAMES if delay is None else delay
     classes = [int(c) for c in classes]
     nb = motion_n_bins(edges_m_s, per_hand)
-    n = np.zeros((len(classes), 3, nb))
-    allf = np.zeros(nb)
-    for segs, t, st in sessions:
-        st = np.asarray(st)
-        # the state pushed at frame k is frame k - delay's
-        st = np.concatenate([st[delay:], np.full(min(delay, st.size), -1, st.dtype)])
-        for label, i0, i1 in _frame_classes(segs, t, classes):
-            if label not in classes:
-                continue
-            part = st[i0 : i1 + 1]
-            a, b = zone_lengths(part.size, *zone_frac)
-            for z, x in enumerate((part[:a], part[a : part.size - b], part[part.size - b :])):
-                n[classes.index(label), z] += np.bincount(x[x >= 0], minlength=nb)[:nb]
-        allf += np.bincount(st[st >= 0], minlength=nb)[:nb]
+    n, allf = motion_counts(sessions, classes, zone_frac, delay, nb)
     if allf.sum() == 0:
         raise ValueError("no training frame with both hands seen: cannot learn the hand-motion model")
     q = np.maximum((n + 1.0) / (n.sum(axis=2, keepdims=True) + nb), MOTION_RATE_MIN)

@@ -1,8 +1,8 @@
 """Adapting a trained model to one worker from a few of their labelled cycles; adding a gesture.
 
-MAP re-estimation (:mod:`agent.recognition.adapt`) of every class's HMM emissions and of the
-segmental spotter's log-normal durations; the scaler, the codebook, the transitions, the null
-fillers and the fusion are kept. ``tools/train_offline.py --adapt MODEL --data DIR --out OUT``.
+MAP re-estimation (:mod:`agent.recognition.adapt`) of every class's HMM emissions, of the
+segmental spotter's log-normal durations and of its hand-speed model (:func:`adapt_motion`); the
+scaler, the codebook, the transitions, the null fillers and the fusion are kept. ``tools/train_offline.py --adapt MODEL --data DIR --out OUT``.
 
 :func:`add_gesture_model`: one more gesture (G6, ...) from its labelled examples
 (:mod:`agent.recognition.add_class`). ``tools/train_offline.py --add-class G6 --model MODEL
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from agent.errors import InputError
-from agent.recognition.adapt import adapt_classifier, map_adapt_duration
+from agent.recognition.adapt import _check_tau, adapt_classifier, map_adapt_duration
 from agent.recognition.add_class import NewGesture
 from agent.recognition.classifier import SequenceClassifier
 from agent.recognition.model_extras import Extras
@@ -70,6 +70,49 @@ def adapt_segmental(seg: dict, pieces: list, fps: float, tau: float) -> dict:
     return out
 
 
+def motion_recording(session: dataset.Session, states: np.ndarray, t_end: float) -> tuple:
+    """``(segments, frame times, hand-speed states)`` of the session up to ``t_end``: what
+    :func:`adapt_motion` counts (the states of :func:`agent.training.fitting._motion_states`)."""
+    keep = session.t <= t_end
+    segs = np.asarray(session.segments, float)
+    return segs[segs[:, 2] <= t_end], session.t[keep], np.asarray(states)[keep]
+
+
+def adapt_motion(seg: dict, recordings: list, tau: float) -> dict:
+    """The spotter's hand-speed model (:class:`agent.spotting.models.MotionModel`) adapted on
+    the worker's ``recordings`` [(segments, frame times, states)] (:func:`motion_recording`).
+
+    The log-ratio is a zone's state distribution against all frames': both are taken as this
+    worker's. All frames': the worker's (Laplace-smoothed, as at training). Each (class,
+    zone)'s: MAP under a Dirichlet prior worth ``tau`` frames centred on the base model's ratio
+    applied to the worker's frames (``P0(s | zone) ~ P_worker(s) exp(log_ratio / weight)``), so
+    a worker who moves more overall keeps the base model's contrasts between classes.
+    ``tau = inf`` keeps the base model's log-ratio as it is.
+    """
+    from agent.spotting.fitting import MOTION_RATE_MIN, MOTION_WEIGHT, motion_counts
+    from agent.spotting.models import MotionModel
+
+    tau = _check_tau(tau)
+    if "motion" not in seg or not recordings or math.isinf(tau):
+        return seg
+    classes = [int(c) for c in seg["classes"]]
+    mm = MotionModel.from_manifest(seg["motion"], len(classes))
+    lr0 = np.asarray(mm.log_ratio, float)
+    nb = lr0.shape[2]
+    n, allf = motion_counts(recordings, classes, mm.zone_frac, mm.delay_frames, nb)
+    if allf.sum() == 0:
+        return seg
+    worker = (allf + 1.0) / (allf.sum() + nb)
+    prior = worker * np.exp(lr0 / MOTION_WEIGHT)
+    prior /= prior.sum(axis=2, keepdims=True)
+    post = (n + tau * prior) / (n.sum(axis=2, keepdims=True) + tau)
+    post = np.maximum(post, MOTION_RATE_MIN)
+    post /= post.sum(axis=2, keepdims=True)
+    out = copy.deepcopy(seg)
+    out["motion"]["log_ratio"] = (MOTION_WEIGHT * np.log(post / worker)).tolist()
+    return out
+
+
 def adapt_in_memory(
     clf: SequenceClassifier,
     extras: dict,
@@ -77,8 +120,11 @@ def adapt_in_memory(
     fps: float,
     tau: float = ADAPTATION_TAU,
     duration_tau: float = ADAPTATION_DURATION_TAU,
+    motion: list | None = None,
 ) -> tuple[SequenceClassifier, dict]:
-    """The classifier and manifest extras adapted on ``pieces`` [(X, label, t0, t1)]."""
+    """The classifier and manifest extras adapted on ``pieces`` [(X, label, t0, t1)] and, for
+    the spotter's hand-speed model, on ``motion`` [(segments, frame times, states)] of the
+    same cycles (:func:`motion_recording`; None: that model is kept)."""
     if not pieces:
         return clf, extras
     known = set(clf.classes_.tolist())
@@ -87,7 +133,9 @@ def adapt_in_memory(
     out = copy.deepcopy(extras)
     seg = out.get("spotting", {}).get("segmental")
     if seg:
-        out["spotting"]["segmental"] = adapt_segmental(seg, use, fps, duration_tau)
+        out["spotting"]["segmental"] = adapt_motion(
+            adapt_segmental(seg, use, fps, duration_tau), motion or [], tau
+        )
     return new, out
 
 
@@ -115,14 +163,20 @@ def adapt_model(
     name = model.extras.get("features", {}).get("name")
     if not name:
         raise AdaptationError(f"{base}: the model names no feature set (extras.features.name)")
-    pieces, used = [], []
+    from agent.training.fitting import _motion_states
+
+    pieces, motion, used = [], [], []
     for s in sessions:
         k = len(cycle_ends(s.segments)) if n_cycles is None else n_cycles
-        pieces += adaptation_segments(s, dataset.session_features(s, name), cycle_cut(s, k))
+        cut = cycle_cut(s, k)
+        pieces += adaptation_segments(s, dataset.session_features(s, name), cut)
+        motion.append(motion_recording(s, _motion_states(s, {}), cut))
         used.append({"file": s.path.name, "cycles": int(k)})
     if not any(p[1] != 0 for p in pieces):
         raise AdaptationError(f"{data_dir}: no labelled gesture in the cycles given for adaptation")
-    clf, extras = adapt_in_memory(model.classifier, model.extras, pieces, sessions[0].fps, tau, duration_tau)
+    clf, extras = adapt_in_memory(
+        model.classifier, model.extras, pieces, sessions[0].fps, tau, duration_tau, motion
+    )
     c = clf
     Extras.from_manifest(
         extras,
