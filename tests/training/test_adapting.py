@@ -75,6 +75,8 @@ def test_adapting_keeps_the_codebook_moves_the_emissions_and_records_provenance(
     seg_a = load_model(base).extras["spotting"]["segmental"]
     seg_b = load_model(out).extras["spotting"]["segmental"]
     assert seg_a["log_mean"] != seg_b["log_mean"]
+    # ... and so did its hand-speed model
+    assert seg_a["motion"]["log_ratio"] != seg_b["motion"]["log_ratio"]
 
 
 def test_adapting_on_one_cycle_fits_the_workers_next_cycle_better(base, w2, cached, tmp_path):
@@ -108,3 +110,56 @@ def test_adapt_refuses_a_dataset_of_two_workers_with_one_line(base, quick_datase
     assert "adaptation is to one worker, the dataset has w1, w2" in err
     assert not (tmp_path / "x").exists()
     shutil.rmtree(tmp_path, ignore_errors=True)
+
+
+def _motion_session(pause_state: int, seed: int):
+    """A session of 3-s gestures (class 3, fast) with 2-s pauses whose hands are in
+    ``pause_state`` (0 still, 1 slow), a few frames of each pause in the other state."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(900) / 15.0
+    st = np.full(t.size, pause_state)
+    segs = []
+    for a in np.arange(2.0, 55.0, 5.0):
+        segs.append((3, a, a + 3.0))
+        st[int(round(a * 15)) : int(round((a + 3.0) * 15)) + 1] = 2
+    st[rng.choice(t.size, 60, replace=False)] = 1 - pause_state if pause_state < 2 else 0
+    return np.array(segs), t, st
+
+
+def _base_motion_section():
+    from agent.spotting.fitting import fit_motion_model
+
+    mm = fit_motion_model(
+        [_motion_session(0, 0)], [0, 3], 5, (0.03, 0.1), (0.2, 0.2), delay=0, per_hand=False
+    )
+    return {"classes": [0, 3], "motion": mm.to_manifest()}
+
+
+def test_adapting_the_hand_speed_model_learns_a_worker_who_fidgets_in_pauses():
+    from agent.training.adapting import adapt_motion
+
+    seg = _base_motion_section()
+    lr0 = np.array(seg["motion"]["log_ratio"])  # classes 0, 3 x lead, middle, tail x bins
+    assert lr0[0, 1, 1] < 0  # the base workers rest in pauses
+    worker = [_motion_session(1, 1)]  # this one's hands move slowly in every pause
+    weak, strong = (np.array(adapt_motion(seg, worker, tau)["motion"]["log_ratio"]) for tau in (1.0, 1e4))
+    # the pause's slow state is now likely for this worker, the more so the weaker the prior
+    assert weak[0, 1, 1] > 0.5 > lr0[0, 1, 1] and weak[0, 1, 1] > strong[0, 1, 1]
+    # the gestures still move: fast stays the gesture's state, not the pause's
+    assert weak[1, 1, 2] > 0.5 and weak[0, 1, 2] < -1.0
+    # an infinite prior weight, or nothing to count, keeps the model
+    assert adapt_motion(seg, worker, float("inf")) is seg and adapt_motion(seg, [], 1.0) is seg
+    assert seg["motion"]["log_ratio"] == lr0.tolist()  # the input is not modified
+
+
+def test_adapting_the_hand_speed_model_on_the_base_workers_own_data_keeps_it():
+    """A worker like the base ones (the same session): the adapted ratios stay near the base's."""
+    from agent.training.adapting import adapt_motion
+
+    seg = _base_motion_section()
+    lr0 = np.array(seg["motion"]["log_ratio"])
+    same = np.array(adapt_motion(seg, [_motion_session(0, 0)], 1.0)["motion"]["log_ratio"])
+    # (within the base fit's add-one smoothing, which a near-ML update at tau = 1 drops)
+    assert np.allclose(same, lr0, atol=0.2)
+    with pytest.raises(ValueError, match="tau"):
+        adapt_motion(seg, [_motion_session(0, 0)], -1.0)
