@@ -268,8 +268,17 @@ def main(argv=None) -> int:
         )
         for w in workers
     ]
+    folds = []
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        folds = list(pool.map(run_fold, todo))
+        for f in pool.map(run_fold, todo):
+            # each fold as it ends: an interrupted run keeps the folds it finished
+            print(
+                json.dumps(
+                    {k: f[k] for k in ("test_worker", "tau", "duration_tau", *map(str, (0, *args.cycles)))}
+                ),
+                flush=True,
+            )
+            folds.append(f)
     r = {
         "command": "python tools/bench_adaptation.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "dataset": list(dataset.dataset_identity(args.data)),
