@@ -73,7 +73,9 @@ def _accuracy(clf, pieces) -> float:
     return float(np.mean(pred == np.array([p[1] for p in pieces])))
 
 
-def choose_tau(train, X, spec, seed, cache, n_inner: int, n_cycles: int) -> tuple[tuple, list]:
+def choose_tau(
+    train, X, spec, seed, cache, n_inner: int, n_cycles: int, motion_on: bool = True
+) -> tuple[tuple, list]:
     """(tau, duration_tau) by the training workers only, on what the floor measures: each of
     ``n_inner`` of them held out of an inner model (classifier and spotter), adapted on its
     first ``n_cycles`` cycles, the stream of its next INNER_SCORED_CYCLES decoded; the best inner event F1 wins, then
@@ -93,7 +95,7 @@ def choose_tau(train, X, spec, seed, cache, n_inner: int, n_cycles: int) -> tupl
         ends = cycle_ends(v.segments)
         stop = float(ends[min(n_cycles + INNER_SCORED_CYCLES, len(ends)) - 1])
         pieces = adaptation_segments(v, X[v.worker_id], cut)
-        motion = [motion_recording(v, _motion_states(v, cache), cut)]
+        motion = [motion_recording(v, _motion_states(v, cache), cut)] if motion_on else None
         later = [
             x for x in dataset.gesture_segments(v, X[v.worker_id], False) if cut <= x[2] and x[3] <= stop
         ]
@@ -133,7 +135,7 @@ def _events(clf, seg, session, x, t_from, cache, t_to=np.inf) -> tuple[list, lis
 
 
 def run_fold(args) -> dict:
-    data_dir, test_worker, spec, seed, fingerprint, n_inner, cycles = args
+    data_dir, test_worker, spec, seed, fingerprint, n_inner, cycles, motion_on = args
     t0 = time.time()
     sessions = dataset.load_sessions(data_dir, progress=False, fingerprint=fingerprint)
     train = [s for s in sessions if s.worker_id != test_worker]
@@ -143,7 +145,7 @@ def run_fold(args) -> dict:
     segs = _segments(train, X)
     clf = fit([x for s in train for x in segs[s.worker_id]], spec, seed)
     extras = {"spotting": {"segmental": segmental_spotting(train, clf, X, seed, cache)}}
-    (tau, dtau), inner = choose_tau(train, X, spec, seed, cache, n_inner, max(cycles))
+    (tau, dtau), inner = choose_tau(train, X, spec, seed, cache, n_inner, max(cycles), motion_on)
     x = X[test_worker]
     t_test = cycle_cut(test, max(cycles))
     scored = [p for p in dataset.gesture_segments(test, x, False) if p[2] >= t_test]
@@ -159,7 +161,7 @@ def run_fold(args) -> dict:
     for k in (0, *cycles):
         cut = cycle_cut(test, k)
         pieces = adaptation_segments(test, x, cut) if k else []
-        motion = [motion_recording(test, _motion_states(test, cache), cut)] if k else None
+        motion = [motion_recording(test, _motion_states(test, cache), cut)] if k and motion_on else None
         a_clf, a_ex = adapt_in_memory(clf, extras, pieces, float(test.fps), tau, dtau, motion)
         ll = a_clf.log_likelihoods([p[0] for p in scored])
         gest = [int(np.flatnonzero(a_clf.classes_ == g)[0]) for g in configs.GESTURES]
@@ -235,6 +237,11 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", nargs="*", default=None, help="held-out workers (default: every worker)")
     ap.add_argument("--inner", type=int, default=1, help="training workers held out to choose tau")
     ap.add_argument("--cycles", type=int, nargs="+", default=list(CYCLES), help="cycles adapted on")
+    ap.add_argument(
+        "--keep-hand-speed",
+        action="store_true",
+        help="do not adapt the spotter's hand-speed model (the reference it is measured against)",
+    )
     ap.add_argument("--no-markdown", action="store_true", help="do not write docs/benchmarks.md (smoke runs)")
     ap.add_argument("--labels-only", action="store_true", help="only truth_vs_labels_model_identical")
     ap.add_argument("--labels-data", type=Path, default=None, help="dataset for the labels check")
@@ -265,6 +272,7 @@ def main(argv=None) -> int:
             sessions[0].fingerprint,
             args.inner,
             tuple(args.cycles),
+            not args.keep_hand_speed,
         )
         for w in workers
     ]
