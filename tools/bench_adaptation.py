@@ -52,6 +52,8 @@ OUT = ROOT / "docs" / "benchmarks" / "adaptation.json"
 LABELS_OUT = ROOT / "docs" / "benchmarks" / "labels.json"
 SPECS = ROOT / "docs" / "benchmarks" / "tables" / "spotting_specs.json"
 CYCLES = (1, 2, 4)
+#: where a --keep-hand-speed run (the spotter's hand-speed model not adapted) writes its figures
+REFERENCE_KEY = "reference_hand_speed_kept"
 #: the inner worker's cycles after those adapted on that judge the candidates (a part of its
 #: session, as the tau grid multiplies the decodes)
 INNER_SCORED_CYCLES = 8
@@ -194,6 +196,11 @@ def summarise(folds: list, cycles) -> dict:
     return res
 
 
+def reference_entry(r: dict) -> dict:
+    """A --keep-hand-speed run's figures, kept beside the main run's under REFERENCE_KEY."""
+    return {k: v for k, v in r.items() if k.startswith(("command", "accuracy", "event_f1", "spotting_specs"))}
+
+
 def labels_identity(data_dir: Path) -> bool:
     from agent.training.model import train_full
     from agent.training.relabel import labelled_copy, same_model
@@ -226,6 +233,14 @@ def write_markdown(r: dict) -> None:
         "",
         *rows,
     ]
+    ref = r.get(REFERENCE_KEY)
+    if ref:
+        body += [
+            "",
+            f"With the spotter's hand-speed model left as the base model's (`{ref['command']}`): event F1 "
+            + ", ".join(f"{ref[f'event_f1_adapted_{k}_cycles']:.4f}" for k in r["cycles"])
+            + f" after {', '.join(map(str, r['cycles']))} cycles (unadapted {ref['event_f1_unadapted']:.4f}).",
+        ]
     write_section(ROOT / "docs" / "benchmarks.md", "adaptation", "\n".join(body))
 
 
@@ -301,10 +316,13 @@ def main(argv=None) -> int:
     }
     # other benchmarks' keys in the same file (tools/bench_new_gesture.py) are kept
     doc = json.loads(args.out.read_text()) if args.out.exists() else {}
-    doc.update(r)
+    if args.keep_hand_speed:
+        doc[REFERENCE_KEY] = reference_entry(r)
+    else:
+        doc.update(r)
     args.out.write_text(json.dumps(doc, indent=1, default=float) + "\n")
-    if not args.no_markdown:
-        write_markdown(r)
+    if not args.no_markdown and not args.keep_hand_speed:
+        write_markdown({**r, REFERENCE_KEY: doc.get(REFERENCE_KEY)})
     print({k: v for k, v in r.items() if k.startswith(("accuracy", "event_f1"))})
     return 0
 
