@@ -23,6 +23,7 @@ exported from it (agent.training.relabel): ``truth_vs_labels_model_identical`` i
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import tempfile
@@ -37,7 +38,13 @@ from agent.online.evaluate import OnlineScore, match_events
 from agent.spotting.evaluation import decode_symbols
 from agent.spotting.segmental import spotter_from_manifest
 from agent.training import configs, dataset
-from agent.training.adapting import adapt_in_memory, adaptation_segments, cycle_cut, cycle_ends
+from agent.training.adapting import (
+    adapt_in_memory,
+    adaptation_segments,
+    cycle_cut,
+    cycle_ends,
+    motion_recording,
+)
 from agent.training.fitting import _features, _gun_states, _motion_states, _segments, fit, segmental_spotting
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -45,6 +52,8 @@ OUT = ROOT / "docs" / "benchmarks" / "adaptation.json"
 LABELS_OUT = ROOT / "docs" / "benchmarks" / "labels.json"
 SPECS = ROOT / "docs" / "benchmarks" / "tables" / "spotting_specs.json"
 CYCLES = (1, 2, 4)
+#: where a --keep-hand-speed run (the spotter's hand-speed model not adapted) writes its figures
+REFERENCE_KEY = "reference_hand_speed_kept"
 #: the inner worker's cycles after those adapted on that judge the candidates (a part of its
 #: session, as the tau grid multiplies the decodes)
 INNER_SCORED_CYCLES = 8
@@ -66,7 +75,9 @@ def _accuracy(clf, pieces) -> float:
     return float(np.mean(pred == np.array([p[1] for p in pieces])))
 
 
-def choose_tau(train, X, spec, seed, cache, n_inner: int, n_cycles: int) -> tuple[tuple, list]:
+def choose_tau(
+    train, X, spec, seed, cache, n_inner: int, n_cycles: int, motion_on: bool = True
+) -> tuple[tuple, list]:
     """(tau, duration_tau) by the training workers only, on what the floor measures: each of
     ``n_inner`` of them held out of an inner model (classifier and spotter), adapted on its
     first ``n_cycles`` cycles, the stream of its next INNER_SCORED_CYCLES decoded; the best inner event F1 wins, then
@@ -86,11 +97,12 @@ def choose_tau(train, X, spec, seed, cache, n_inner: int, n_cycles: int) -> tupl
         ends = cycle_ends(v.segments)
         stop = float(ends[min(n_cycles + INNER_SCORED_CYCLES, len(ends)) - 1])
         pieces = adaptation_segments(v, X[v.worker_id], cut)
+        motion = [motion_recording(v, _motion_states(v, cache), cut)] if motion_on else None
         later = [
             x for x in dataset.gesture_segments(v, X[v.worker_id], False) if cut <= x[2] and x[3] <= stop
         ]
         for i, (tau, dtau) in enumerate(grid):
-            adapted, a_ex = adapt_in_memory(clf, extras, pieces, fps, tau, dtau)
+            adapted, a_ex = adapt_in_memory(clf, extras, pieces, fps, tau, dtau, motion)
             events, truth = _events(
                 adapted, a_ex["spotting"]["segmental"], v, X[v.worker_id], cut, cache, stop
             )
@@ -125,7 +137,7 @@ def _events(clf, seg, session, x, t_from, cache, t_to=np.inf) -> tuple[list, lis
 
 
 def run_fold(args) -> dict:
-    data_dir, test_worker, spec, seed, fingerprint, n_inner, cycles = args
+    data_dir, test_worker, spec, seed, fingerprint, n_inner, cycles, motion_on = args
     t0 = time.time()
     sessions = dataset.load_sessions(data_dir, progress=False, fingerprint=fingerprint)
     train = [s for s in sessions if s.worker_id != test_worker]
@@ -135,7 +147,7 @@ def run_fold(args) -> dict:
     segs = _segments(train, X)
     clf = fit([x for s in train for x in segs[s.worker_id]], spec, seed)
     extras = {"spotting": {"segmental": segmental_spotting(train, clf, X, seed, cache)}}
-    (tau, dtau), inner = choose_tau(train, X, spec, seed, cache, n_inner, max(cycles))
+    (tau, dtau), inner = choose_tau(train, X, spec, seed, cache, n_inner, max(cycles), motion_on)
     x = X[test_worker]
     t_test = cycle_cut(test, max(cycles))
     scored = [p for p in dataset.gesture_segments(test, x, False) if p[2] >= t_test]
@@ -149,8 +161,10 @@ def run_fold(args) -> dict:
         "n_scored": len(scored),
     }
     for k in (0, *cycles):
-        pieces = adaptation_segments(test, x, cycle_cut(test, k)) if k else []
-        a_clf, a_ex = adapt_in_memory(clf, extras, pieces, float(test.fps), tau, dtau)
+        cut = cycle_cut(test, k)
+        pieces = adaptation_segments(test, x, cut) if k else []
+        motion = [motion_recording(test, _motion_states(test, cache), cut)] if k and motion_on else None
+        a_clf, a_ex = adapt_in_memory(clf, extras, pieces, float(test.fps), tau, dtau, motion)
         ll = a_clf.log_likelihoods([p[0] for p in scored])
         gest = [int(np.flatnonzero(a_clf.classes_ == g)[0]) for g in configs.GESTURES]
         pred = np.array(configs.GESTURES)[np.argmax(ll[:, gest], axis=1)]
@@ -182,6 +196,11 @@ def summarise(folds: list, cycles) -> dict:
     return res
 
 
+def reference_entry(r: dict) -> dict:
+    """A --keep-hand-speed run's figures, kept beside the main run's under REFERENCE_KEY."""
+    return {k: v for k, v in r.items() if k.startswith(("command", "accuracy", "event_f1", "spotting_specs"))}
+
+
 def labels_identity(data_dir: Path) -> bool:
     from agent.training.model import train_full
     from agent.training.relabel import labelled_copy, same_model
@@ -206,7 +225,7 @@ def write_markdown(r: dict) -> None:
         "## Per-worker adaptation (leave-one-worker-out)",
         "",
         f"`{r['command']}`: {r['n_folds']} folds ({', '.join(r['workers'])}) of {r['dataset'][0]}; each "
-        "fold's model trained on the other workers, MAP-adapted (emissions and durations) on the held-out "
+        "fold's model trained on the other workers, MAP-adapted (emissions, durations and hand-speed model) on the held-out "
         f"worker's first cycles, scored on its cycles after the last of them ({r['n_scored']} gestures); (tau, "
         "duration_tau) chosen per fold on its training workers by inner event F1 (chosen: "
         f"{chosen}). "
@@ -214,6 +233,14 @@ def write_markdown(r: dict) -> None:
         "",
         *rows,
     ]
+    ref = r.get(REFERENCE_KEY)
+    if ref:
+        body += [
+            "",
+            f"With the spotter's hand-speed model left as the base model's (`{ref['command']}`): event F1 "
+            + ", ".join(f"{ref[f'event_f1_adapted_{k}_cycles']:.4f}" for k in r["cycles"])
+            + f" after {', '.join(map(str, r['cycles']))} cycles (unadapted {ref['event_f1_unadapted']:.4f}).",
+        ]
     write_section(ROOT / "docs" / "benchmarks.md", "adaptation", "\n".join(body))
 
 
@@ -225,6 +252,11 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", nargs="*", default=None, help="held-out workers (default: every worker)")
     ap.add_argument("--inner", type=int, default=1, help="training workers held out to choose tau")
     ap.add_argument("--cycles", type=int, nargs="+", default=list(CYCLES), help="cycles adapted on")
+    ap.add_argument(
+        "--keep-hand-speed",
+        action="store_true",
+        help="do not adapt the spotter's hand-speed model (the reference it is measured against)",
+    )
     ap.add_argument("--no-markdown", action="store_true", help="do not write docs/benchmarks.md (smoke runs)")
     ap.add_argument("--labels-only", action="store_true", help="only truth_vs_labels_model_identical")
     ap.add_argument("--labels-data", type=Path, default=None, help="dataset for the labels check")
@@ -255,14 +287,25 @@ def main(argv=None) -> int:
             sessions[0].fingerprint,
             args.inner,
             tuple(args.cycles),
+            not args.keep_hand_speed,
         )
         for w in workers
     ]
+    folds = []
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        folds = list(pool.map(run_fold, todo))
+        for f in pool.map(run_fold, todo):
+            # each fold as it ends: an interrupted run keeps the folds it finished
+            print(
+                json.dumps(
+                    {k: f[k] for k in ("test_worker", "tau", "duration_tau", *map(str, (0, *args.cycles)))}
+                ),
+                flush=True,
+            )
+            folds.append(f)
     r = {
         "command": "python tools/bench_adaptation.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "dataset": list(dataset.dataset_identity(args.data)),
+        "spotting_specs_sha256": hashlib.sha256(SPECS.read_bytes()).hexdigest() if SPECS.exists() else None,
         "n_folds": len(folds),
         "workers": workers,
         "n_scored": sum(f["n_scored"] for f in folds),
@@ -273,10 +316,13 @@ def main(argv=None) -> int:
     }
     # other benchmarks' keys in the same file (tools/bench_new_gesture.py) are kept
     doc = json.loads(args.out.read_text()) if args.out.exists() else {}
-    doc.update(r)
+    if args.keep_hand_speed:
+        doc[REFERENCE_KEY] = reference_entry(r)
+    else:
+        doc.update(r)
     args.out.write_text(json.dumps(doc, indent=1, default=float) + "\n")
-    if not args.no_markdown:
-        write_markdown(r)
+    if not args.no_markdown and not args.keep_hand_speed:
+        write_markdown({**r, REFERENCE_KEY: doc.get(REFERENCE_KEY)})
     print({k: v for k, v in r.items() if k.startswith(("accuracy", "event_f1"))})
     return 0
 
