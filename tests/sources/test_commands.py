@@ -215,11 +215,12 @@ def test_record_live_stops_cleanly_on_a_signal(tmp_path, camera_cfg):
     script = [_item(1, camera_cfg), _item(2, camera_cfg), interrupt] + [
         _item(k, camera_cfg) for k in range(4, 9)
     ]
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN when the suite runs in a background job
     res = record_live(_Listed(script, camera_cfg), tmp_path / "c.garec")
     assert res.stopped_by_signal and res.frames == 3
     with RecordingReader(tmp_path / "c.garec") as rec:
         assert len(rec) == 3 and not rec.truncated
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(signal.SIGINT) is before  # the caller's handler is given back
 
 
 def test_record_live_with_no_frame_at_all_is_an_error(tmp_path, camera_cfg):
