@@ -177,14 +177,7 @@ def adapt_model(
     clf, extras = adapt_in_memory(
         model.classifier, model.extras, pieces, sessions[0].fps, tau, duration_tau, motion
     )
-    c = clf
-    Extras.from_manifest(
-        extras,
-        c.classes_.tolist(),
-        n_features=int(c.n_features_in_),
-        n_symbols=int(c.bank_.n_symbols),
-        n_states=int(c.bank_.n_states),
-    )
+    _check_extras(clf, extras)
     dataset_id, dataset_hash = dataset.dataset_identity(data_dir)
     p = model.provenance
     config = dict(p.training_config)
@@ -277,13 +270,7 @@ def add_gesture_model(
         )
     except AddClassError as exc:
         raise AdaptationError(f"{data_dir}: {exc}") from None
-    Extras.from_manifest(
-        extras,
-        clf.classes_.tolist(),
-        n_features=int(clf.n_features_in_),
-        n_symbols=int(clf.bank_.n_symbols),
-        n_states=int(clf.bank_.n_states),
-    )
+    _check_extras(clf, extras)
     dataset_id, dataset_hash = dataset.dataset_identity(data_dir)
     p = model.provenance
     config = dict(p.training_config)
@@ -301,3 +288,14 @@ def add_gesture_model(
         }
     ]
     return _save_derived(out, clf, p, config, extras)
+
+
+def _check_extras(clf, extras: dict) -> None:
+    """The derived model's spotter tables validated against its classifier, as loading does."""
+    Extras.from_manifest(
+        extras,
+        clf.classes_.tolist(),
+        n_features=int(clf.n_features_in_),
+        n_symbols=int(clf.bank_.n_symbols),
+        n_states=int(clf.bank_.n_states),
+    )
