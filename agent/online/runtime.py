@@ -9,10 +9,11 @@ opens a claw: the interlock is default-deny and sees only the current frame.
 
 from __future__ import annotations
 
+
 import json
 import math
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -392,6 +393,11 @@ class CellAgent:
             verdict = self.motion.segment_verdict(ev.t_start, ev.t_end)  # the verdict and the moving share
             ll = ev.log_likelihoods[self.gesture_cols]
             res = self.fusion.apply(ll, verdict, ll * ev.n_frames)
+            if ev.gun_decoded and not res.depth_only:
+                # the decoder weighed the gun frame by frame with the stream's durations, order
+                # and assembly around the span; relabelling the span alone would count the gun
+                # twice and drop that context (docs/decisions/spotting-gun.md)
+                res = replace(res, label=int(ev.label), rule="decoder")
             if res.depth_only:
                 self.counters["fused_depth_only"] += 1
             # depth_label: the segment classified by its likelihoods (the paper's decision);

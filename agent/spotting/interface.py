@@ -21,6 +21,9 @@ class GestureEvent:
     margin: float  # score minus the best other gesture's score on the same span
     log_likelihoods: np.ndarray = field(repr=False)  # (n_classes,) raw, per frame, classes order
     n_frames: int = 0
+    #: the decoder scored the span with the gun's decided states through its end (the segmental
+    #: spotter's gun model): the IMU's word is already in the label
+    gun_decoded: bool = False
 
     def to_dict(self) -> dict:
         return {

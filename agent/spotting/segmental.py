@@ -335,7 +335,12 @@ class SegmentalSpotter:
         t1 = max(float(la.times[end % r]) + half + self.end_shift_s, t0 + half)
         if label in self.worker_pace.learns_from:
             self.worker_pace.observe(label, (t1 - t0) * self.fps)
-        return [GestureEvent(label, t0, t1, score, margin, ll, int(seg.size))]
+        gun_decoded = (
+            self.screw_index >= 0
+            and end <= self.gun_final
+            and bool(np.any(self.gun_decided[np.arange(start, end + 1) % r]))
+        )
+        return [GestureEvent(label, t0, t1, score, margin, ll, int(seg.size), gun_decoded)]
 
     def step(
         self,
