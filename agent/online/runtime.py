@@ -9,7 +9,6 @@ opens a claw: the interlock is default-deny and sees only the current frame.
 
 from __future__ import annotations
 
-
 import json
 import math
 from collections import Counter

@@ -281,3 +281,31 @@ def test_the_spotter_sees_the_hands_speed_dated_to_the_windows_middle(cfg, model
     motion = sp.obs.value[MOTION]
     assert not motion[[(e - j) % r for j in range(sp.motion.delay_frames)]].any()
     assert motion[(e - sp.motion.delay_frames) % r].any() or states[-1] in (None, -1)
+
+
+def test_late_fusion_keeps_the_label_the_decoder_weighed_the_gun_for(cfg, model, monkeypatch):
+    from agent.fusion.motion import GunMotion, SegmentVerdict
+    from agent.online.runtime import FrameReport
+    from agent.spotting.interface import GestureEvent
+
+    agent, _, _, _ = _agent(cfg, model)
+    # the gun ran through the whole span, yet the span alone looks like a join to the HMMs
+    monkeypatch.setattr(
+        agent.motion, "segment_verdict", lambda a, b: SegmentVerdict(GunMotion.MOVING, 0.9, b - a, 0.0, 0.0)
+    )
+    classes = [int(c) for c in model.classifier.classes_]
+    ll = np.full(len(classes), -30.0)
+    ll[classes.index(3)], ll[classes.index(4)] = -1.0, -10.0
+    alone = agent.fusion.apply(
+        ll[agent.gesture_cols], agent.motion.segment_verdict(1.0, 5.0), ll[agent.gesture_cols] * 60
+    )
+    assert alone.label == 3 and not alone.depth_only  # what relabelling the span alone gives
+    events = [
+        GestureEvent(4, 1.0 + 10 * k, 5.0 + 10 * k, -10.0, -9.0, ll, 60, gun_decoded=k == 0) for k in (0, 1)
+    ]
+    agent._pending.extend(events)
+    agent._fuse_ready(FrameReport(30.0, 0, None, 0, np.zeros(6)), 30.0, final=True)
+    decoded, relabelled = agent.gestures
+    assert (decoded["label"], decoded["spotted_label"], decoded["depth_label"]) == (4, 4, 3)
+    assert decoded["fused"].endswith(":decoder")
+    assert relabelled["label"] == 3 and relabelled["fused"].endswith(":sustained_motion")

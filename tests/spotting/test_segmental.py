@@ -712,6 +712,41 @@ def test_gun_states_arriving_late_decode_like_states_known_at_once():
     assert [e.label for e in expected] == [4, 2] * 3
 
 
+def test_events_say_whether_the_decoder_had_the_guns_states_through_them():
+    x, gun = _screw_stream()
+    t = np.arange(x.size) / 15.0
+
+    def spotter(with_gun=True):
+        return SegmentalSpotter(
+            _screw_bank(),
+            [0, 4, 2],
+            _screw_model(),
+            {},
+            15.0,
+            commit_lag_frames=10,
+            topology="ergodic",
+            gun=_GUN if with_gun else None,
+            gun_wait_frames=12,
+        )
+
+    decided = decode_symbols(spotter(), x, t, gun)
+    assert [e.label for e in decided] == [4, 2] and all(e.gun_decoded for e in decided)
+    # the detector ran but never knew (bias unknown): the decoder was depth-only
+    unknown = decode_symbols(spotter(), x, t, np.full(x.size, -1))
+    assert unknown and not any(e.gun_decoded for e in unknown)
+    # states that never came (a dead IMU): committed after the wait, without them
+    assert not any(e.gun_decoded for e in decode_symbols(spotter(), x, t))
+    assert not any(e.gun_decoded for e in decode_symbols(spotter(with_gun=False), x, t))
+    # states decided only up to the screwing's middle: its end was decoded without them
+    sp = spotter()
+    events = []
+    for k in range(x.size):
+        sp.observe_gun(lambda tt: gun[np.rint(np.asarray(tt) * 15).astype(int)], min(t[k], t[25]))
+        events += sp.step(int(x[k]), float(t[k])).events
+    events += sp.flush()
+    assert events and not any(e.gun_decoded for e in events)
+
+
 def test_a_segment_waits_for_the_gun_then_commits_without_it():
     x, _ = _screw_stream()
     lag, wait = 10, 12
