@@ -113,6 +113,35 @@ def adapt_motion(seg: dict, recordings: list, tau: float) -> dict:
     return out
 
 
+def adapt_fillers(seg: dict, clf: SequenceClassifier, pieces: list, tau: float) -> dict:
+    """The stream's filler HMMs (``null_hmm``, and ``hold_hmm`` of the pauses after a take)
+    with their emissions MAP-adapted on the worker's pauses among ``pieces`` [(X, label, t0,
+    t1)], as the gestures' are: the same ``tau``, the codebook and the transitions kept. A
+    worker's rest pose is theirs as much as their gestures are, and the stream decodes pauses
+    with these models, not with the classifier's null class."""
+    from agent.recognition.adapt import map_adapt_emissions
+    from agent.spotting.fitting import is_hold_gap
+    from agent.spotting.models import null_hmm_from_manifest, null_hmm_to_manifest
+
+    tau = _check_tau(tau)
+    if math.isinf(tau):
+        return seg
+    gestures = np.array([(label, a, b) for _, label, a, b in pieces if label > 0], float).reshape(-1, 3)
+    n_symbols = int(clf.bank_.n_symbols)
+    out = seg
+    for key, hold in (("null_hmm", False), ("hold_hmm", True)):
+        if key not in seg:
+            continue
+        pauses = [x for x, label, a, _ in pieces if label == 0 and is_hold_gap(gestures, a) == hold]
+        if not pauses:
+            continue
+        hmm = map_adapt_emissions(null_hmm_from_manifest(seg[key], n_symbols, key), clf.quantize(pauses), tau)
+        if out is seg:
+            out = copy.deepcopy(seg)
+        out[key] = null_hmm_to_manifest(hmm)
+    return out
+
+
 def adapt_in_memory(
     clf: SequenceClassifier,
     extras: dict,
@@ -133,8 +162,8 @@ def adapt_in_memory(
     out = copy.deepcopy(extras)
     seg = out.get("spotting", {}).get("segmental")
     if seg:
-        out["spotting"]["segmental"] = adapt_motion(
-            adapt_segmental(seg, use, fps, duration_tau), motion or [], tau
+        out["spotting"]["segmental"] = adapt_fillers(
+            adapt_motion(adapt_segmental(seg, use, fps, duration_tau), motion or [], tau), clf, use, tau
         )
     return new, out
 

@@ -75,8 +75,10 @@ def test_adapting_keeps_the_codebook_moves_the_emissions_and_records_provenance(
     seg_a = load_model(base).extras["spotting"]["segmental"]
     seg_b = load_model(out).extras["spotting"]["segmental"]
     assert seg_a["log_mean"] != seg_b["log_mean"]
-    # ... and so did its hand-speed model
+    # ... and so did its hand-speed model and the stream's pause filler, its transitions kept
     assert seg_a["motion"]["log_ratio"] != seg_b["motion"]["log_ratio"]
+    assert seg_a["null_hmm"]["emissionprob"] != seg_b["null_hmm"]["emissionprob"]
+    assert seg_a["null_hmm"]["transmat"] == seg_b["null_hmm"]["transmat"]
 
 
 def test_adapting_on_one_cycle_fits_the_workers_next_cycle_better(base, w2, cached, tmp_path):
@@ -163,3 +165,47 @@ def test_adapting_the_hand_speed_model_on_the_base_workers_own_data_keeps_it():
     assert np.allclose(same, lr0, atol=0.2)
     with pytest.raises(ValueError, match="tau"):
         adapt_motion(seg, [_motion_session(0, 0)], -1.0)
+
+
+class _Codebook:
+    """Pieces whose features are their symbols already (one column)."""
+
+    class bank_:
+        n_symbols = 4
+
+    @staticmethod
+    def quantize(xs):
+        return [np.asarray(x[:, 0], np.int64) for x in xs]
+
+
+def _filler_section():
+    from agent.recognition.hmm import DiscreteHMM
+    from agent.spotting.models import null_hmm_to_manifest
+
+    flat = DiscreteHMM(np.array([0.5, 0.5]), np.array([[0.9, 0.1], [0.2, 0.8]]), np.full((2, 4), 0.25))
+    return {"null_hmm": null_hmm_to_manifest(flat), "hold_hmm": null_hmm_to_manifest(flat)}
+
+
+def test_adapting_the_fillers_learns_the_workers_pauses_apart_after_a_take():
+    from agent.training.adapting import adapt_fillers
+
+    def piece(symbol, label, a, b):
+        return (np.full((12, 1), float(symbol)), label, a, b)
+
+    # a take (G1), the worker's hold (symbol 2), a join, a rest (symbol 3), a screwing
+    pieces = [piece(0, 1, 0.0, 2.0), piece(2, 0, 2.0, 3.0), piece(1, 3, 3.0, 5.0), piece(3, 0, 5.0, 6.0)]
+    pieces.append(piece(1, 4, 6.0, 9.0))
+    seg = _filler_section()
+    out = adapt_fillers(seg, _Codebook, pieces, tau=10.0)
+    hold, null = (np.array(out[k]["emissionprob"]) for k in ("hold_hmm", "null_hmm"))
+    assert np.all(hold[:, 2] > 0.4) and np.all(hold[:, 3] < 0.25)
+    assert np.all(null[:, 3] > 0.4) and np.all(null[:, 2] < 0.25)
+    for k in ("hold_hmm", "null_hmm"):
+        assert out[k]["transmat"] == seg[k]["transmat"] and out[k]["startprob"] == seg[k]["startprob"]
+    assert seg == _filler_section()  # the base model's section is not touched
+    # no prior weight left, or no pause seen: nothing moves
+    assert adapt_fillers(seg, _Codebook, pieces, tau=float("inf")) == seg
+    assert adapt_fillers(seg, _Codebook, [p for p in pieces if p[1] > 0], tau=10.0) == seg
+    # a stronger prior moves less
+    held = np.array(adapt_fillers(seg, _Codebook, pieces, tau=100.0)["hold_hmm"]["emissionprob"])
+    assert np.all(held[:, 2] > 0.25) and np.all(held[:, 2] < hold[:, 2])
