@@ -5,6 +5,7 @@
     python tools/make_dataset.py --out /tmp/wc-quick --quick      # 2 workers x 2 cycles, for CI
     python tools/make_dataset.py --out data/workcell-dr-16 --randomised 16   # domain randomisation
     python tools/make_dataset.py --out data/inspection --inspection 0.6 --workers 5 --cycles 4
+    python tools/make_dataset.py --out data/dev-4343 --seed 4343 --workers 4 --cycles 5   # new people
 
 ``--randomised N``: N sessions of population workers, each in a cell of its own (camera pose,
 bench, fixtures, depth noise drawn by ``agent.sim.population.WORKCELL_DR``); each session's cell
@@ -136,15 +137,13 @@ def main(argv=None) -> int:
         metavar="SHARE",
         help=f"share of cycles with an inspection of the assembly (label {INSPECTION}, G{INSPECTION}; default 0: none)",
     )
-    ap.add_argument("--workers", type=int, default=None, help="only the first N workers (with --inspection)")
-    ap.add_argument("--cycles", type=int, default=None, help="cycles per worker (with --inspection)")
+    ap.add_argument("--workers", type=int, default=None, help="only the first N workers of the seed")
+    ap.add_argument("--cycles", type=int, default=None, help="cycles per worker (default: the cell's share)")
     args = ap.parse_args(argv)
     if args.randomised is not None and args.randomised < 1:
         ap.error(f"--randomised must be >= 1, got {args.randomised}")
     if not 0.0 <= args.inspection <= 1.0:
         ap.error(f"--inspection must be within 0..1, got {args.inspection}")
-    if (args.workers is not None or args.cycles is not None) and args.inspection == 0:
-        ap.error("--workers and --cycles size an inspection dataset: give --inspection SHARE")
     for name in ("workers", "cycles"):
         v = getattr(args, name)
         if v is not None and v < 1:
@@ -162,6 +161,8 @@ def main(argv=None) -> int:
             ap.error(f"--resolution must look like 640x480, got {args.resolution!r}")
         resolution = (w, h)
     resolution = resolution or cell.resolution
+    # another seed is other people: the dataset says so in its id
+    seed_tag = "" if args.seed == cell.seed else f"-seed{args.seed}"
     cell = dataclasses.replace(cell, seed=args.seed)
     cfg = load_config(args.config)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -201,6 +202,7 @@ def main(argv=None) -> int:
             cycles = [args.cycles] * n_workers
         dataset_id = (
             cell.name
+            + seed_tag
             + realism_tag
             + ("-quick" if args.quick else "")
             + (f"-inspection-{args.inspection:g}" if args.inspection else "")

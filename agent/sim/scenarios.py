@@ -21,7 +21,8 @@ from agent.sim.cells import moved_camera, random_cell_config
 from agent.sim.workers import WorkerProfile, make_workers, scaled_to_stature
 
 #: Seed of the scenario workers (``make_workers(n, seed=WORKERS_SEED)``); no other benchmark,
-#: dataset or test uses it (workcell-7 is seed 7, commissioning 1601, the demo 20261213).
+#: dataset or test uses it (workcell-7 is seed 7, commissioning 1601, the demo 20261213, the
+#: development set of docs/training.md 4343).
 WORKERS_SEED = 1717
 #: Session seed of scenario worker ``i``: SESSION_SEED_BASE + i (workcell-7's sessions are 700+).
 SESSION_SEED_BASE = 171_700
