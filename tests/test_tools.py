@@ -31,3 +31,30 @@ def test_make_dataset_quick_and_render_stills(tmp_path):
     )
     assert r.returncode == 0, r.stderr[-2000:]
     assert sorted(p.name for p in stills.iterdir()) == ["w1_G1.png", "w1_G4.png"]
+
+
+def test_make_dataset_of_other_people_names_their_seed(tmp_path):
+    out = tmp_path / "dev"
+    r = _tool("tools/make_dataset.py", "--out", str(out), "--seed", "4343", "--workers", "1", "--cycles", "1")
+    assert r.returncode == 0, r.stderr[-2000:]
+    m = yaml.safe_load((out / "dataset.yaml").read_text())
+    assert m["dataset_id"] == "workcell-7-seed4343" and m["seed"] == 4343 and m["n_workers"] == 1
+    assert [rec["n_cycles"] for rec in m["recordings"]] == [1]
+    assert m["recordings"][0]["seed"] == 434300
+
+
+def test_bench_perception_on_the_rough_cell_keeps_the_plain_cells_figures(tmp_path):
+    import json
+
+    from agent.sim.realism import Realism
+
+    out = tmp_path / "perception.json"
+    out.write_text(json.dumps({"hand_err_p95_m": 0.07, "meta": {"n_frames": 1}}))
+    r = _tool("tools/bench_perception.py", "--realism", "rough", "--quick", "--json", str(out))
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = json.loads(out.read_text())
+    assert res["hand_err_p95_m"] == 0.07 and res["meta"] == {"n_frames": 1}
+    rough = res["rough_cell"]
+    assert rough["realism"] == Realism.parse("rough").to_dict()
+    assert rough["n_frames"] == 80 and rough["workers"] == [0, 1]
+    assert 0 < rough["hand_err_median_m"] <= rough["hand_err_p95_m"] < 1.0

@@ -53,14 +53,29 @@ class FrameSet:
         return int(self.t.shape[0])
 
 
-def stream(cfg: CellConfig, worker_ids, n_cycles: int, stride: int = 1, resolution=None, max_frames=None):
-    """Yield (session index, SourceItem) for the sessions of ``worker_ids`` of workcell-7."""
+def stream(
+    cfg: CellConfig,
+    worker_ids,
+    n_cycles: int,
+    stride: int = 1,
+    resolution=None,
+    max_frames=None,
+    realism=None,
+):
+    """Yield (session index, SourceItem) for the sessions of ``worker_ids`` of workcell-7 (with
+    ``realism``: what real cells add, :class:`agent.sim.realism.Realism`)."""
     from agent.sim import VirtualCell
 
     workers = WORKCELL.workers()
+    extra = {} if realism is None else {"realism": realism}
     for s, wi in enumerate(worker_ids):
         cell = VirtualCell(
-            cfg, workers[wi], n_cycles=n_cycles, seed=WORKCELL.session_seed(wi), resolution=resolution
+            cfg,
+            workers[wi],
+            n_cycles=n_cycles,
+            seed=WORKCELL.session_seed(wi),
+            resolution=resolution,
+            **extra,
         )
         ks = range(0, len(cell), stride)
         if max_frames is not None:
@@ -499,6 +514,24 @@ def markdown(res: dict) -> str:
         lines.append(
             f"| `{key}` | {op} {tgt} | {_fmt(v, unit)} | {'yes' if ok else 'NO' if ok is not None else '–'} |"
         )
+    rough = res.get("rough_cell")
+    if rough:
+        levels = ", ".join(f"{k} {v:g}" for k, v in rough["realism"].items() if v)
+        lines += [
+            "",
+            f"The same sessions with what real cells add ({levels}; `{rough['command']}`, "
+            f"{rough['n_frames']} frames), chosen setting:",
+            "",
+            "| figure | target | rough cell | met |",
+            "|---|---|---|---|",
+        ]
+        for key in ROUGH_KEYS:
+            op, target = TARGETS[key]
+            v, unit = rough[key], units.get(key, "")
+            ok = v <= target if op == "<=" else v >= target
+            lines.append(
+                f"| `{key}` | {op} {_fmt(target, unit)} | {_fmt(v, unit)} | {'yes' if ok else 'NO'} |"
+            )
     lines += [
         "",
         "Per gesture (chosen):",
@@ -555,6 +588,67 @@ def markdown(res: dict) -> str:
 
 
 # ---------------------------------------------------------------------------- main
+#: the figures of the cell with what real cells add, beside the plain cell's
+ROUGH_KEYS = ("head_err_median_m", "hand_err_median_m", "hand_err_p95_m", "lr_swap_rate", "hand_miss_rate")
+
+
+def rough_cell(args, cfg: CellConfig) -> int:
+    """``--realism``: the chosen perception over workcell-7's sessions rendered with ``args.realism``."""
+    from agent.sim.realism import Realism
+
+    realism = Realism.parse(args.realism)
+    t_start = time.perf_counter()
+    n_cycles = 1 if args.quick else 2
+    workers = [0, 1] if args.quick else list(range(7))
+    chosen, params, _ = variants(cfg)["chosen"]
+    run = Run(chosen, params)
+    truth: dict[str, list] = {"t": [], "session": [], "label": [], "points": [], "visible": [], "torso": []}
+    for s, it in stream(cfg, workers, n_cycles, 1, None, 40 if args.quick else None, realism):
+        run.feed(s, it.frame)
+        tr = it.truth
+        for key, val in (
+            ("t", it.frame.t),
+            ("session", s),
+            ("label", tr.label),
+            ("points", tr.points_m),
+            ("visible", tr.visible),
+            ("torso", tr.torso_angle_rad),
+        ):
+            truth[key].append(val)
+    frames = FrameSet(**{k: np.array(v) for k, v in truth.items()})
+    est, ang, _ = run.arrays()
+    overall = score(frames, est, ang)
+    out = {
+        **{k: overall[k] for k in ROUGH_KEYS},
+        "realism": realism.to_dict(),
+        "per_gesture": score_by_gesture(frames, est, ang),
+        "n_frames": len(frames),
+        "n_cycles": n_cycles,
+        "workers": workers,
+        "command": "python tools/bench_perception.py --realism " + args.realism,
+        "seconds": round(time.perf_counter() - t_start, 1),
+    }
+    for key in ROUGH_KEYS:
+        op, target = TARGETS[key]
+        ok = out[key] <= target if op == "<=" else out[key] >= target
+        print(f"rough cell {key:24s} {out[key]:10.4f}  target {op} {target:<6g} {'ok' if ok else 'NOT MET'}")
+    json_path = (
+        args.json
+        if args.json is not None
+        else (None if args.quick else REPO / "docs/benchmarks/perception.json")
+    )
+    md_path = args.md if args.md is not None else (None if args.quick else REPO / "docs/benchmarks.md")
+    if json_path is not None:
+        res = json.loads(json_path.read_text()) if json_path.exists() else {}
+        res["rough_cell"] = out
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        json_path.write_text(json.dumps(res, indent=2, default=float) + "\n", encoding="utf-8")
+        if md_path is not None and "meta" in res:
+            write_section(md_path, "perception", markdown(res))
+    print(f"done in {time.perf_counter() - t_start:.0f} s")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument(
@@ -571,10 +665,19 @@ def main(argv=None) -> int:
         default=None,
         help="only these variants (chosen is always run); a check, writes nothing unless --json/--md",
     )
+    ap.add_argument(
+        "--realism",
+        default=None,
+        metavar="LEVELS",
+        help="the chosen perception on workcell-7 with what real cells add ('rough' or name=level,..., "
+        "agent/sim/realism.py): its figures go under 'rough_cell' of the JSON, every other key kept",
+    )
     args = ap.parse_args(argv)
 
     cfg = load_config()
     quick = args.quick
+    if args.realism is not None:
+        return rough_cell(args, cfg)
     n_cycles = 1 if quick else 2
     workers = [0, 1] if quick else list(range(7))
     max_frames = 40 if quick else None
