@@ -225,7 +225,7 @@ def write_markdown(r: dict) -> None:
         "## Per-worker adaptation (leave-one-worker-out)",
         "",
         f"`{r['command']}`: {r['n_folds']} folds ({', '.join(r['workers'])}) of {r['dataset'][0]}; each "
-        "fold's model trained on the other workers, MAP-adapted (emissions, durations and hand-speed model) on the held-out "
+        "fold's model trained on the other workers, MAP-adapted (emissions, the stream's fillers, durations and hand-speed model) on the held-out "
         f"worker's first cycles, scored on its cycles after the last of them ({r['n_scored']} gestures); (tau, "
         "duration_tau) chosen per fold on its training workers by inner event F1 (chosen: "
         f"{chosen}). "
@@ -239,7 +239,12 @@ def write_markdown(r: dict) -> None:
             "",
             f"With the spotter's hand-speed model left as the base model's (`{ref['command']}`): event F1 "
             + ", ".join(f"{ref[f'event_f1_adapted_{k}_cycles']:.4f}" for k in r["cycles"])
-            + f" after {', '.join(map(str, r['cycles']))} cycles (unadapted {ref['event_f1_unadapted']:.4f}).",
+            + f" after {', '.join(map(str, r['cycles']))} cycles (unadapted {ref['event_f1_unadapted']:.4f})"
+            + (
+                "."
+                if ref.get("spotting_specs_sha256") == r.get("spotting_specs_sha256")
+                else "; an earlier run, with other spotting specs and code, not comparable figure for figure."
+            ),
         ]
     write_section(ROOT / "docs" / "benchmarks.md", "adaptation", "\n".join(body))
 
