@@ -58,3 +58,27 @@ def test_bench_perception_on_the_rough_cell_keeps_the_plain_cells_figures(tmp_pa
     assert rough["realism"] == Realism.parse("rough").to_dict()
     assert rough["n_frames"] == 80 and rough["workers"] == [0, 1]
     assert 0 < rough["hand_err_median_m"] <= rough["hand_err_p95_m"] < 1.0
+
+
+def test_bench_fusions_cell_imu_sessions_run_the_gun_detector(monkeypatch):
+    import numpy as np
+
+    from agent.config import load_config
+    from agent.records import ImuBatch
+    from agent.sim import VirtualCell, workcell7
+    from agent.training import dataset
+
+    monkeypatch.syspath_prepend(str(ROOT / "tools"))
+    import bench_fusion
+
+    cell = VirtualCell(load_config(), workcell7().workers()[0], n_cycles=1, seed=5)
+    s = cell.imu
+    session = bench_fusion.CellImuSession(
+        "w1",
+        np.arange(cell.n_frames) / cell.fps,
+        {},
+        ImuBatch(s.board_t, s.host_t, s.counter, s.accel_mps2, s.gyro_rps),
+        s.sensor,
+    )
+    det = dataset.session_gun_detector(session)
+    assert det.decided_until_s > 0.5 * session.t[-1]

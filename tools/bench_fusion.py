@@ -119,6 +119,8 @@ class CellImuSession:
     truth: dict
     imu: ImuBatch
     sensor: str
+    #: workcell-7's sessions have no cell of their own (the detector runs with the config's)
+    config: None = None
 
 
 def cell_imu_sessions() -> list[CellImuSession]:
