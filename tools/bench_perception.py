@@ -84,6 +84,24 @@ def stream(
             yield s, cell.item(k)
 
 
+def _new_truth() -> dict[str, list]:
+    return {"t": [], "session": [], "label": [], "points": [], "visible": [], "torso": []}
+
+
+def _append_truth(truth: dict[str, list], session: int, item) -> None:
+    """One frame's truth (what :class:`FrameSet` holds) appended to ``truth``."""
+    tr = item.truth
+    for key, val in (
+        ("t", item.frame.t),
+        ("session", session),
+        ("label", tr.label),
+        ("points", tr.points_m),
+        ("visible", tr.visible),
+        ("torso", tr.torso_angle_rad),
+    ):
+        truth[key].append(val)
+
+
 class Run:
     """One perceiver variant fed a stream; collects its estimates."""
 
@@ -602,19 +620,10 @@ def rough_cell(args, cfg: CellConfig) -> int:
     workers = [0, 1] if args.quick else list(range(7))
     chosen, params, _ = variants(cfg)["chosen"]
     run = Run(chosen, params)
-    truth: dict[str, list] = {"t": [], "session": [], "label": [], "points": [], "visible": [], "torso": []}
+    truth = _new_truth()
     for s, it in stream(cfg, workers, n_cycles, 1, None, 40 if args.quick else None, realism):
         run.feed(s, it.frame)
-        tr = it.truth
-        for key, val in (
-            ("t", it.frame.t),
-            ("session", s),
-            ("label", tr.label),
-            ("points", tr.points_m),
-            ("visible", tr.visible),
-            ("torso", tr.torso_angle_rad),
-        ):
-            truth[key].append(val)
+        _append_truth(truth, s, it)
     frames = FrameSet(**{k: np.array(v) for k, v in truth.items()})
     est, ang, _ = run.arrays()
     overall = score(frames, est, ang)
@@ -691,23 +700,14 @@ def main(argv=None) -> int:
             ap.error(f"unknown variant(s) {', '.join(unknown)}; known: {', '.join(vs)}")
         vs = {k: v for k, v in vs.items() if k == "chosen" or k in args.variants}
     runs = {name: Run(c, params) for name, (c, params, _) in vs.items()}
-    truth = {"t": [], "session": [], "label": [], "points": [], "visible": [], "torso": []}
+    truth = _new_truth()
     speed_frames = []
     for s, it in stream(cfg, workers, n_cycles, 1, None, max_frames):
         for run in runs.values():
             run.feed(s, it.frame)
         if len(speed_frames) < n_speed:
             speed_frames.append(it.frame)
-        tr = it.truth
-        for key, val in (
-            ("t", it.frame.t),
-            ("session", s),
-            ("label", tr.label),
-            ("points", tr.points_m),
-            ("visible", tr.visible),
-            ("torso", tr.torso_angle_rad),
-        ):
-            truth[key].append(val)
+        _append_truth(truth, s, it)
     frames = FrameSet(**{k: np.array(v) for k, v in truth.items()})
     est, ang, _ = runs["chosen"].arrays()
     overall = score(frames, est, ang)
@@ -736,22 +736,13 @@ def main(argv=None) -> int:
         "scipy_ms": g320[1],
     }
     run640 = None
-    frames640, truth640 = [], {"t": [], "session": [], "label": [], "points": [], "visible": [], "torso": []}
+    frames640, truth640 = [], _new_truth()
     c640 = chosen.with_camera(chosen.camera.at_resolution(640, 480))
     run640 = Run(c640)
     for s, it in stream(chosen, [0], 1, 1, (640, 480), n_speed):
         run640.feed(s, it.frame)
         frames640.append(it.frame)
-        tr = it.truth
-        for key, val in (
-            ("t", it.frame.t),
-            ("session", s),
-            ("label", tr.label),
-            ("points", tr.points_m),
-            ("visible", tr.visible),
-            ("torso", tr.torso_angle_rad),
-        ):
-            truth640[key].append(val)
+        _append_truth(truth640, s, it)
     g640 = geodesic_timing(speed_pairs(Perceiver(c640, keep_debug=True), frames640), *geo_args)
     cpu, wall = perception_ms(c640, frames640)
     speed["640"] = {
