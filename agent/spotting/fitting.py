@@ -235,6 +235,13 @@ def _class_pieces(segments: np.ndarray, t_end: float, fps: float, hold: bool = F
     return out
 
 
+def filler_pieces(segments, t_end: float, fps: float, hold: bool = False) -> list:
+    """(label, n_frames) of the filler pieces of one recording's gestures ``segments`` (n, 3)
+    up to ``t_end``: the gaps, cut and labelled as :func:`fit_segment_model` counts them."""
+    segs = np.asarray(segments, float).reshape(-1, 3)
+    return [(lab, n) for lab, n in _class_pieces(segs, float(t_end), fps, hold) if lab <= NO_GESTURE]
+
+
 def is_hold_gap(segments, t: float) -> bool:
     """Does time ``t`` (s) fall in a pause after a take? (training: which filler a piece trains)"""
     segments = np.asarray(segments, float)

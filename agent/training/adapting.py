@@ -1,8 +1,10 @@
 """Adapting a trained model to one worker from a few of their labelled cycles; adding a gesture.
 
-MAP re-estimation (:mod:`agent.recognition.adapt`) of every class's HMM emissions, of the
-segmental spotter's log-normal durations and of its hand-speed model (:func:`adapt_motion`); the
-scaler, the codebook, the transitions, the null fillers and the fusion are kept. ``tools/train_offline.py --adapt MODEL --data DIR --out OUT``.
+MAP re-estimation (:mod:`agent.recognition.adapt`) of every class's HMM emissions (the
+stream's fillers' too), of the segmental spotter's log-normal durations (gestures' and
+fillers') and of its hand-speed model (:func:`adapt_motion`); the scaler, the codebook, the
+transitions and the fusion are kept. ``tools/train_offline.py --adapt MODEL --data DIR --out
+OUT``.
 
 :func:`add_gesture_model`: one more gesture (G6, ...) from its labelled examples
 (:mod:`agent.recognition.add_class`). ``tools/train_offline.py --add-class G6 --model MODEL
@@ -55,10 +57,23 @@ def adaptation_segments(session: dataset.Session, X: np.ndarray, t_end: float) -
 
 
 def adapt_segmental(seg: dict, pieces: list, fps: float, tau: float) -> dict:
-    """The spotter's durations of the classes seen in ``pieces`` (MAP, log-normal), widened bounds."""
+    """The spotter's durations (MAP, log-normal), widened bounds: of the gesture classes seen in
+    ``pieces``, and of the stream's fillers (null, and the hold after a take) on the gaps between
+    those gestures, cut into pieces as at training
+    (:func:`agent.spotting.fitting.filler_pieces`): how long a worker holds a part before
+    joining it is theirs, and it tells the decoder where the join begins."""
+    from agent.spotting.fitting import filler_pieces
+    from agent.spotting.models import NULL_HOLD
+
     out = copy.deepcopy(seg)
+    gestures = [(label, a, b) for _, label, a, b in pieces if label > 0]
+    t_end = max((b for *_, b in pieces), default=0.0)
+    fillers = filler_pieces(gestures, t_end, fps, hold=NULL_HOLD in out["classes"])
     for i, c in enumerate(out["classes"]):
-        frames = [max(1.0, round((b - a) * fps)) for _, label, a, b in pieces if label == c and c > 0]
+        if c > 0:
+            frames = [max(1.0, round((b - a) * fps)) for _, label, a, b in pieces if label == c]
+        else:
+            frames = [max(1.0, n) for label, n in fillers if label == c]
         if not frames:
             continue
         g = map_adapt_duration(out["log_mean"][i], out["log_std"][i], frames, tau)
@@ -66,7 +81,7 @@ def adapt_segmental(seg: dict, pieces: list, fps: float, tau: float) -> dict:
         lo = max(1, int(math.floor(math.exp(g.mean - 2 * g.std))))
         hi = int(math.ceil(math.exp(g.mean + 2 * g.std)))
         out["min_frames"][i] = min(int(out["min_frames"][i]), lo, int(min(frames)))
-        out["max_frames"][i] = max(int(out["max_frames"][i]), hi, int(max(frames)))
+        out["max_frames"][i] = max(int(out["max_frames"][i]), hi, int(math.ceil(max(frames))))
     return out
 
 

@@ -209,3 +209,46 @@ def test_adapting_the_fillers_learns_the_workers_pauses_apart_after_a_take():
     # a stronger prior moves less
     held = np.array(adapt_fillers(seg, _Codebook, pieces, tau=100.0)["hold_hmm"]["emissionprob"])
     assert np.all(held[:, 2] > 0.25) and np.all(held[:, 2] < hold[:, 2])
+
+
+def _duration_section():
+    from agent.spotting.models import NULL_HOLD
+
+    # log-normal durations (frames at 10 fps): null ~10, take 20, join 30, hold ~5
+    return {
+        "classes": [0, 1, 3, NULL_HOLD],
+        "log_mean": [float(np.log(10)), float(np.log(20)), float(np.log(30)), float(np.log(5))],
+        "log_std": [0.3, 0.1, 0.2, 0.3],
+        "min_frames": [2, 10, 15, 1],
+        "max_frames": [30, 40, 60, 12],
+    }
+
+
+def test_adapting_the_durations_learns_how_long_the_worker_holds_a_part_before_joining():
+    from agent.spotting.models import NULL_HOLD
+    from agent.training.adapting import adapt_segmental
+
+    def piece(label, a, b):
+        return (np.zeros((3, 1)), label, a, b)
+
+    # two cycles of a take, a hold of 2.5 s (25 frames, five times the base's), a join, a rest
+    pieces = []
+    for t in (0.0, 10.0):
+        pieces += [piece(0, t, t + 1.0), piece(1, t + 1.0, t + 3.0), piece(0, t + 3.0, t + 5.5)]
+        pieces += [piece(3, t + 5.5, t + 8.5), piece(0, t + 8.5, t + 10.0)]
+    seg = _duration_section()
+    out = adapt_segmental(seg, pieces, 10.0, tau=1.0)
+    mean = dict(zip(out["classes"], np.exp(out["log_mean"])))
+    hi = dict(zip(out["classes"], out["max_frames"]))
+    # the prior worth one hold of 5 frames, two of 25 seen: their geometric mean, weighted
+    assert mean[NULL_HOLD] == pytest.approx((5 * 25 * 25) ** (1 / 3)) and hi[NULL_HOLD] >= 25
+    assert abs(mean[1] - 20) < 0.5 and abs(mean[3] - 30) < 0.5  # gestures as long as the base's
+    # the rests (1.0 s from the session's start, 2.5 s between cycles, 1.5 s at the end)
+    assert mean[0] == pytest.approx((10 * 10 * 25 * 15) ** (1 / 4))
+    assert seg == _duration_section()  # the base model's section is not touched
+    same = adapt_segmental(seg, pieces, 10.0, tau=float("inf"))
+    assert same["log_mean"] == seg["log_mean"] and same["log_std"] == seg["log_std"]
+    # no take before a gap: no hold to learn from, the hold's law is kept
+    no_take = [p for p in pieces if p[1] != 1]
+    kept = adapt_segmental(seg, no_take, 10.0, tau=1.0)
+    assert kept["log_mean"][3] == seg["log_mean"][3] and kept["log_mean"][0] != seg["log_mean"][0]
