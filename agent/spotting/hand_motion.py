@@ -13,9 +13,10 @@ from collections import deque
 
 import numpy as np
 
-#: the speed window: a third of a second at 15 frames/s (one frame's perception noise is 1-2 cm,
-#: so one frame's displacement is mostly noise)
-MOTION_WINDOW_FRAMES = 5
+#: the speed window: about half a second at 15 frames/s. One frame's perception noise is 1-2 cm,
+#: which over a third of a second reads 0.05-0.09 m/s, at the slow bin's edge: a still hand
+#: in a pause looked like a join's start (docs/decisions/spotting-hand-speed.md)
+MOTION_WINDOW_FRAMES = 7
 #: speed bins (m/s): resting, slow (a fidget, a join's pushes), moving, reaching
 MOTION_EDGES_M_S = (0.03, 0.08, 0.2)
 #: a state per pair of bins (left, right) rather than the faster hand's bin
@@ -23,7 +24,7 @@ MOTION_PER_HAND = True
 #: the state pushed at frame e is the motion around frame e - this (the window's middle: a
 #: trailing window dates a move's onset late by half its length; the spotter re-decodes the
 #: frames since)
-MOTION_DELAY_FRAMES = 2
+MOTION_DELAY_FRAMES = 3
 
 
 def motion_n_bins(edges_m_s, per_hand: bool) -> int:
