@@ -251,7 +251,7 @@ SEG = ("spotting", "segmental")
         (
             SEG + ("motion", "delay_frames"),
             9,
-            "extras.spotting.segmental.motion.delay_frames: is 9, must be within 0..5",
+            "extras.spotting.segmental.motion.delay_frames: is 9, must be within 0..7",
         ),
         (
             SEG + ("motion", "log_ratio", 6),
