@@ -85,7 +85,12 @@ def stream(
 
 
 def _new_truth() -> dict[str, list]:
-    return {"t": [], "session": [], "label": [], "points": [], "visible": [], "torso": []}
+    """Empty per-frame lists, one per :class:`FrameSet` field."""
+    return {f.name: [] for f in dataclasses.fields(FrameSet)}
+
+
+def _frame_set(truth: dict[str, list]) -> FrameSet:
+    return FrameSet(**{k: np.array(v) for k, v in truth.items()})
 
 
 def _append_truth(truth: dict[str, list], session: int, item) -> None:
@@ -624,7 +629,7 @@ def rough_cell(args, cfg: CellConfig) -> int:
     for s, it in stream(cfg, workers, n_cycles, 1, None, 40 if args.quick else None, realism):
         run.feed(s, it.frame)
         _append_truth(truth, s, it)
-    frames = FrameSet(**{k: np.array(v) for k, v in truth.items()})
+    frames = _frame_set(truth)
     est, ang, _ = run.arrays()
     overall = score(frames, est, ang)
     out = {
@@ -708,7 +713,7 @@ def main(argv=None) -> int:
         if len(speed_frames) < n_speed:
             speed_frames.append(it.frame)
         _append_truth(truth, s, it)
-    frames = FrameSet(**{k: np.array(v) for k, v in truth.items()})
+    frames = _frame_set(truth)
     est, ang, _ = runs["chosen"].arrays()
     overall = score(frames, est, ang)
     per_gesture = score_by_gesture(frames, est, ang)
@@ -754,7 +759,7 @@ def main(argv=None) -> int:
         "scipy_ms": g640[1],
     }
     e640, a640, _ = run640.arrays()
-    acc640 = score(FrameSet(**{k: np.array(v) for k, v in truth640.items()}), e640, a640)
+    acc640 = score(_frame_set(truth640), e640, a640)
     first, first_cpu = first_frame_seconds(speed_frames[len(speed_frames) // 2].depth_mm, (320, 240))
 
     res = {
