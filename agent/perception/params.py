@@ -32,6 +32,7 @@ BODY_LENGTHS = (
     "side_radius_m",
     "side_dead_zone_m",
     "hand_max_behind_head_m",
+    "hand_core_edge_mm",
 )
 
 
@@ -158,6 +159,9 @@ class PerceptionParams:
     #: For the opening, a step up of more than hand_core_edge_mm from a pixel lower than
     #: hand_core_edge_low_m above the bench is an edge: the gun on the bench beside a forearm
     #: would otherwise widen the forearm enough for the disc.
+    #: The step must be larger than the one from a hand resting on the bench up to its own
+    #: wrist and forearm, a body length: a tall worker's thicker forearm otherwise makes his
+    #: resting hand the low side of an edge, and the hand loses its core.
     hand_core_step_edges: bool = _f(True)
     hand_core_edge_mm: float = _f(60.0, 0.0, lo_open=True)
     hand_core_edge_low_m: float = _f(0.09)

@@ -50,6 +50,8 @@ def test_the_body_scale_follows_the_upright_head_height(cfg):
     s = p.scaled(1.2)
     assert s.head_to_shoulder_drop_m == pytest.approx(1.2 * p.head_to_shoulder_drop_m)
     assert s.max_jump_mm == round(1.2 * p.max_jump_mm)
+    # the step from a resting hand up to its wrist grows with the forearm's thickness
+    assert s.hand_core_edge_mm == pytest.approx(1.2 * p.hand_core_edge_mm)
     assert s.hand_core_radius_m == p.hand_core_radius_m  # set by the parts, not the body
     with pytest.raises(ValueError, match=r"perception.body_scale_max: must be within \[1, inf\]"):
         dataclasses.replace(p, body_scale_max=0.9)
