@@ -15,7 +15,7 @@ from agent.records import DepthFrame
 from agent.sim.cells import moved_camera
 from agent.sim.scenarios import camera_at_height
 
-from .scenes import Worker
+from .scenes import Capsule, Scene, Worker
 
 HAND_TOL_M = 0.04
 FPS = 15.0
@@ -29,8 +29,13 @@ def cfg():
 def _hands_after_upright(cfg, worker: Worker, params=None, n=None):
     """The last posture of ``n`` frames of ``worker`` standing still (enough for his upright
     height), and the perceiver."""
+    return _hands_after_upright_in(cfg, worker.scene(), params, n)
+
+
+def _hands_after_upright_in(cfg, scene, params=None, n=None):
+    """As :func:`_hands_after_upright`, for a scene built around a worker."""
     p = Perceiver(cfg, params, keep_debug=True)
-    depth = worker.scene().render(cfg)
+    depth = scene.render(cfg)
     n = n or (p.params.head_ref_min_frames + 2)
     for k in range(n):
         post = p.process(DepthFrame(k, k / FPS, depth))
@@ -124,3 +129,25 @@ def test_a_hand_cut_by_the_image_border_keeps_its_core(cfg):
     off = dataclasses.replace(PerceptionParams.from_config(shifted), hand_core_border_inside=False)
     post_off, _ = _hands_after_upright(shifted, worker, off)
     assert not post_off.right_found or _hand_err(post_off, worker, "right") > 0.1
+
+
+def test_a_tall_workers_hand_under_his_forearm_keeps_its_core(cfg):
+    # a 1.94 m head top (scale 1.2): each forearm comes down over the back of its resting hand,
+    # its underside a step above the hand's top that is larger than the reference worker's
+    # step edge and smaller than his own
+    scale = 1.2
+    worker = Worker(height_m=1.62 * scale, scale=scale)
+    top = worker.bench_top_m
+    forearms = [
+        Capsule((hx + sx * 0.03, hy - 0.12, top + 0.135), (hx, hy - 0.04, top + 0.105), 0.045 * scale)
+        for sx, (hx, hy) in ((-1.0, worker.left_hand), (1.0, worker.right_hand))
+    ]
+    scene = Scene(worker.parts() + forearms)
+    post, p = _hands_after_upright_in(cfg, scene)
+    for side in ("left", "right"):
+        assert _hand_err(post, worker, side) < HAND_TOL_M, side
+    # with the reference worker's step edge, his hands lose their core and the forearms are taken
+    fixed = dataclasses.replace(p.params, hand_core_edge_mm=p.params.hand_core_edge_mm / p.debug.body_scale)
+    post, _ = _hands_after_upright_in(cfg, scene, fixed)
+    for side in ("left", "right"):
+        assert _hand_err(post, worker, side) > 2 * HAND_TOL_M, side
