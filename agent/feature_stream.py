@@ -5,8 +5,6 @@ exactly what the model was trained on:
 
 - ``paper``: the paper's 10-D vector (agent.features.paper_features);
 - ``normalised``: the morphology-normalised 10-D variant (agent.features.NormalisedFeatures);
-- ``bench``: the same with the hands' heights measured above the bench top (the cell config's
-  ``bench.top_height_m``, given to the stream): holds across statures and bench heights;
 - either with ``+velocity``: the vector's rate of change (per second, over ``velocity_frames``)
   appended, 20-D.
 
@@ -23,7 +21,7 @@ import numpy as np
 from agent.features import N_FEATURES, NormalisedFeatures, paper_features
 from agent.records import Posture
 
-FEATURE_SETS = ("paper", "normalised", "bench", "paper+velocity", "normalised+velocity", "bench+velocity")
+FEATURE_SETS = ("paper", "normalised", "paper+velocity", "normalised+velocity")
 
 
 def check_feature_set(name: str) -> str:
@@ -37,33 +35,18 @@ def n_features(name: str) -> int:
 
 
 class FeatureStream:
-    """Stateful per session: ``push(posture) -> (D,) float64 or None``.
+    """Stateful per session: ``push(posture) -> (D,) float64 or None``."""
 
-    ``bench_top_m``: the bench top's height (m) of the cell the postures come from; the
-    ``bench`` feature sets need it, the others ignore it.
-    """
-
-    def __init__(
-        self,
-        feature_set: str = "paper",
-        fps: float = 15.0,
-        velocity_frames: int = 2,
-        bench_top_m: float | None = None,
-    ):
+    def __init__(self, feature_set: str = "paper", fps: float = 15.0, velocity_frames: int = 2):
         self.feature_set = check_feature_set(feature_set)
         self.base = feature_set.split("+")[0]
-        if self.base == "bench" and bench_top_m is None:
-            raise ValueError(f"feature set {feature_set!r}: needs the bench top's height (bench_top_m)")
-        self.bench_top_m = bench_top_m if self.base == "bench" else None
         self.velocity = feature_set.endswith("+velocity")
         self.fps = float(fps)
         self.velocity_frames = int(velocity_frames)
         self.reset()
 
     def reset(self) -> None:
-        self._norm = (
-            NormalisedFeatures(bench_top_m=self.bench_top_m) if self.base in ("normalised", "bench") else None
-        )
+        self._norm = NormalisedFeatures() if self.base == "normalised" else None
         self._last = np.full(N_FEATURES, np.nan)
         self._hist: deque = deque(maxlen=self.velocity_frames + 1)
 
@@ -118,11 +101,9 @@ def postures_from_arrays(a: dict) -> list[Posture]:
     return out
 
 
-def features_from_postures(
-    postures, feature_set: str, fps: float, bench_top_m: float | None = None
-) -> np.ndarray:
+def features_from_postures(postures, feature_set: str, fps: float) -> np.ndarray:
     """(T, D) features for a session, NaN rows where there is no vector yet."""
-    fs = FeatureStream(feature_set, fps, bench_top_m=bench_top_m)
+    fs = FeatureStream(feature_set, fps)
     d = n_features(feature_set)
     out = np.full((len(postures), d), np.nan)
     for i, p in enumerate(postures):

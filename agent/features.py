@@ -3,8 +3,7 @@
 ``paper_features``: head xyz, left hand xyz, right hand xyz (cell frame, metres), torso angle
 (radians) -- exactly the paper's vector. ``NormalisedFeatures``: the same ten numbers made
 independent of where the worker stands and how tall he is (see its docstring), for the
-recognition stage to compare; given the bench top's height, its hands' heights are measured
-above the bench instead (the work is done at the bench, whatever the worker's stature). A part not found is NaN in both: what to do about gaps (hold the
+recognition stage to compare. A part not found is NaN in both: what to do about gaps (hold the
 last value, drop the frame) is the recogniser's decision, not invented here.
 """
 
@@ -74,25 +73,14 @@ class NormalisedFeatures:
       the worker stands, how he is turned and how long his arms are;
     - torso angle: unchanged (already an angle).
 
-    With ``bench_top_m`` (the bench top's height above the floor, m), each hand's third number is
-    its height above the bench, unscaled: the parts, the claws and the box are at the bench's
-    height, not at a fraction of the worker's stature, so a tall worker's hands at work are
-    farther below his head (scaled) than any of a shorter training population's, but as high
-    above the bench.
-
     NaN where the part is missing; hands are also NaN while the torso angle is unknown, and
     everything is NaN until a head has been seen.
     """
 
-    def __init__(self, window: int = MORPHOLOGY_WINDOW, bench_top_m: float | None = None):
+    def __init__(self, window: int = MORPHOLOGY_WINDOW):
         if int(window) < 1:
             raise ValueError(f"window: must be >= 1, got {window!r}")
-        if bench_top_m is not None and not (
-            isinstance(bench_top_m, (int, float)) and math.isfinite(bench_top_m)
-        ):
-            raise ValueError(f"bench_top_m: must be a finite height (m) or None, got {bench_top_m!r}")
         self.window = int(window)
-        self.bench_top_m = None if bench_top_m is None else float(bench_top_m)
         self.reset()
 
     def reset(self) -> None:
@@ -124,6 +112,4 @@ class NormalisedFeatures:
             rot = np.array([[c, sn, 0.0], [-sn, c, 0.0], [0.0, 0.0, 1.0]])
             for k in (3, 6):
                 out[k : k + 3] = rot @ (f[k : k + 3] - f[0:3]) * s
-                if self.bench_top_m is not None:
-                    out[k + 2] = f[k + 2] - self.bench_top_m
         return out

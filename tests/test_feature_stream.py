@@ -88,8 +88,8 @@ def test_no_vector_until_every_part_was_seen():
 def test_the_batch_helper_equals_pushing_one_by_one():
     ps = _postures(120, 7)
     for name in FEATURE_SETS:
-        batch = features_from_postures(ps, name, 15.0, bench_top_m=0.92)
-        fs = FeatureStream(name, 15.0, bench_top_m=0.92)
+        batch = features_from_postures(ps, name, 15.0)
+        fs = FeatureStream(name, 15.0)
         assert batch.shape == (len(ps), n_features(name))
         for row, p in zip(batch, ps):
             x = fs.push(p)
@@ -118,19 +118,3 @@ def test_an_unknown_feature_set_is_refused():
     with pytest.raises(ValueError, match="feature set must be one of"):
         check_feature_set("velocity")
     assert n_features("normalised") == 10 and n_features("normalised+velocity") == 20
-
-
-def test_the_bench_sets_need_the_bench_and_measure_hand_heights_above_it():
-    ps = _postures(60, 5, p_missing=0.0)
-    with pytest.raises(ValueError, match="bench_top_m"):
-        FeatureStream("bench+velocity")
-    norm = features_from_postures(ps, "normalised", 15.0)
-    low = features_from_postures(ps, "bench", 15.0, bench_top_m=0.80)
-    high = features_from_postures(ps, "bench", 15.0, bench_top_m=1.00)
-    heights = np.array([[p.left_hand_m[2], p.right_hand_m[2]] for p in ps])
-    np.testing.assert_allclose(low[:, [5, 8]], heights - 0.80, atol=1e-12)
-    np.testing.assert_allclose(high[:, [5, 8]], heights - 1.00, atol=1e-12)
-    # every other number is the normalised set's
-    others = [0, 1, 2, 3, 4, 6, 7, 9]
-    np.testing.assert_array_equal(low[:, others], norm[:, others])
-    assert n_features("bench") == 10 and n_features("bench+velocity") == 20

@@ -69,27 +69,9 @@ def test_hands_in_the_torso_frame():
     np.testing.assert_allclose(f[6:9], [0.2, 0, 0], atol=1e-12)
 
 
-def test_with_the_bench_a_taller_worker_at_the_same_bench_has_the_same_hand_heights():
-    # two workers, 1.60 and 2.00 m, hands at the same places on a 0.92 m bench
-    left, right = [-0.2, 0.3, 0.97], [0.2, 0.35, 1.02]
-    short, tall = ([0, -0.2, h] for h in (1.60, 2.00))
-    n_short, n_tall = NormalisedFeatures(), NormalisedFeatures()
-    b_short, b_tall = NormalisedFeatures(bench_top_m=0.92), NormalisedFeatures(bench_top_m=0.92)
-    for _ in range(5):
-        fs = [f(_posture(h, left, right, 0.0)) for f, h in ((n_short, short), (n_tall, tall))]
-        bs = [f(_posture(h, left, right, 0.0)) for f, h in ((b_short, short), (b_tall, tall))]
-    # head-relative and scaled, the tall worker's hands are lower: out of the short one's range
-    assert fs[1][5] < fs[0][5] - 0.1 and fs[1][8] < fs[0][8] - 0.1
-    np.testing.assert_allclose([bs[0][5], bs[0][8]], [0.05, 0.10], atol=1e-12)
-    np.testing.assert_allclose([bs[1][5], bs[1][8]], [0.05, 0.10], atol=1e-12)
-    np.testing.assert_array_equal(bs[1][[0, 1, 2, 3, 4, 6, 7, 9]], fs[1][[0, 1, 2, 3, 4, 6, 7, 9]])
-
-
 def test_bad_input():
     with pytest.raises(ValueError, match="posture"):
         paper_features(np.zeros(10))
     with pytest.raises(ValueError, match="window"):
         NormalisedFeatures(window=0)
-    with pytest.raises(ValueError, match="bench_top_m"):
-        NormalisedFeatures(bench_top_m=float("nan"))
     assert np.all(np.isnan(NormalisedFeatures()(_posture([np.nan] * 3, [0, 0, 1], [0, 0, 1], 0.0))))

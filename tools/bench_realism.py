@@ -76,15 +76,7 @@ def session(cfg, params, worker, n_cycles, seed, realism: Realism, cache: Path) 
     with np.load(path, allow_pickle=False) as z:
         post = {k[len("posture_") :]: z[k] for k in z.files}
     return Session(
-        worker.worker_id,
-        path,
-        cell.fps,
-        post["t"],
-        post,
-        {},
-        segments,
-        cell.imu_between(-1.0, 0.0),
-        bench_top_m=cfg.bench.top_height_m,
+        worker.worker_id, path, cell.fps, post["t"], post, {}, segments, cell.imu_between(-1.0, 0.0)
     )
 
 

@@ -134,7 +134,7 @@ class CellAgent:
         self.cfg = cfg
         self.model = model
         self.fps = float(ex.features.fps if ex.features.fps is not None else cfg.camera.fps)
-        self.features = FeatureStream(ex.features.name, self.fps, bench_top_m=cfg.bench.top_height_m)
+        self.features = FeatureStream(ex.features.name, self.fps)
         self.scorer = OnlineScorer(clf)
         classes = clf.classes_.astype(int)
         sp = ex.spotting

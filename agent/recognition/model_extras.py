@@ -261,8 +261,7 @@ def check_constructs(extras: Extras, classifier) -> None:
     sp = extras.spotting
     fps = extras.features.fps or 15.0
     steps = (
-        # the bench's height is the cell's, given at start-up; any height builds the same stream
-        ("extras.features", lambda: FeatureStream(extras.features.name, fps, bench_top_m=0.0)),
+        ("extras.features", lambda: FeatureStream(extras.features.name, fps)),
         (
             "extras.spotting",
             lambda: NetworkSpotter(

@@ -50,7 +50,6 @@ class Session:
     imu: ImuBatch
     fingerprint: str = ""  # the perception cache it came from
     config: CellConfig | None = None  # its own cell's config, when the dataset gives it one
-    bench_top_m: float | None = None  # the bench top's height of the cell it was recorded in
 
 
 def perception_fingerprint(cfg: CellConfig) -> str:
@@ -223,7 +222,6 @@ def load_sessions(
                 imu,
                 fp,
                 own,
-                (own or cfg).bench.top_height_m,
             )
         )
     return sessions
@@ -270,9 +268,7 @@ def dataset_identity(data_dir: Path) -> tuple[str, str]:
 
 
 def session_features(session: Session, feature_set: str) -> np.ndarray:
-    return features_from_postures(
-        postures_from_arrays(session.postures), feature_set, session.fps, session.bench_top_m
-    )
+    return features_from_postures(postures_from_arrays(session.postures), feature_set, session.fps)
 
 
 def gesture_segments(session: Session, X: np.ndarray, with_null: bool = True):
