@@ -78,3 +78,26 @@ def test_sim_records_a_session(tmp_path):
     assert "rendered" in r.stdout and rec.stat().st_size > 100_000
     r = _run("sim", "--worker", "9")
     assert r.returncode == 2 and "--worker must be within 1..7" in r.stderr
+
+
+def test_a_replay_without_truth_counts_what_the_agent_did_instead_of_zeros(tmp_path):
+    import json
+
+    rec = tmp_path / "s.garec"
+    assert _run("sim", "--cycles", "1", "--worker", "2", "--out", str(rec)).returncode == 0
+    # cut mid-session: the truth's segments (written at the end) are lost, as a real recording has none
+    cut = tmp_path / "cut.garec"
+    raw = rec.read_bytes()
+    cut.write_bytes(raw[: len(raw) // 2])
+    log = tmp_path / "events.jsonl"
+    r = _run("--quiet", "--log", str(log), "replay", str(cut), "--fast", timeout=300)
+    assert r.returncode == 1 and "read only part of the recording" in r.stderr, r.stderr
+    events = [json.loads(line) for line in log.read_text().splitlines()]
+    n_gestures = sum(e["kind"] == "gesture" for e in events)
+    opens = [e["claw"] for e in events if e["kind"] == "claw_open"]
+    assert n_gestures > 0 and opens
+    assert f"gestures: {n_gestures} recognised (no truth to score them against)" in r.stdout
+    assert (
+        f"claws: {opens.count('right')} right and {opens.count('left')} left opened (not judged: no truth)"
+        in r.stdout
+    )

@@ -121,23 +121,32 @@ def check_complete(res, source, what: str) -> None:
 
 
 def summary(out: dict, log) -> None:
+    """The run's lines for the operator. ``out["score"]`` is None where there is no truth to
+    score against (the live cell, a real recording, a recording cut before its segments): then
+    what the agent did is counted, not judged."""
     res, score, agent = out["result"], out["score"], out["agent"]
-    s = score.summary()
     a = agent.assembly
     print(
         f"{res.n_frames} frames in {res.wall_s:.1f} s ({res.fps:.0f} frames/s); "
         f"{a.n_cycles_complete} assembly cycle(s) complete, {a.n_cycles_aborted} abandoned"
     )
-    print(
-        f"gestures: {s['n_events']} recognised, {s['n_true_gestures']} performed, {s['n_matched']} matched "
-        f"within 0.3 s (precision {100 * s['event_precision']:.0f} %, recall {100 * s['event_recall']:.0f} %)"
-    )
-    lat = s["open_latency_median_ms"]
-    print(
-        f"claws: {s['correct_opens']} opened with the hand under the claw, {s['wrong_opens']} wrong, "
-        f"{s['missed_opens']} of {s['takes']} takes not opened"
-        + (f"; median {lat:.0f} ms after the hand arrived" if lat == lat else "")
-    )
+    if score is None:
+        by_claw = {c: sum(1 for o in agent.claw_opens if o["claw"] == c) for c in ("right", "left")}
+        print(f"gestures: {len(agent.gestures)} recognised (no truth to score them against)")
+        print(f"claws: {by_claw['right']} right and {by_claw['left']} left opened (not judged: no truth)")
+    else:
+        s = score.summary()
+        print(
+            f"gestures: {s['n_events']} recognised, {s['n_true_gestures']} performed, {s['n_matched']} "
+            f"matched within 0.3 s (precision {100 * s['event_precision']:.0f} %, "
+            f"recall {100 * s['event_recall']:.0f} %)"
+        )
+        lat = s["open_latency_median_ms"]
+        print(
+            f"claws: {s['correct_opens']} opened with the hand under the claw, {s['wrong_opens']} wrong, "
+            f"{s['missed_opens']} of {s['takes']} takes not opened"
+            + (f"; median {lat:.0f} ms after the hand arrived" if lat == lat else "")
+        )
     c = agent.counters
     if c.get("fused_depth_only") or c.get("frames_corrupt") or c.get("frames_out_of_order"):
         print(

@@ -94,9 +94,7 @@ def cmd_replay(args) -> int:
         seg = seg[seg[:, 2] <= ft[-1] + 1e-9]
         score = score_run(agent.gestures, agent.claw_opens, seg, ft, hand_at)
     else:
-        from agent.online.evaluate import OnlineScore
-
-        score = OnlineScore()
+        score = None
     summary({"result": res, "score": score, "agent": agent}, args.log)
     check_complete(res, rec, "replay")
     return 0

@@ -18,7 +18,6 @@ from agent.stop import check_stop
 def cmd_run(args) -> int:
     """The real cell: a board on a serial port, frames from a depth camera or a recording."""
     from agent.board.link import BoardLink
-    from agent.online.evaluate import OnlineScore
     from agent.online.geometry import refuse_mismatched_cell, startup_frames
     from agent.online.loop import run
     from agent.online.runtime import CellAgent
@@ -71,7 +70,7 @@ def cmd_run(args) -> int:
         shutdown_link(link)
         if hasattr(source, "close"):
             source.close()
-    summary({"result": res, "score": OnlineScore(), "agent": agent}, args.log)
+    summary({"result": res, "score": None, "agent": agent}, args.log)
     check_complete(res, source, "run")
     return 0
 
