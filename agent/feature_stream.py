@@ -5,6 +5,8 @@ exactly what the model was trained on:
 
 - ``paper``: the paper's 10-D vector (agent.features.paper_features);
 - ``normalised``: the morphology-normalised 10-D variant (agent.features.NormalisedFeatures);
+- ``claws``: the same with each hand measured from its own side's claw point (the cell config's
+  ``robot.left_claw_m`` / ``right_claw_m``, given to the stream): holds across statures;
 - either with ``+velocity``: the vector's rate of change (per second, over ``velocity_frames``)
   appended, 20-D.
 
@@ -21,7 +23,7 @@ import numpy as np
 from agent.features import N_FEATURES, NormalisedFeatures, paper_features
 from agent.records import Posture
 
-FEATURE_SETS = ("paper", "normalised", "paper+velocity", "normalised+velocity")
+FEATURE_SETS = ("paper", "normalised", "claws", "paper+velocity", "normalised+velocity", "claws+velocity")
 
 
 def check_feature_set(name: str) -> str:
@@ -35,18 +37,27 @@ def n_features(name: str) -> int:
 
 
 class FeatureStream:
-    """Stateful per session: ``push(posture) -> (D,) float64 or None``."""
+    """Stateful per session: ``push(posture) -> (D,) float64 or None``.
 
-    def __init__(self, feature_set: str = "paper", fps: float = 15.0, velocity_frames: int = 2):
+    ``claws_m``: the left and the right claw's take points (cell frame, m) of the cell the
+    postures come from; the ``claws`` feature sets need them, the others ignore them.
+    """
+
+    def __init__(self, feature_set: str = "paper", fps: float = 15.0, velocity_frames: int = 2, claws_m=None):
         self.feature_set = check_feature_set(feature_set)
         self.base = feature_set.split("+")[0]
+        if self.base == "claws" and claws_m is None:
+            raise ValueError(f"feature set {feature_set!r}: needs the claw points (claws_m)")
+        self.claws_m = claws_m if self.base == "claws" else None
         self.velocity = feature_set.endswith("+velocity")
         self.fps = float(fps)
         self.velocity_frames = int(velocity_frames)
         self.reset()
 
     def reset(self) -> None:
-        self._norm = NormalisedFeatures() if self.base == "normalised" else None
+        self._norm = (
+            NormalisedFeatures(claws_m=self.claws_m) if self.base in ("normalised", "claws") else None
+        )
         self._last = np.full(N_FEATURES, np.nan)
         self._hist: deque = deque(maxlen=self.velocity_frames + 1)
 
@@ -101,9 +112,9 @@ def postures_from_arrays(a: dict) -> list[Posture]:
     return out
 
 
-def features_from_postures(postures, feature_set: str, fps: float) -> np.ndarray:
+def features_from_postures(postures, feature_set: str, fps: float, claws_m=None) -> np.ndarray:
     """(T, D) features for a session, NaN rows where there is no vector yet."""
-    fs = FeatureStream(feature_set, fps)
+    fs = FeatureStream(feature_set, fps, claws_m=claws_m)
     d = n_features(feature_set)
     out = np.full((len(postures), d), np.nan)
     for i, p in enumerate(postures):

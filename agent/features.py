@@ -3,7 +3,8 @@
 ``paper_features``: head xyz, left hand xyz, right hand xyz (cell frame, metres), torso angle
 (radians) -- exactly the paper's vector. ``NormalisedFeatures``: the same ten numbers made
 independent of where the worker stands and how tall he is (see its docstring), for the
-recognition stage to compare. A part not found is NaN in both: what to do about gaps (hold the
+recognition stage to compare; given the claw points, its hands are measured from the claws
+instead (the cell's fixtures are where the work is, whatever the worker's stature). A part not found is NaN in both: what to do about gaps (hold the
 last value, drop the frame) is the recogniser's decision, not invented here.
 """
 
@@ -73,14 +74,28 @@ class NormalisedFeatures:
       the worker stands, how he is turned and how long his arms are;
     - torso angle: unchanged (already an angle).
 
+    With ``claws_m`` (the left and the right claw's take points, cell frame, m), each hand's
+    three numbers are instead its offset from its own side's claw point, in the cell frame and
+    unscaled: the claws, the work point and the box are where the cell puts them, not at
+    fractions of the worker's stature, so a tall worker's hands at work are out of a shorter
+    training population's range measured from his head, but not measured from the claws.
+
     NaN where the part is missing; hands are also NaN while the torso angle is unknown, and
     everything is NaN until a head has been seen.
     """
 
-    def __init__(self, window: int = MORPHOLOGY_WINDOW):
+    def __init__(self, window: int = MORPHOLOGY_WINDOW, claws_m=None):
         if int(window) < 1:
             raise ValueError(f"window: must be >= 1, got {window!r}")
         self.window = int(window)
+        self.claws_m = None
+        if claws_m is not None:
+            c = np.asarray(claws_m, dtype=float)
+            if c.shape != (2, 3) or not np.all(np.isfinite(c)):
+                raise ValueError(
+                    f"claws_m: must be the left and right claw points, (2, 3) finite m, got {claws_m!r}"
+                )
+            self.claws_m = c
         self.reset()
 
     def reset(self) -> None:
@@ -106,7 +121,10 @@ class NormalisedFeatures:
         out[2] = f[2] * s
         a = f[9]
         out[9] = a
-        if math.isfinite(a):
+        if self.claws_m is not None:
+            out[3:6] = f[3:6] - self.claws_m[0]
+            out[6:9] = f[6:9] - self.claws_m[1]
+        elif math.isfinite(a):
             c, sn = math.cos(a), math.sin(a)
             # torso frame: x = left->right shoulder direction (cos a, sin a), y = forwards (-sin a, cos a)
             rot = np.array([[c, sn, 0.0], [-sn, c, 0.0], [0.0, 0.0, 1.0]])

@@ -87,9 +87,10 @@ def test_no_vector_until_every_part_was_seen():
 
 def test_the_batch_helper_equals_pushing_one_by_one():
     ps = _postures(120, 7)
+    claws = ((-0.34, 0.46, 1.12), (0.34, 0.46, 1.12))
     for name in FEATURE_SETS:
-        batch = features_from_postures(ps, name, 15.0)
-        fs = FeatureStream(name, 15.0)
+        batch = features_from_postures(ps, name, 15.0, claws_m=claws)
+        fs = FeatureStream(name, 15.0, claws_m=claws)
         assert batch.shape == (len(ps), n_features(name))
         for row, p in zip(batch, ps):
             x = fs.push(p)
@@ -118,3 +119,21 @@ def test_an_unknown_feature_set_is_refused():
     with pytest.raises(ValueError, match="feature set must be one of"):
         check_feature_set("velocity")
     assert n_features("normalised") == 10 and n_features("normalised+velocity") == 20
+
+
+def test_the_claws_sets_need_the_claws_and_measure_each_hand_from_its_own():
+    ps = _postures(60, 5, p_missing=0.0)
+    with pytest.raises(ValueError, match="claws_m"):
+        FeatureStream("claws+velocity")
+    claws = np.array([[-0.34, 0.46, 1.12], [0.34, 0.46, 1.12]])
+    norm = features_from_postures(ps, "normalised", 15.0)
+    got = features_from_postures(ps, "claws", 15.0, claws_m=claws)
+    moved = features_from_postures(ps, "claws", 15.0, claws_m=claws + [0.05, -0.1, 0.2])
+    left = np.array([p.left_hand_m for p in ps])
+    right = np.array([p.right_hand_m for p in ps])
+    np.testing.assert_allclose(got[:, 3:6], left - claws[0], atol=1e-12)
+    np.testing.assert_allclose(got[:, 6:9], right - claws[1], atol=1e-12)
+    np.testing.assert_allclose(moved[:, 3:9], got[:, 3:9] - np.tile([0.05, -0.1, 0.2], 2), atol=1e-12)
+    # the head and the torso angle are the normalised set's
+    np.testing.assert_array_equal(got[:, [0, 1, 2, 9]], norm[:, [0, 1, 2, 9]])
+    assert n_features("claws") == 10 and n_features("claws+velocity") == 20

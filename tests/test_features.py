@@ -69,9 +69,31 @@ def test_hands_in_the_torso_frame():
     np.testing.assert_allclose(f[6:9], [0.2, 0, 0], atol=1e-12)
 
 
+def test_measured_from_the_claws_a_taller_worker_at_the_same_places_has_the_same_hands():
+    # two workers, 1.60 and 2.00 m, hands at the same places at the bench
+    left, right = [-0.2, 0.3, 0.97], [0.2, 0.35, 1.02]
+    claws = [[-0.34, 0.46, 1.12], [0.34, 0.46, 1.12]]
+    short, tall = ([0, -0.2, h] for h in (1.60, 2.00))
+    n_short, n_tall = NormalisedFeatures(), NormalisedFeatures()
+    c_short, c_tall = NormalisedFeatures(claws_m=claws), NormalisedFeatures(claws_m=claws)
+    for _ in range(5):
+        fs = [f(_posture(h, left, right, 0.0)) for f, h in ((n_short, short), (n_tall, tall))]
+        cs = [f(_posture(h, left, right, 0.0)) for f, h in ((c_short, short), (c_tall, tall))]
+    # from the head and scaled, the tall worker's hands are lower: out of the short one's range
+    assert fs[1][5] < fs[0][5] - 0.1 and fs[1][8] < fs[0][8] - 0.1
+    for c in cs:
+        np.testing.assert_allclose(c[3:6], [0.14, -0.16, -0.15], atol=1e-12)
+        np.testing.assert_allclose(c[6:9], [-0.14, -0.11, -0.10], atol=1e-12)
+    np.testing.assert_array_equal(cs[1][[0, 1, 2, 9]], fs[1][[0, 1, 2, 9]])
+
+
 def test_bad_input():
     with pytest.raises(ValueError, match="posture"):
         paper_features(np.zeros(10))
     with pytest.raises(ValueError, match="window"):
         NormalisedFeatures(window=0)
+    with pytest.raises(ValueError, match="claws_m"):
+        NormalisedFeatures(claws_m=[[0, 0, float("nan")], [0, 0, 1]])
+    with pytest.raises(ValueError, match="claws_m"):
+        NormalisedFeatures(claws_m=[0, 0, 1])
     assert np.all(np.isnan(NormalisedFeatures()(_posture([np.nan] * 3, [0, 0, 1], [0, 0, 1], 0.0))))

@@ -35,7 +35,7 @@ from agent.perception import Perceiver, PerceptionParams
 from agent.sim import VirtualCell, workcell7
 from agent.sim.realism import Realism
 from agent.training.configs import GESTURES, PAPER
-from agent.training.dataset import CACHE_DIR, Session, perception_fingerprint
+from agent.training.dataset import CACHE_DIR, Session, claw_points, perception_fingerprint
 from agent.training.fitting import _features, _segments, fit, gesture_scores
 from agent.training.tables import accuracy, confusion
 
@@ -76,7 +76,15 @@ def session(cfg, params, worker, n_cycles, seed, realism: Realism, cache: Path) 
     with np.load(path, allow_pickle=False) as z:
         post = {k[len("posture_") :]: z[k] for k in z.files}
     return Session(
-        worker.worker_id, path, cell.fps, post["t"], post, {}, segments, cell.imu_between(-1.0, 0.0)
+        worker.worker_id,
+        path,
+        cell.fps,
+        post["t"],
+        post,
+        {},
+        segments,
+        cell.imu_between(-1.0, 0.0),
+        claws_m=claw_points(cfg),
     )
 
 

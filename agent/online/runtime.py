@@ -134,7 +134,9 @@ class CellAgent:
         self.cfg = cfg
         self.model = model
         self.fps = float(ex.features.fps if ex.features.fps is not None else cfg.camera.fps)
-        self.features = FeatureStream(ex.features.name, self.fps)
+        self.features = FeatureStream(
+            ex.features.name, self.fps, claws_m=(cfg.robot.left_claw_m, cfg.robot.right_claw_m)
+        )
         self.scorer = OnlineScorer(clf)
         classes = clf.classes_.astype(int)
         sp = ex.spotting

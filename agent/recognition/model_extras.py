@@ -261,7 +261,8 @@ def check_constructs(extras: Extras, classifier) -> None:
     sp = extras.spotting
     fps = extras.features.fps or 15.0
     steps = (
-        ("extras.features", lambda: FeatureStream(extras.features.name, fps)),
+        # the claw points are the cell's, given at start-up; any points build the same stream
+        ("extras.features", lambda: FeatureStream(extras.features.name, fps, claws_m=((0, 0, 0), (0, 0, 0)))),
         (
             "extras.spotting",
             lambda: NetworkSpotter(

@@ -43,13 +43,28 @@ CANDIDATES = [
         "topology": "left-right",
         "standardize": True,
     },
+    {
+        "feature_set": "claws+velocity",
+        "n_clusters": 40,
+        "n_states": 6,
+        "topology": "left-right",
+        "standardize": True,
+    },
+    {
+        "feature_set": "claws+velocity",
+        "n_clusters": 60,
+        "n_states": 10,
+        "topology": "left-right",
+        "standardize": True,
+    },
 ]
 N_RESTARTS = 2
 #: the configurations the online spotter is chosen among (:func:`select_for_spotting`), simplest
 #: first: left-right chains (a segment's boundaries are where its chain begins and ends) on
-#: body-normalised features with velocity (a gesture starts and ends where the hands start and
-#: stop moving; normalised positions hold across statures), at two sizes
-SPOTTING_CANDIDATES = [CANDIDATES[2], CANDIDATES[5]]
+#: the hands measured from the claws with velocity (a gesture starts and ends where the hands
+#: start and stop moving; measured from the cell's fixtures the hands' positions hold across
+#: statures: docs/decisions/features-claw-offsets.md), at two sizes
+SPOTTING_CANDIDATES = [CANDIDATES[6], CANDIDATES[7]]
 #: K-means/HMM seeds each spotting candidate is scored with; the choice is on their mean
 SPOTTING_SELECTION_SEEDS = 3
 #: inner event F1 differences below this (or below the candidates' own spread over the seeds)

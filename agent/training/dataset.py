@@ -50,6 +50,7 @@ class Session:
     imu: ImuBatch
     fingerprint: str = ""  # the perception cache it came from
     config: CellConfig | None = None  # its own cell's config, when the dataset gives it one
+    claws_m: tuple | None = None  # the left and right claw points of the cell it was recorded in
 
 
 def perception_fingerprint(cfg: CellConfig) -> str:
@@ -222,6 +223,7 @@ def load_sessions(
                 imu,
                 fp,
                 own,
+                claw_points(own or cfg),
             )
         )
     return sessions
@@ -267,8 +269,16 @@ def dataset_identity(data_dir: Path) -> tuple[str, str]:
     return m["dataset_id"], m["dataset_hash"]
 
 
+def claw_points(cfg: CellConfig) -> tuple:
+    """(left, right) claw take points of ``cfg`` (cell frame, m): what the claws feature sets
+    measure the hands from."""
+    return (tuple(cfg.robot.left_claw_m), tuple(cfg.robot.right_claw_m))
+
+
 def session_features(session: Session, feature_set: str) -> np.ndarray:
-    return features_from_postures(postures_from_arrays(session.postures), feature_set, session.fps)
+    return features_from_postures(
+        postures_from_arrays(session.postures), feature_set, session.fps, session.claws_m
+    )
 
 
 def gesture_segments(session: Session, X: np.ndarray, with_null: bool = True):
