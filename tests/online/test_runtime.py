@@ -309,3 +309,29 @@ def test_late_fusion_keeps_the_label_the_decoder_weighed_the_gun_for(cfg, model,
     assert (decoded["label"], decoded["spotted_label"], decoded["depth_label"]) == (4, 4, 3)
     assert decoded["fused"].endswith(":decoder")
     assert relabelled["label"] == 3 and relabelled["fused"].endswith(":sustained_motion")
+
+
+def test_a_claws_feature_model_measures_the_hands_from_this_cells_claws(cfg, model, items):
+    import dataclasses
+
+    from agent.config import config_from_dict
+
+    features = {**model.extras["features"], "name": "claws+velocity"}
+    claws_model = dataclasses.replace(model, extras={**model.extras, "features": features})
+    d = cfg.to_dict()
+    shift = np.array([0.03, -0.02, 0.01])
+    for side in ("left_claw_m", "right_claw_m"):
+        d["robot"][side] = (np.array(d["robot"][side]) + shift).tolist()
+    moved = config_from_dict(d)
+    here, _, _, _ = _agent(cfg, claws_model, board=False)
+    postures = [here.perceiver.process(it.frame) for it in items[:60]]
+    rows = {}
+    for name, c in (("here", cfg), ("moved", moved)):
+        agent, _, _, _ = _agent(c, claws_model, board=False)
+        rows[name] = [agent.features.push(p) for p in postures][-1]
+    # the same postures: each hand's offset from claws moved by `shift` is `shift` less
+    np.testing.assert_allclose(rows["moved"][3:9], rows["here"][3:9] - np.tile(shift, 2), atol=1e-12)
+    np.testing.assert_array_equal(rows["moved"][[0, 1, 2, 9]], rows["here"][[0, 1, 2, 9]])
+    np.testing.assert_allclose(
+        rows["here"][3:6], postures[-1].left_hand_m - cfg.robot.left_claw_m, atol=1e-12
+    )
