@@ -26,6 +26,12 @@ from agent.records import Posture
 FEATURE_SETS = ("paper", "normalised", "claws", "paper+velocity", "normalised+velocity", "claws+velocity")
 
 
+def claw_points(cfg) -> tuple:
+    """(left, right) claw take points of the cell config ``cfg`` (cell frame, m): what the
+    ``claws`` feature sets measure the hands from."""
+    return (tuple(cfg.robot.left_claw_m), tuple(cfg.robot.right_claw_m))
+
+
 def check_feature_set(name: str) -> str:
     if name not in FEATURE_SETS:
         raise ValueError(f"feature set must be one of {', '.join(FEATURE_SETS)}, got {name!r}")

@@ -4,8 +4,9 @@
 (radians) -- exactly the paper's vector. ``NormalisedFeatures``: the same ten numbers made
 independent of where the worker stands and how tall he is (see its docstring), for the
 recognition stage to compare; given the claw points, its hands are measured from the claws
-instead (the cell's fixtures are where the work is, whatever the worker's stature). A part not found is NaN in both: what to do about gaps (hold the
-last value, drop the frame) is the recogniser's decision, not invented here.
+instead (the cell's fixtures are where the work is, whatever the worker's stature). A part not
+found is NaN in both: what to do about gaps (hold the last value, drop the frame) is the
+recogniser's decision, not invented here.
 """
 
 from __future__ import annotations
@@ -80,8 +81,8 @@ class NormalisedFeatures:
     fractions of the worker's stature, so a tall worker's hands at work are out of a shorter
     training population's range measured from his head, but not measured from the claws.
 
-    NaN where the part is missing; hands are also NaN while the torso angle is unknown, and
-    everything is NaN until a head has been seen.
+    NaN where the part is missing; without ``claws_m`` hands are also NaN while the torso angle
+    is unknown; everything is NaN until a head has been seen.
     """
 
     def __init__(self, window: int = MORPHOLOGY_WINDOW, claws_m=None):

@@ -30,12 +30,12 @@ from bench_perception import variants
 from bench_report import write_section
 
 from agent.config import CellConfig, load_config
-from agent.feature_stream import posture_arrays
+from agent.feature_stream import claw_points, posture_arrays
 from agent.perception import Perceiver, PerceptionParams
 from agent.sim import VirtualCell, workcell7
 from agent.sim.realism import Realism
 from agent.training.configs import GESTURES, PAPER
-from agent.training.dataset import CACHE_DIR, Session, claw_points, perception_fingerprint
+from agent.training.dataset import CACHE_DIR, Session, perception_fingerprint
 from agent.training.fitting import _features, _segments, fit, gesture_scores
 from agent.training.tables import accuracy, confusion
 

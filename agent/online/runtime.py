@@ -18,7 +18,7 @@ import numpy as np
 
 from agent.assembly import AssemblyMachine
 from agent.config import CellConfig
-from agent.feature_stream import FeatureStream
+from agent.feature_stream import FeatureStream, claw_points
 from agent.fusion import GunMotionDetector, fusion_from_manifest
 from agent.fusion.motion import GunMotion
 from agent.interlock import BoardState, HandsObservation, HandSpeed, Interlock, TakeHypothesis
@@ -134,9 +134,7 @@ class CellAgent:
         self.cfg = cfg
         self.model = model
         self.fps = float(ex.features.fps if ex.features.fps is not None else cfg.camera.fps)
-        self.features = FeatureStream(
-            ex.features.name, self.fps, claws_m=(cfg.robot.left_claw_m, cfg.robot.right_claw_m)
-        )
+        self.features = FeatureStream(ex.features.name, self.fps, claws_m=claw_points(cfg))
         self.scorer = OnlineScorer(clf)
         classes = clf.classes_.astype(int)
         sp = ex.spotting

@@ -16,7 +16,7 @@ import numpy as np
 import yaml
 
 from agent.config import CellConfig, ConfigError, config_from_dict, load_config
-from agent.feature_stream import features_from_postures, posture_arrays, postures_from_arrays
+from agent.feature_stream import claw_points, features_from_postures, posture_arrays, postures_from_arrays
 from agent.labels import dataset_labels_path, segments_for
 from agent.recording import RecordingReader
 from agent.records import ImuBatch
@@ -267,12 +267,6 @@ def session_gun_detector(session: Session, cfg: CellConfig | None = None):
 def dataset_identity(data_dir: Path) -> tuple[str, str]:
     m = load_manifest(data_dir)
     return m["dataset_id"], m["dataset_hash"]
-
-
-def claw_points(cfg: CellConfig) -> tuple:
-    """(left, right) claw take points of ``cfg`` (cell frame, m): what the claws feature sets
-    measure the hands from."""
-    return (tuple(cfg.robot.left_claw_m), tuple(cfg.robot.right_claw_m))
 
 
 def session_features(session: Session, feature_set: str) -> np.ndarray:
