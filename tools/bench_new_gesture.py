@@ -42,7 +42,7 @@ NEW = 6
 #: one configuration for every fold: the one the spotting-configuration choice takes most often
 #: on workcell-7 (docs/benchmarks/tables/spotting_specs.json)
 SPEC = {
-    "feature_set": "normalised+velocity",
+    "feature_set": "claws+velocity",
     "n_clusters": 40,
     "n_states": 6,
     "topology": "left-right",
