@@ -25,6 +25,10 @@ def test_make_dataset_quick_and_render_stills(tmp_path):
     assert m["dataset_id"] == "workcell-7-quick" and m["n_workers"] == 2
     assert m["gesture_counts"] == {"G1": 4, "G2": 8, "G3": 8, "G4": 8, "G5": 4}
     assert all((out / rec["file"]).stat().st_size > 0 for rec in m["recordings"])
+    import numba
+    import numpy
+
+    assert m["environment"]["numpy"] == numpy.__version__ and m["environment"]["numba"] == numba.__version__
     stills = tmp_path / "stills"
     r = _tool(
         "tools/render_recording.py", str(out / "w1.garec"), "--stills", str(stills), "--labels", "1", "4"

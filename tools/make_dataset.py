@@ -102,6 +102,20 @@ def _cell_summary(cell) -> dict:
     }
 
 
+def environment() -> dict:
+    """The versions of what the recordings' bytes were computed with."""
+    import platform
+
+    import numba
+
+    return {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "machine": platform.machine(),
+    }
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--out", required=True, type=Path, help="output directory")
@@ -263,6 +277,8 @@ def main(argv=None) -> int:
         "".join(r["sha256"] + r.get("config_sha256", "") for r in results).encode()
     ).hexdigest()
     manifest["generation_s"] = round(time.time() - t0, 1)
+    # the recordings' bytes depend on these, not only on the arguments (docs/training.md)
+    manifest["environment"] = environment()
     (args.out / "dataset.yaml").write_text(yaml.safe_dump(manifest, sort_keys=False))
     dt = time.time() - t0
     print(
