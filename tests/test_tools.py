@@ -47,6 +47,20 @@ def test_make_dataset_of_other_people_names_their_seed(tmp_path):
     assert m["recordings"][0]["seed"] == 434300
 
 
+def test_make_dataset_scales_its_workers_to_a_stature(tmp_path):
+    out = tmp_path / "tall"
+    args = ("tools/make_dataset.py", "--out", str(out), "--seed", "4343", "--workers", "2", "--cycles", "1")
+    r = _tool(*args, "--stature", "1.95")
+    assert r.returncode == 0, r.stderr[-2000:]
+    m = yaml.safe_load((out / "dataset.yaml").read_text())
+    assert m["dataset_id"] == "workcell-7-seed4343-stature-1.95" and m["stature_m"] == 1.95
+    assert [rec["stature_m"] for rec in m["recordings"]] == [1.95, 1.95]
+    before = (out / "dataset.yaml").read_text()
+    bad = _tool(*args, "--stature", "2.5")
+    assert bad.returncode != 0 and "--stature must be within 1.4..2.1 m, got 2.5" in bad.stderr
+    assert (out / "dataset.yaml").read_text() == before
+
+
 def test_bench_perception_on_the_rough_cell_keeps_the_plain_cells_figures(tmp_path):
     import json
 

@@ -6,6 +6,7 @@
     python tools/make_dataset.py --out data/workcell-dr-16 --randomised 16   # domain randomisation
     python tools/make_dataset.py --out data/inspection --inspection 0.6 --workers 5 --cycles 4
     python tools/make_dataset.py --out data/dev-4343 --seed 4343 --workers 4 --cycles 5   # new people
+    python tools/make_dataset.py --out data/stature-2.00 --seed 2000 --workers 2 --stature 2.0  # tall people
 
 ``--randomised N``: N sessions of population workers, each in a cell of its own (camera pose,
 bench, fixtures, depth noise drawn by ``agent.sim.population.WORKCELL_DR``); each session's cell
@@ -37,6 +38,7 @@ from agent.recording import record
 from agent.sim import VirtualCell, workcell7
 from agent.sim.realism import Realism, RealismError
 from agent.sim.script import INSPECTION
+from agent.sim.workers import SCALED_STATURE_RANGE_M, scaled_to_stature
 
 
 def sha256(path: Path) -> str:
@@ -153,6 +155,13 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--workers", type=int, default=None, help="only the first N workers of the seed")
     ap.add_argument("--cycles", type=int, default=None, help="cycles per worker (default: the cell's share)")
+    ap.add_argument(
+        "--stature",
+        type=float,
+        default=None,
+        metavar="M",
+        help="every worker scaled to this stature in metres, proportions kept (default: as drawn)",
+    )
     args = ap.parse_args(argv)
     if args.randomised is not None and args.randomised < 1:
         ap.error(f"--randomised must be >= 1, got {args.randomised}")
@@ -166,6 +175,12 @@ def main(argv=None) -> int:
         realism = Realism.parse(args.realism) if args.realism is not None else Realism()
     except RealismError as exc:
         ap.error(str(exc))
+    if args.stature is not None:
+        lo, hi = SCALED_STATURE_RANGE_M
+        if args.randomised is not None:
+            ap.error("--randomised draws its own bodies: no --stature")
+        if not lo <= args.stature <= hi:
+            ap.error(f"--stature must be within {lo}..{hi} m, got {args.stature}")
 
     resolution = None
     if args.resolution:
@@ -209,6 +224,8 @@ def main(argv=None) -> int:
         n_workers = cell.quick_workers if args.quick else cell.n_workers
         cycles = [cell.quick_cycles] * n_workers if args.quick else cell.cycles()
         workers = cell.workers()[:n_workers]
+        if args.stature is not None:
+            workers = [scaled_to_stature(w, args.stature) for w in workers]
         if args.workers is not None:
             n_workers = min(args.workers, n_workers)
             workers, cycles = workers[:n_workers], cycles[:n_workers]
@@ -220,6 +237,7 @@ def main(argv=None) -> int:
             + realism_tag
             + ("-quick" if args.quick else "")
             + (f"-inspection-{args.inspection:g}" if args.inspection else "")
+            + (f"-stature-{args.stature:.2f}" if args.stature is not None else "")
         )
         seed = args.seed
         jobs = [
@@ -272,6 +290,8 @@ def main(argv=None) -> int:
     }
     if args.inspection:
         manifest["inspection_share"] = args.inspection
+    if args.stature is not None:
+        manifest["stature_m"] = args.stature
     # a session's own config is part of what it trains on
     manifest["dataset_hash"] = hashlib.sha256(
         "".join(r["sha256"] + r.get("config_sha256", "") for r in results).encode()

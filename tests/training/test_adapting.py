@@ -252,3 +252,26 @@ def test_adapting_the_durations_learns_how_long_the_worker_holds_a_part_before_j
     no_take = [p for p in pieces if p[1] != 1]
     kept = adapt_segmental(seg, no_take, 10.0, tau=1.0)
     assert kept["log_mean"][3] == seg["log_mean"][3] and kept["log_mean"][0] != seg["log_mean"][0]
+
+
+def test_bench_adapt_bundled_scores_a_model_on_people_it_never_saw(base, w2, cached, tmp_path, monkeypatch):
+    import json
+
+    monkeypatch.syspath_prepend(str(ROOT / "tools"))
+    import bench_adapt_bundled
+
+    out = tmp_path / "adaptation.json"
+    out.write_text(json.dumps({"event_f1_unadapted": 0.5}))
+    args = ["--data", str(w2), "--model", str(base), "--cycles", "1", "--no-markdown", "--out", str(out)]
+    assert bench_adapt_bundled.main(args) == 0
+    doc = json.loads(out.read_text())
+    assert doc["event_f1_unadapted"] == 0.5
+    r = doc["bundled_adapted"][dataset.dataset_identity(w2)[0]]
+    session = dataset.load_sessions(w2, jobs=1, progress=False)[0]
+    later = [g for g, a, _ in session.segments if g != 0 and a >= cycle_cut(session, 1)]
+    assert r["workers"] == ["w2"] and r["n_scored"] == len(later) == 8
+    w = r["per_worker"][0]
+    for k, name in (("0", "unadapted"), ("1", "adapted_1_cycles")):
+        assert w[k]["n"] == w[k]["n_true"] == len(later)
+        assert r[f"accuracy_{name}"] == w[k]["correct"] / len(later)
+        assert 0 <= w[k]["n_matched"] <= min(w[k]["n_events"], len(later))
