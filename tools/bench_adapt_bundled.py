@@ -7,8 +7,8 @@
 The leave-one-worker-out figures of tools/bench_adaptation.py adapt to workers drawn like the
 training ones. Here the model a cell receives (``models/default``, trained on workcell-7 only)
 meets each worker of ``--data`` (a body or a cell it never saw), is MAP-adapted on that worker's
-first 0, 1, 2 and 4 cycles as ``tools/train_offline.py --adapt`` does (the same prior weights,
-``agent.training.configs.ADAPTATION_TAU`` and ``ADAPTATION_DURATION_TAU``), and is scored on the
+first 0, 1, 2 and 4 cycles as ``tools/train_offline.py --adapt`` does (by default with its prior
+weights, ``agent.training.configs.ADAPTATION_TAU`` and ``ADAPTATION_DURATION_TAU``), and is scored on the
 worker's cycles after the fourth: Table I accuracy on the isolated gestures and event F1 of the
 segmental spotter decoding those cycles' stream, as tools/bench_adaptation.py scores them. Writes
 ``bundled_adapted[<dataset id>]`` into docs/benchmarks/adaptation.json (the other keys and
@@ -44,7 +44,7 @@ def _shown(path: Path) -> str:
     return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else str(path)
 
 
-def worker_figures(model, session, cycles) -> dict:
+def worker_figures(model, session, cycles, tau: float, duration_tau: float) -> dict:
     """One worker: the model adapted on its first k cycles (k = 0 and ``cycles``), each scored on
     the cycles after the last of ``cycles``."""
     clf, extras = model.classifier, model.extras
@@ -63,8 +63,8 @@ def worker_figures(model, session, cycles) -> dict:
             extras,
             pieces,
             float(session.fps),
-            configs.ADAPTATION_TAU,
-            configs.ADAPTATION_DURATION_TAU,
+            tau,
+            duration_tau,
             motion,
         )
         ll = a_clf.log_likelihoods([p[0] for p in scored])
@@ -98,8 +98,8 @@ def write_markdown(runs: dict) -> None:
     cycles = sorted({k for r in runs.values() for k in r["cycles"]})
     head = " | ".join(f"{k} cycle{'s' if k > 1 else ''}" for k in cycles)
     rows = [
-        f"| people (dataset) | model | gestures scored | unadapted | {head} |",
-        "|---|---|---|---|" + "---|" * len(cycles),
+        f"| people (dataset) | model | tau, duration_tau | gestures scored | unadapted | {head} |",
+        "|---|---|---|---|---|" + "---|" * len(cycles),
     ]
 
     def cell(r, name):
@@ -109,12 +109,15 @@ def write_markdown(runs: dict) -> None:
 
     for did, r in sorted(runs.items()):
         adapted = " | ".join(cell(r, f"adapted_{k}_cycles") for k in cycles)
-        rows.append(f"| {did} | {r['model']} | {r['n_scored']} | {cell(r, 'unadapted')} | {adapted} |")
+        rows.append(
+            f"| {did} | {r['model']} | {r['tau']:g}, {r['duration_tau']:g} | {r['n_scored']} | "
+            f"{cell(r, 'unadapted')} | {adapted} |"
+        )
     body = [
         "## The bundled model adapted to people it never saw",
         "",
-        "A model (`models/default` is the bundled one, trained on workcell-7 only) MAP-adapted, with the defaults of "
-        "`train_offline.py --adapt`, on each worker's first cycles and scored on the worker's cycles "
+        "A model (`models/default` is the bundled one, trained on workcell-7 only) MAP-adapted as "
+        "`train_offline.py --adapt` adapts it, on each worker's first cycles, and scored on the worker's cycles "
         "after the last of them: Table I accuracy / event F1. Commands: "
         + "; ".join(f"`{r['command']}`" for _, r in sorted(runs.items()))
         + ".",
@@ -129,6 +132,13 @@ def main(argv=None) -> int:
     ap.add_argument("--data", type=Path, required=True, help="a dataset of people the model never saw")
     ap.add_argument("--model", type=Path, default=ROOT / "models" / "default")
     ap.add_argument("--cycles", type=int, nargs="+", default=list(CYCLES), help="cycles adapted on")
+    ap.add_argument("--tau", type=float, default=configs.ADAPTATION_TAU, help="the emissions' prior weight")
+    ap.add_argument(
+        "--duration-tau",
+        type=float,
+        default=configs.ADAPTATION_DURATION_TAU,
+        help="the durations' prior weight",
+    )
     ap.add_argument("--no-markdown", action="store_true", help="do not write docs/benchmarks.md (smoke runs)")
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args(argv)
@@ -137,15 +147,15 @@ def main(argv=None) -> int:
     sessions = dataset.load_sessions(args.data, progress=False)
     workers = []
     for s in sessions:
-        workers.append(worker_figures(model, s, tuple(args.cycles)))
+        workers.append(worker_figures(model, s, tuple(args.cycles), args.tau, args.duration_tau))
         print(json.dumps({k: workers[-1][k] for k in ("worker", *map(str, (0, *args.cycles)))}), flush=True)
     r = {
         "command": "python tools/bench_adapt_bundled.py "
         + " ".join(argv if argv is not None else sys.argv[1:]),
         "dataset": list(dataset.dataset_identity(args.data)),
         "model": _shown(args.model),
-        "tau": configs.ADAPTATION_TAU,
-        "duration_tau": configs.ADAPTATION_DURATION_TAU,
+        "tau": args.tau,
+        "duration_tau": args.duration_tau,
         "workers": [w["worker"] for w in workers],
         "cycles": list(args.cycles),
         "n_scored": sum(w["n_scored"] for w in workers),
