@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import yaml
 from bench_adaptation import _events
 from bench_report import write_section
 
@@ -118,8 +119,8 @@ def write_markdown(runs: dict) -> None:
         "",
         "A model (`models/default` is the bundled one, trained on workcell-7 only) MAP-adapted as "
         "`train_offline.py --adapt` adapts it, on each worker's first cycles, and scored on the worker's cycles "
-        "after the last of them: Table I accuracy / event F1. Commands: "
-        + "; ".join(f"`{r['command']}`" for _, r in sorted(runs.items()))
+        "after the last of them: Table I accuracy / event F1. Commands (dataset, then benchmark): "
+        + "; ".join(f"`{r.get('dataset_command')}`, `{r['command']}`" for _, r in sorted(runs.items()))
         + ".",
         "",
         *rows,
@@ -153,6 +154,7 @@ def main(argv=None) -> int:
         "command": "python tools/bench_adapt_bundled.py "
         + " ".join(argv if argv is not None else sys.argv[1:]),
         "dataset": list(dataset.dataset_identity(args.data)),
+        "dataset_command": yaml.safe_load((args.data / "dataset.yaml").read_text()).get("command"),
         "model": _shown(args.model),
         "tau": args.tau,
         "duration_tau": args.duration_tau,
