@@ -61,6 +61,22 @@ def test_make_dataset_scales_its_workers_to_a_stature(tmp_path):
     assert (out / "dataset.yaml").read_text() == before
 
 
+def test_make_dataset_moves_its_camera_and_the_recording_carries_it(tmp_path):
+    from agent.recording import RecordingReader
+
+    out = tmp_path / "cam"
+    args = ("tools/make_dataset.py", "--out", str(out), "--seed", "4343", "--workers", "1", "--cycles", "1")
+    r = _tool(*args, "--camera-height", "2.4")
+    assert r.returncode == 0, r.stderr[-2000:]
+    m = yaml.safe_load((out / "dataset.yaml").read_text())
+    assert m["dataset_id"] == "workcell-7-seed4343-camera-2.40"
+    assert m["config"]["camera"]["position_m"][2] == 2.4
+    with RecordingReader(out / "w1.garec") as rec:
+        assert rec.camera_config.position_m[2] == 2.4
+    bad = _tool(*args, "--camera-height", "0.5")
+    assert bad.returncode != 0 and "--camera-height 0.5: camera.position_m" in bad.stderr
+
+
 def test_bench_perception_on_the_rough_cell_keeps_the_plain_cells_figures(tmp_path):
     import json
 

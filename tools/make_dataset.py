@@ -7,6 +7,7 @@
     python tools/make_dataset.py --out data/inspection --inspection 0.6 --workers 5 --cycles 4
     python tools/make_dataset.py --out data/dev-4343 --seed 4343 --workers 4 --cycles 5   # new people
     python tools/make_dataset.py --out data/stature-2.00 --seed 2000 --workers 2 --stature 2.0  # tall people
+    python tools/make_dataset.py --out data/camera-2.40 --seed 2400 --workers 2 --camera-height 2.4
 
 ``--randomised N``: N sessions of population workers, each in a cell of its own (camera pose,
 bench, fixtures, depth noise drawn by ``agent.sim.population.WORKCELL_DR``); each session's cell
@@ -33,10 +34,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from agent.config import load_config
+from agent.config import ConfigError, load_config
 from agent.recording import record
 from agent.sim import VirtualCell, workcell7
 from agent.sim.realism import Realism, RealismError
+from agent.sim.scenarios import camera_at_height
 from agent.sim.script import INSPECTION
 from agent.sim.workers import SCALED_STATURE_RANGE_M, scaled_to_stature
 
@@ -162,6 +164,13 @@ def main(argv=None) -> int:
         metavar="M",
         help="every worker scaled to this stature in metres, proportions kept (default: as drawn)",
     )
+    ap.add_argument(
+        "--camera-height",
+        type=float,
+        default=None,
+        metavar="M",
+        help="the camera raised or lowered to this height above the floor in metres (default: the config's)",
+    )
     args = ap.parse_args(argv)
     if args.randomised is not None and args.randomised < 1:
         ap.error(f"--randomised must be >= 1, got {args.randomised}")
@@ -194,6 +203,13 @@ def main(argv=None) -> int:
     seed_tag = "" if args.seed == cell.seed else f"-seed{args.seed}"
     cell = dataclasses.replace(cell, seed=args.seed)
     cfg = load_config(args.config)
+    if args.camera_height is not None:
+        if args.randomised is not None:
+            ap.error("--randomised draws its own camera poses: no --camera-height")
+        try:
+            cfg = camera_at_height(cfg, args.camera_height)
+        except ConfigError as exc:
+            ap.error(f"--camera-height {args.camera_height}: {exc}")
     args.out.mkdir(parents=True, exist_ok=True)
     realism_tag = "" if not realism.enabled else "-" + realism.label()
     if args.randomised is not None:
@@ -238,6 +254,7 @@ def main(argv=None) -> int:
             + ("-quick" if args.quick else "")
             + (f"-inspection-{args.inspection:g}" if args.inspection else "")
             + (f"-stature-{args.stature:.2f}" if args.stature is not None else "")
+            + (f"-camera-{args.camera_height:.2f}" if args.camera_height is not None else "")
         )
         seed = args.seed
         jobs = [
