@@ -23,16 +23,13 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import yaml
-from bench_adaptation import _events
+from bench_adaptation import adapted_on_cycles, condition_counts, summarise
 from bench_report import write_section
 
-from agent.online.evaluate import OnlineScore, match_events
 from agent.recognition.model_files import load_model
 from agent.training import configs, dataset
-from agent.training.adapting import adapt_in_memory, adaptation_segments, cycle_cut, motion_recording
-from agent.training.fitting import _motion_states
+from agent.training.adapting import cycle_cut
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "docs" / "benchmarks" / "adaptation.json"
@@ -53,45 +50,11 @@ def worker_figures(model, session, cycles, tau: float, duration_tau: float) -> d
     cache: dict = {}
     t_test = cycle_cut(session, max(cycles))
     scored = [p for p in dataset.gesture_segments(session, x, False) if p[2] >= t_test]
-    y = np.array([p[1] for p in scored])
     out: dict = {"worker": session.worker_id, "n_scored": len(scored)}
     for k in (0, *cycles):
-        cut = cycle_cut(session, k)
-        pieces = adaptation_segments(session, x, cut) if k else []
-        motion = [motion_recording(session, _motion_states(session, cache), cut)] if k else None
-        a_clf, a_ex = adapt_in_memory(
-            clf,
-            extras,
-            pieces,
-            float(session.fps),
-            tau,
-            duration_tau,
-            motion,
-        )
-        ll = a_clf.log_likelihoods([p[0] for p in scored])
-        gest = [int(np.flatnonzero(a_clf.classes_ == g)[0]) for g in configs.GESTURES]
-        pred = np.array(configs.GESTURES)[np.argmax(ll[:, gest], axis=1)]
-        events, truth = _events(a_clf, a_ex["spotting"]["segmental"], session, x, t_test, cache)
-        out[str(k)] = {
-            "correct": int((pred == y).sum()),
-            "n": len(y),
-            "n_true": len(truth),
-            "n_events": len(events),
-            "n_matched": match_events(events, truth),
-        }
+        a_clf, a_ex = adapted_on_cycles(clf, extras, session, x, k, tau, duration_tau, cache)
+        out[str(k)] = condition_counts(a_clf, a_ex, session, x, scored, t_test, cache)
     return out
-
-
-def summarise(workers: list, cycles) -> dict:
-    res: dict = {}
-    for k in (0, *cycles):
-        name = "unadapted" if k == 0 else f"adapted_{k}_cycles"
-        n = [sum(w[str(k)][key] for w in workers) for key in ("n_true", "n_events", "n_matched")]
-        res[f"accuracy_{name}"] = sum(w[str(k)]["correct"] for w in workers) / max(
-            sum(w[str(k)]["n"] for w in workers), 1
-        )
-        res[f"event_f1_{name}"] = OnlineScore(*n).f1
-    return res
 
 
 def write_markdown(runs: dict) -> None:

@@ -151,7 +151,6 @@ def run_fold(args) -> dict:
     x = X[test_worker]
     t_test = cycle_cut(test, max(cycles))
     scored = [p for p in dataset.gesture_segments(test, x, False) if p[2] >= t_test]
-    y = np.array([p[1] for p in scored])
     out: dict = {
         "test_worker": test_worker,
         "spec": spec,
@@ -161,23 +160,34 @@ def run_fold(args) -> dict:
         "n_scored": len(scored),
     }
     for k in (0, *cycles):
-        cut = cycle_cut(test, k)
-        pieces = adaptation_segments(test, x, cut) if k else []
-        motion = [motion_recording(test, _motion_states(test, cache), cut)] if k and motion_on else None
-        a_clf, a_ex = adapt_in_memory(clf, extras, pieces, float(test.fps), tau, dtau, motion)
-        ll = a_clf.log_likelihoods([p[0] for p in scored])
-        gest = [int(np.flatnonzero(a_clf.classes_ == g)[0]) for g in configs.GESTURES]
-        pred = np.array(configs.GESTURES)[np.argmax(ll[:, gest], axis=1)]
-        events, truth = _events(a_clf, a_ex["spotting"]["segmental"], test, x, t_test, cache)
-        out[str(k)] = {
-            "correct": int((pred == y).sum()),
-            "n": len(y),
-            "n_true": len(truth),
-            "n_events": len(events),
-            "n_matched": match_events(events, truth),
-        }
+        a_clf, a_ex = adapted_on_cycles(clf, extras, test, x, k, tau, dtau, cache, motion_on)
+        out[str(k)] = condition_counts(a_clf, a_ex, test, x, scored, t_test, cache)
     out["minutes"] = (time.time() - t0) / 60
     return out
+
+
+def adapted_on_cycles(clf, extras, session, x, k: int, tau, dtau, cache, motion_on: bool = True):
+    """The classifier and extras adapted on the session's first ``k`` cycles (0: as they are)."""
+    cut = cycle_cut(session, k)
+    pieces = adaptation_segments(session, x, cut) if k else []
+    motion = [motion_recording(session, _motion_states(session, cache), cut)] if k and motion_on else None
+    return adapt_in_memory(clf, extras, pieces, float(session.fps), tau, dtau, motion)
+
+
+def condition_counts(clf, extras, session, x, scored, t_test, cache) -> dict:
+    """Table I counts on the ``scored`` segments and event counts of the stream after ``t_test``."""
+    y = np.array([p[1] for p in scored])
+    ll = clf.log_likelihoods([p[0] for p in scored])
+    gest = [int(np.flatnonzero(clf.classes_ == g)[0]) for g in configs.GESTURES]
+    pred = np.array(configs.GESTURES)[np.argmax(ll[:, gest], axis=1)]
+    events, truth = _events(clf, extras["spotting"]["segmental"], session, x, t_test, cache)
+    return {
+        "correct": int((pred == y).sum()),
+        "n": len(y),
+        "n_true": len(truth),
+        "n_events": len(events),
+        "n_matched": match_events(events, truth),
+    }
 
 
 def summarise(folds: list, cycles) -> dict:
