@@ -12,7 +12,8 @@
 ``--randomised N``: N sessions of population workers, each in a cell of its own (camera pose,
 bench, fixtures, depth noise drawn by ``agent.sim.population.WORKCELL_DR``); each session's cell
 config goes beside its recording as ``<worker>.yaml`` and ``dataset.yaml`` names it, so training
-perceives every session with its own cell's geometry.
+perceives every session with its own cell's geometry. ``--cycles C`` gives each of those
+sessions C cycles instead of the set's own (the dataset's id gains ``-cycles-C``).
     python tools/make_dataset.py --out data/workcell-7-rough --realism rough   # what real cells add
 
 Each worker's session goes to ``<worker>.garec``; ``dataset.yaml`` lists the files with their
@@ -215,11 +216,18 @@ def main(argv=None) -> int:
     if args.randomised is not None:
         from agent.sim.population import WORKCELL_DR as dr
 
-        if args.inspection or args.workers is not None or args.cycles is not None:
-            ap.error("--randomised draws its own workers and cycles: no --inspection, --workers or --cycles")
+        if args.inspection or args.workers is not None:
+            ap.error("--randomised draws its own workers: no --inspection or --workers")
+        if args.cycles is not None and args.quick:
+            ap.error("--quick sets the cycles: no --cycles with --randomised --quick")
         n_workers = args.randomised
-        n_cycles = dr.quick_cycles if args.quick else dr.cycles_per_session
-        dataset_id = f"{dr.name}-{n_workers}" + realism_tag + ("-quick" if args.quick else "")
+        n_cycles = dr.quick_cycles if args.quick else (args.cycles or dr.cycles_per_session)
+        dataset_id = (
+            f"{dr.name}-{n_workers}"
+            + (f"-cycles-{args.cycles}" if args.cycles is not None else "")
+            + realism_tag
+            + ("-quick" if args.quick else "")
+        )
         seed = dr.workers_seed
         jobs = [
             (
