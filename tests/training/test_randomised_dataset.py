@@ -113,3 +113,41 @@ def test_changed_session_config_is_refused(dr_tiny, tmp_path):
     m["recordings"][0]["config"] = "../dr01.yaml"
     with pytest.raises(ConfigError, match="beside the recording"):
         dataset.session_config(bad, m["recordings"][0], load_config())
+
+
+def test_cycles_sets_every_randomised_sessions_length(tmp_path):
+    out = tmp_path / "dr-one-cycle"
+    r = subprocess.run(
+        [sys.executable, "tools/make_dataset.py", "--out", str(out), "--randomised", "1", "--cycles", "1"]
+        + ["--resolution", "160x120", "--jobs", "1"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    m = yaml.safe_load((out / "dataset.yaml").read_text())
+    assert m["dataset_id"] == "workcell-dr-1-cycles-1"
+    # every cycle ends with the assembly put in the box, so one G5 per cycle
+    assert m["gesture_counts"]["G5"] == 1
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (("--quick", "--cycles", "3"), "--quick sets the cycles: no --cycles with --randomised --quick"),
+        (("--workers", "3"), "--randomised draws its own workers: no --inspection or --workers"),
+        (("--cycles", "0"), "--cycles must be >= 1, got 0"),
+    ],
+)
+def test_randomised_options_that_conflict_are_refused_with_one_line(tmp_path, extra, message):
+    r = subprocess.run(
+        [sys.executable, "tools/make_dataset.py", "--out", str(tmp_path / "x"), "--randomised", "2", *extra],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines()[-1].endswith(message)
+    assert not (tmp_path / "x" / "dataset.yaml").exists()
