@@ -221,14 +221,16 @@ def variants(cfg: CellConfig) -> dict:
         "body_scale": False,
         "hand_core_border_inside": False,
         "arm_labels_decide": False,
+        "upright_step": False,
+        "hand_band": False,
     }
     return {
         "chosen": (
             chosen_cfg,
             chosen,
             "per-arm farthest blobs in the hand search region (3.4 cm opening, not behind the head), "
-            "|d depth| weights (a 6 mm/px step when bent over), penalised jumps near the torso, blob centroid, "
-            "velocity gate",
+            "|d depth| weights plus a one-footprint in-plane step (6 mm/px), penalised jumps near the torso, "
+            "hand point = centroid of the arm's last 12 cm, velocity gate",
         ),
         "paper": (
             cfg,
@@ -238,6 +240,8 @@ def variants(cfg: CellConfig) -> dict:
                 step_weight_mm_per_px=0,
                 penalised_jumps=False,
                 bent_over_step=False,
+                upright_step=False,
+                hand_band=False,
                 **previous,
             ),
             "the paper as written, on models/cell.yaml: |d depth| weights, jumps cut, two largest far blobs",
@@ -266,8 +270,23 @@ def variants(cfg: CellConfig) -> dict:
         "no_gate": (chosen_cfg, r(chosen, velocity_gate=False), "chosen, without the constant-velocity gate"),
         "no_bent_step": (
             chosen_cfg,
-            r(chosen, bent_over_step=False),
-            "chosen, |d depth| weights when bent over too",
+            r(chosen, bent_over_step=False, upright_step=False),
+            "chosen, |d depth| weights upright and bent over",
+        ),
+        "no_upright_step": (
+            chosen_cfg,
+            r(chosen, upright_step=False),
+            "chosen, |d depth| weights upright (the step only when bent over)",
+        ),
+        "no_hand_band": (
+            chosen_cfg,
+            r(chosen, hand_band=False),
+            "chosen, hand point = the far blob's centroid",
+        ),
+        "before_upright_step": (
+            chosen_cfg,
+            r(chosen, upright_step=False, hand_band=False),
+            "chosen without the upright step and the hand band (the chosen method before them)",
         ),
         "no_body_scale": (
             chosen_cfg,
@@ -291,12 +310,12 @@ def variants(cfg: CellConfig) -> dict:
         ),
         "with_step_weight": (
             chosen_cfg,
-            r(chosen, step_weight_mm_per_px=6),
-            "chosen, plus a 6 mm/px in-plane step on every edge (flat regions not free)",
+            r(chosen, upright_step=False, step_weight_mm_per_px=6),
+            "chosen, upright a fixed 6 mm/px in-plane step (not the camera's pixel footprint)",
         ),
         "farthest_point": (
             chosen_cfg,
-            r(chosen, hand_tip_fraction=1e-9),
+            r(chosen, hand_band=False, hand_tip_fraction=1e-9),
             "chosen, hand point = the blob's farthest pixel",
         ),
         "no_penalised_jumps": (
@@ -728,7 +747,8 @@ def main(argv=None) -> int:
 
     chosen, overrides = chosen_config(cfg)
     pp = vs["chosen"][1]
-    geo_args = (pp.jump_limit_mm, pp.step_weight_mm_per_px, *pp.geodesic_jumps_mm)
+    step = Perceiver(chosen, pp).cell.step_mm_per_px if pp.upright_step else pp.step_weight_mm_per_px
+    geo_args = (pp.jump_limit_mm, step, *pp.geodesic_jumps_mm)
     speed = {}
     g320 = geodesic_timing(speed_pairs(Perceiver(chosen, keep_debug=True), speed_frames), *geo_args)
     cpu, wall = perception_ms(chosen, speed_frames)

@@ -206,6 +206,36 @@ def hand_near(
     return _hand(body, near[lab == best], float(area[best]), s, 1.0, w)  # every pixel is on this arm
 
 
+def hand_at_arm_end(
+    hand: Hand,
+    fld: GeodesicField,
+    side: np.ndarray,
+    body: UpperBody,
+    order: np.ndarray,
+    p: PerceptionParams,
+    w: int,
+) -> Hand:
+    """``hand`` with its point moved to the centroid of the last hand length of its arm.
+
+    The pixels of ``order`` (the search region's reached pixels) on the hand's arm that are
+    within ``hand_band_m`` along the body of the blob's farthest pixel and within
+    ``hand_band_radius_m`` of the blob's centre (the radius keeps a second far end of the
+    same arm, e.g. the other hand when the hands touch, out). The blob, its area and purity
+    are kept: they say what was found, the band only where its centre is.
+    """
+    dist = fld.dist.ravel()
+    tip = int(dist[hand.blob].max())
+    mine = order[(side[order] == hand.side) & (dist[order] >= tip - p.hand_band_m * 1000.0)]
+    x, y = body.x_mm.ravel(), body.y_mm.ravel()
+    dx = x[mine] - x[hand.blob].mean()
+    dy = y[mine] - y[hand.blob].mean()
+    band = mine[dx * dx + dy * dy <= (p.hand_band_radius_m * 1000.0) ** 2]
+    if band.size == 0:  # the blob's own pixels are off the arm (a merged blob's other side)
+        return hand
+    moved = _hand(body, band, hand.area_m2, hand.side, hand.purity, w)
+    return Hand(moved.point_m, moved.px, hand.area_m2, hand.side, hand.purity, hand.blob)
+
+
 def touching(a_px: np.ndarray, b_px: np.ndarray, w: int) -> bool:
     """True if a pixel of ``a_px`` is an 8-neighbour of a pixel of ``b_px`` (flat indices)."""
     ua, va = a_px % w, a_px // w

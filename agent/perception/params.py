@@ -7,8 +7,8 @@ tools/bench_perception.py, a test) is ``dataclasses.replace(params, field=value)
 is validated like the original.
 
 The corrective rules have a boolean switch each (``hand_core``, ``hand_core_step_edges``,
-``behind_head_limit``, ``bent_over_step``, ``short_arm_rule``, ``velocity_gate``,
-``penalised_jumps``): the benchmark's ablation rows turn them off one at a time. Values were
+``behind_head_limit``, ``bent_over_step``, ``upright_step``, ``hand_band``,
+``short_arm_rule``, ``velocity_gate``, ``penalised_jumps``): the benchmark's ablation rows turn them off one at a time. Values were
 chosen on the virtual cell with tools/bench_perception.py; docs/decisions/perception-*.md say why.
 """
 
@@ -33,6 +33,8 @@ BODY_LENGTHS = (
     "side_dead_zone_m",
     "hand_max_behind_head_m",
     "hand_core_edge_mm",
+    "hand_band_m",
+    "hand_band_radius_m",
 )
 
 
@@ -110,8 +112,12 @@ class PerceptionParams:
     jump_zone_radius_m: float = _f(0.30, 0.0)
     #: When bent over (head top bent_head_drop_m below his upright height), the geodesics get an
     #: in-plane step (bent_step_px_footprints): the flat arms then are no plateau and the
-    #: far end of the arm is the hand again. Upright the step would cost accuracy.
+    #: far end of the arm is the hand again.
     bent_over_step: bool = _f(True)
+    #: The same step upright: a forearm level with its elbow, or a hand raised to a claw, is
+    #: otherwise a plateau whose settling order is noise, and the far blob lands on the elbow
+    #: sticking out. The far blob is then the hand's far end, so the hand point needs hand_band.
+    upright_step: bool = _f(True)
     #: The bent-over step is this many pixel footprints (mm), taken at the arms' height
     #: bent_arm_above_bench_m over the bench from the camera model: one footprint weighs a pixel
     #: step like a depth step of its own length, at any camera height, pose and resolution.
@@ -179,6 +185,13 @@ class PerceptionParams:
     merged_side_share: float = _f(0.25, 0.0, 1.0)
     #: Hand point = the mean of this farthest share of the blob (1 = its centroid, like the truth).
     hand_tip_fraction: float = _f(1.0, 0.0, 1.0, lo_open=True)
+    #: Hand point = the centroid of the arm's pixels in the search region that are within
+    #: hand_band_m along the body of the blob's farthest pixel and within hand_band_radius_m of
+    #: the blob's centre: with in-plane steps the far blob is the end of the hand, and the hand
+    #: is the last hand length of the arm (0.108 x stature, docs/perception.md "Body scale").
+    hand_band: bool = _f(True)
+    hand_band_m: float = _f(0.12, 0.0, lo_open=True)
+    hand_band_radius_m: float = _f(0.15, 0.0, lo_open=True)
     #: A hand blob covers at least this (a hand from above is ~0.008 m^2) ...
     hand_min_area_m2: float = _f(0.001, 0.0)
     #: ... and gets confidence 1 at this.

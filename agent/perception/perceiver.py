@@ -18,7 +18,14 @@ from agent.config import CellConfig
 from agent.geometry import Camera
 from agent.perception.arms import arm_sides, geodesics_from_head, reached_area_m2
 from agent.perception.geodesic import GeodesicField
-from agent.perception.hands import Hand, hand_candidates, hand_near, hand_search_region, touching
+from agent.perception.hands import (
+    Hand,
+    hand_at_arm_end,
+    hand_candidates,
+    hand_near,
+    hand_search_region,
+    touching,
+)
 from agent.perception.head import UprightHeight, head_top
 from agent.perception.params import PerceptionParams
 from agent.perception.plausibility import (
@@ -168,12 +175,12 @@ class Perceiver:
         torso = shoulder_line(px, head_m, p)
 
         # 4. geodesics from the head top (paper IV-A 2-3); bent over, path length counts too
-        step = p.step_weight_mm_per_px
+        step = cell.step_mm_per_px if p.upright_step else p.step_weight_mm_per_px
         if p.bent_over_step:
             # as UprightHeight.is_bent_over, on the reference already taken (unscaled drop)
             bent = upright_m is not None and bool(head_m[2] < upright_m - self.params.bent_head_drop_m)
             if bent:
-                step = cell.bent_step_mm_per_px
+                step = cell.step_mm_per_px
             if dbg is not None:
                 dbg.bent_over = bent
         self.upright.add(head_m[2])
@@ -188,6 +195,8 @@ class Perceiver:
         allowed = hand_search_region(depth, body, px, head_m, torso, cell, p)
         order = fld.order if allowed is None else fld.order[allowed[fld.order] != 0]
         hands, merged, far = hand_candidates(fld, side, depth, body, order, cell, p)
+        if p.hand_band:
+            hands = {s: hand_at_arm_end(hd, fld, side, body, order, p, w) for s, hd in hands.items()}
 
         # 6. plausibility: a hand that is no arm's end is invented
         dropped = implausible_hands(hands, fld, p)
@@ -203,7 +212,10 @@ class Perceiver:
         if p.velocity_gate:
 
             def search_near(s: int, pred_m: np.ndarray) -> Hand | None:
-                return hand_near(pred_m, s, side, depth, body, order, cell, p)
+                hd = hand_near(pred_m, s, side, depth, body, order, cell, p)
+                if hd is not None and p.hand_band:
+                    hd = hand_at_arm_end(hd, fld, side, body, order, p, w)
+                return hd
 
             hands, regated = self.tracker.gate(hands, t, search_near)
             if regated and LEFT in hands and RIGHT in hands:

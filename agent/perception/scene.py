@@ -24,7 +24,7 @@ class CellFrame:
     box_mm: np.ndarray  # (6,) the workspace box, see segment.workspace_box_mm
     head_max_y_mm: float  # the head is searched at y <= this
     core_edge_low_mm: float  # only pixels lower than this can be the low side of a hand-core edge
-    bent_step_mm_per_px: int  # the bent-over in-plane step (params.bent_step_px_footprints)
+    step_mm_per_px: int  # the geodesics' in-plane step, bent over and upright (bent_step_px_footprints)
 
     @classmethod
     def from_config(cls, cfg: CellConfig, camera: Camera, p: PerceptionParams) -> CellFrame:
@@ -48,7 +48,7 @@ class CellFrame:
             box_mm=box,
             head_max_y_mm=(cfg.bench.y_range_m[0] + p.head_max_over_bench_m) * 1000.0,
             core_edge_low_mm=bench_top_mm + p.hand_core_edge_low_m * 1000.0,
-            bent_step_mm_per_px=bent_step_mm_per_px(camera, cfg.bench.top_height_m, p),
+            step_mm_per_px=in_plane_step_mm_per_px(camera, cfg.bench.top_height_m, p),
         )
 
     @property
@@ -69,9 +69,9 @@ def pixel_footprint_mm(camera: Camera, height_m: float) -> float:
     return dist_mm / math.sqrt(camera.fx * camera.fy)
 
 
-def bent_step_mm_per_px(camera: Camera, bench_top_m: float, p: PerceptionParams) -> int:
-    """The bent-over step weight (mm per pixel step, >= 1): ``p.bent_step_px_footprints`` pixel
-    footprints at the arms' height over the bench."""
+def in_plane_step_mm_per_px(camera: Camera, bench_top_m: float, p: PerceptionParams) -> int:
+    """The geodesics' in-plane step weight (mm per pixel step, >= 1): ``p.bent_step_px_footprints``
+    pixel footprints at the arms' height over the bench."""
     fp = pixel_footprint_mm(camera, bench_top_m + p.bent_arm_above_bench_m)
     return max(1, int(round(p.bent_step_px_footprints * fp)))
 

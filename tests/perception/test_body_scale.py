@@ -10,7 +10,7 @@ import pytest
 from agent.config import load_config
 from agent.geometry import Camera
 from agent.perception import Perceiver, PerceptionParams
-from agent.perception.scene import bent_step_mm_per_px, pixel_footprint_mm
+from agent.perception.scene import in_plane_step_mm_per_px, pixel_footprint_mm
 from agent.records import DepthFrame
 from agent.sim.cells import moved_camera
 from agent.sim.scenarios import camera_at_height
@@ -87,10 +87,10 @@ def test_a_close_camera_finds_the_hands_and_weighs_steps_by_its_footprint(cfg):
     p = PerceptionParams.from_config(cfg)
     # a pixel's footprint is proportional to the distance: the step follows the camera
     assert pixel_footprint_mm(cam, 1.0) / pixel_footprint_mm(far_cam, 1.0) == pytest.approx(1.3 / 1.8)
-    assert bent_step_mm_per_px(cam, 0.92, p) < bent_step_mm_per_px(far_cam, 0.92, p)
+    assert in_plane_step_mm_per_px(cam, 0.92, p) < in_plane_step_mm_per_px(far_cam, 0.92, p)
     c640 = cfg.camera.at_resolution(640, 480)
-    assert bent_step_mm_per_px(Camera.from_config(c640), 0.92, p) == pytest.approx(
-        bent_step_mm_per_px(far_cam, 0.92, p) / 2, abs=1
+    assert in_plane_step_mm_per_px(Camera.from_config(c640), 0.92, p) == pytest.approx(
+        in_plane_step_mm_per_px(far_cam, 0.92, p) / 2, abs=1
     )
     worker = Worker()
     post, _ = _hands_after_upright(close, worker)

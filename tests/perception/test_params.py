@@ -83,11 +83,13 @@ def test_switches_are_fields_not_sentinel_values():
     assert switches == [
         "penalised_jumps",
         "bent_over_step",
+        "upright_step",
         "body_scale",
         "hand_core",
         "hand_core_border_inside",
         "hand_core_step_edges",
         "behind_head_limit",
+        "hand_band",
         "short_arm_rule",
         "velocity_gate",
         "arm_labels_decide",

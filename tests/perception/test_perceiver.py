@@ -269,7 +269,10 @@ def test_bent_over_the_box_the_hand_is_found_at_the_end_of_the_arm(cfg):
     frames, n_up = _bending_over()
     rendered = {}
     step = Perceiver(cfg, keep_debug=True)
-    flat = Perceiver(cfg, _with(PerceptionParams.from_config(cfg), bent_over_step=False))
+    flat = Perceiver(
+        cfg,
+        _with(PerceptionParams.from_config(cfg), bent_over_step=False, upright_step=False, hand_band=False),
+    )
     for k, (t, fig) in enumerate(frames):
         depth = rendered.setdefault(id(fig), fig.scene().render(cfg))
         post, old = step.process(DepthFrame(k, t, depth)), flat.process(DepthFrame(k, t, depth))
