@@ -64,8 +64,8 @@ def _main(argv=None) -> int:
         "--scheduler",
         default=None,
         metavar="ADDRESS",
-        help=f"run the folds on a Dask cluster: tcp://HOST:8786, or {LOCAL_CLUSTER!r} for one on "
-        "this machine (needs the dask extra; default: a local process pool)",
+        help=f"run the folds (and --out's spotting choice) on a Dask cluster: tcp://HOST:8786, or "
+        f"{LOCAL_CLUSTER!r} for one on this machine (needs the dask extra; default: a local process pool)",
     )
     ap.add_argument(
         "--adapt",
@@ -138,7 +138,7 @@ def _main(argv=None) -> int:
         (args.report / "jackknife.json").write_text(json.dumps(result, indent=1, default=float))
         print(f"jackknife: {len(result['workers'])} folds in {result['minutes']:.1f} min -> {args.report}")
     if args.out is not None:
-        path = train_full(args.data, args.out, args.config, args.seed, args.jobs)
+        path = train_full(args.data, args.out, args.config, args.seed, args.jobs, args.scheduler)
         from agent.recognition.model_files import check_model_dir
 
         print(check_model_dir(path))

@@ -1,4 +1,5 @@
-"""Leave-one-worker-out evaluation: Tables I and II, and each fold's spotting configuration.
+"""Leave-one-worker-out evaluation: Tables I and II, each fold's spotting configuration, and
+the full model's spotting choice (:func:`parallel_select_for_spotting`).
 
 Folds run on a ``concurrent.futures.Executor`` (:func:`agent.training.executors.open_executor`):
 a local process pool or a Dask cluster, with the same results."""
@@ -55,8 +56,9 @@ _PROCESS_CACHE: dict = {}
 
 
 def spotting_pair(args) -> tuple:
-    """One (candidate, seed, pair of workers) of :func:`spotting_specs`: the spotter trained on
-    every worker but the pair, decoding each of the two."""
+    """One (candidate, seed, workers held out) of :func:`spotting_pair_tasks` or
+    :func:`spotting_fold_tasks`: the spotter trained on every other worker of the dataset,
+    decoding each held-out one."""
     data_dir, fingerprint, i, seed, pair = args
     key = (str(data_dir), fingerprint)
     if key not in _PROCESS_SESSIONS:  # once per process: the pairs share sessions and features
@@ -104,12 +106,60 @@ class PairLog:
             f.write(json.dumps({"key": self._key(*key), "counts": counts}) + "\n")
 
 
-def spotting_pair_tasks(workers, seed: int) -> list[tuple]:
-    """(candidate, seed, pair) of every score the folds' choices need, the larger models first."""
+def spotting_tasks(held_out, seed: int) -> list[tuple]:
+    """(candidate, seed, workers held out) for each of ``held_out`` (tuples of worker ids),
+    every candidate and every seed of :func:`spotting_seeds`, the larger models first: the
+    longest tasks start first and the pool's last ones are short."""
+    held_out = [tuple(h) for h in held_out]
     order = sorted(
         range(len(SPOTTING_CANDIDATES)), key=lambda i: -spotting_complexity(SPOTTING_CANDIDATES[i])
     )
-    return [(i, k, pair) for i in order for k in spotting_seeds(seed) for pair in combinations(workers, 2)]
+    return [(i, k, h) for i in order for k in spotting_seeds(seed) for h in held_out]
+
+
+def spotting_pair_tasks(workers, seed: int) -> list[tuple]:
+    """(candidate, seed, pair) of every score the folds' choices need, the larger models first."""
+    return spotting_tasks(combinations(workers, 2), seed)
+
+
+def spotting_fold_tasks(workers, seed: int) -> list[tuple]:
+    """(candidate, seed, (worker,)) of every score :func:`select_for_spotting` pools over
+    ``workers``: one worker held out at a time."""
+    return spotting_tasks([(w,) for w in workers], seed)
+
+
+def choice_from_folds(workers, seed: int, counts: dict) -> tuple[dict, list]:
+    """:func:`select_for_spotting`'s choice and record from the counts of
+    :func:`spotting_fold_tasks` (``counts[(i, seed, (w,))]``: ``{w: (true, events, matched)}``),
+    pooled in the order of ``workers`` as :func:`agent.training.fitting.spotting_scores` does."""
+    scores = {
+        (i, k): pooled_scores(counts[(i, k, (w,))][w] for w in workers)
+        for i in range(len(SPOTTING_CANDIDATES))
+        for k in spotting_seeds(seed)
+    }
+    return spotting_choice(scores, seed)
+
+
+def parallel_select_for_spotting(
+    data_dir: Path, sessions, seed: int, cache, jobs: int = 1, scheduler: str | None = None
+) -> tuple[dict, list]:
+    """:func:`agent.training.fitting.select_for_spotting` on ``sessions`` (every session of
+    ``data_dir``, as :func:`agent.training.dataset.load_sessions` gives them), its out-of-fold
+    scores computed on ``jobs`` processes or on ``scheduler``'s cluster
+    (:func:`agent.training.executors.open_executor`). The same choice and record, bit for bit,
+    whatever ``jobs`` and ``scheduler``.
+
+    One process (``jobs`` 1, no scheduler) runs it in this process with ``cache``, which then
+    holds the features the model is fitted on next; so does a dataset of a single worker, scored
+    in sample."""
+    workers = [s.worker_id for s in sessions]
+    if (jobs <= 1 and scheduler is None) or len(set(workers)) < 2:
+        return select_for_spotting(sessions, seed, cache)
+    fp = sessions[0].fingerprint
+    tasks = [(data_dir, fp, *t) for t in spotting_fold_tasks(dict.fromkeys(workers), seed)]
+    with open_executor(scheduler, jobs) as pool:
+        counts = dict(pool.map(spotting_pair, tasks))
+    return choice_from_folds(workers, seed, counts)
 
 
 def folds_from_pairs(workers, seed: int, counts: dict) -> list[dict]:

@@ -9,7 +9,8 @@ from pathlib import Path
 
 from agent.training import dataset
 from agent.training.configs import N_RESTARTS, PAPER
-from agent.training.fitting import select_for_spotting, train_model
+from agent.training.fitting import train_model
+from agent.training.jackknife import parallel_select_for_spotting
 
 
 def code_commit() -> str:
@@ -31,8 +32,13 @@ def code_commit() -> str:
         return "unknown"
 
 
-def train_full(data_dir: Path, out: Path, config: str, seed: int, jobs: int) -> Path:
-    """Train on every worker: the model the agent loads (with fusion and spotting values)."""
+def train_full(
+    data_dir: Path, out: Path, config: str, seed: int, jobs: int, scheduler: str | None = None
+) -> Path:
+    """Train on every worker: the model the agent loads (with fusion and spotting values).
+
+    The spotting choice's out-of-fold scores run on ``jobs`` processes, or on ``scheduler``'s
+    Dask cluster (:func:`agent.training.executors.open_executor`); the model is the same."""
     from agent.recognition.model_files import ModelProvenance, save_model
 
     sessions = dataset.load_sessions(data_dir, jobs=jobs)
@@ -41,7 +47,7 @@ def train_full(data_dir: Path, out: Path, config: str, seed: int, jobs: int) -> 
     if config == "paper":
         spec, inner = PAPER, []
     else:  # the agent spots gestures in the stream: the configuration that spots best
-        spec, inner = select_for_spotting(sessions, seed, cache)
+        spec, inner = parallel_select_for_spotting(data_dir, sessions, seed, cache, jobs, scheduler)
     clf, extras = train_model(sessions, spec, seed, cache)
     dataset_id, dataset_hash = dataset.dataset_identity(data_dir)
     prov = ModelProvenance(

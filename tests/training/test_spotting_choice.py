@@ -157,3 +157,38 @@ def test_the_pair_log_resumes_only_the_same_pairs_of_the_same_data(monkeypatch, 
     assert jackknife.PairLog(quick_dataset, "e" * 16).path != log.path  # other perception
     (quick_dataset / "dataset.yaml").write_text("dataset_id: d\ndataset_hash: '4567'\nrecordings: []\n")
     assert jackknife.PairLog(quick_dataset, "f" * 16).path != log.path  # other recordings
+
+
+def test_the_folds_counts_give_select_for_spottings_choice(monkeypatch):
+    """The full model's choice from one task per (candidate, seed, held-out worker), as the
+    pool computes it: the same choice and record as select_for_spotting's serial folds."""
+    from agent.training import jackknife
+
+    monkeypatch.setattr(fitting, "spotting_counts", _counts_of_the_data)
+    sessions = _fake_sessions(2)
+    workers = [s.worker_id for s in sessions]
+    tasks = jackknife.spotting_fold_tasks(workers, 4)
+    assert len(set(tasks)) == len(tasks) == len(SPOTTING_CANDIDATES) * SPOTTING_SELECTION_SEEDS * 4
+    counts = {}
+    for i, k, held_out in tasks:
+        train = [w for w in workers if w not in held_out]
+        counts[(i, k, held_out)] = _counts_of_the_data(
+            sessions, train, held_out, SPOTTING_CANDIDATES[i], k, {}
+        )
+    assert jackknife.choice_from_folds(workers, 4, counts) == fitting.select_for_spotting(sessions, 4, {})
+
+
+@pytest.mark.slow
+def test_the_spotting_choice_is_the_same_bit_for_bit_on_one_process_or_two(
+    quick_dataset, quick_sessions, perception_cache, monkeypatch
+):
+    import json
+
+    from agent.training.jackknife import parallel_select_for_spotting
+
+    # the pool's processes find the cache through the environment if they start afresh
+    monkeypatch.setenv("GESTURE_AGENT_CACHE", str(perception_cache))
+    one = parallel_select_for_spotting(quick_dataset, quick_sessions, 0, {}, jobs=1)
+    two = parallel_select_for_spotting(quick_dataset, quick_sessions, 0, {}, jobs=2)
+    assert json.dumps(two) == json.dumps(one)
+    assert one[1][0]["n_true"] > 0  # the folds decoded gestures
