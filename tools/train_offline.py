@@ -2,6 +2,7 @@
 """Train gesture models from recordings; evaluate them leave-one-worker-out (Tables I and II).
 
     python tools/train_offline.py --data data/workcell-7 --out models/default     # the bundled model
+    python tools/train_offline.py --data data/workcell-7 --data data/workcell-dr-12 --out OUT  # both together
     python tools/train_offline.py --data data/workcell-7 --jackknife              # Tables I and II
     python tools/train_offline.py --data data/workcell-7 --jackknife --scheduler tcp://HOST:8786
     python tools/train_offline.py --adapt models/default --data NEW_WORKER_DIR --out models/w8   # one worker
@@ -32,6 +33,8 @@ from agent.training.jackknife import jackknife, spotting_specs
 from agent.training.model import train_full
 from agent.training.tables import write_report
 
+DEFAULT_DATA = Path("data/workcell-7")
+
 
 def main(argv=None) -> int:
     try:
@@ -46,8 +49,11 @@ def _main(argv=None) -> int:
     ap.add_argument(
         "--data",
         type=Path,
-        default=Path("data/workcell-7"),
-        help="dataset directory (dataset.yaml + recordings)",
+        action="append",
+        default=None,
+        metavar="DIR",
+        help=f"dataset directory (dataset.yaml + recordings; default {DEFAULT_DATA}); more than once: "
+        "--out trains on the datasets' sessions together, each dataset's workers its own",
     )
     ap.add_argument("--out", type=Path, default=None, help="write the trained model directory here")
     ap.add_argument("--config", choices=("paper", "best"), default="best")
@@ -95,6 +101,19 @@ def _main(argv=None) -> int:
     )
     ap.add_argument("--model", type=Path, default=None, help="--add-class: the model directory to grow")
     args = ap.parse_args(argv)
+    data = args.data or [DEFAULT_DATA]
+    if len(data) > 1:
+        for flag, given in (
+            ("--jackknife", args.jackknife),
+            ("--spotting-specs", args.spotting_specs),
+            ("--adapt", args.adapt is not None),
+            ("--add-class", args.add_class is not None),
+        ):
+            if given:
+                ap.error(f"{flag} takes one --data, got {len(data)}: only --out trains on several")
+        if len({d.resolve() for d in data}) < len(data):
+            ap.error("--data: the same directory given twice")
+    args.data = data[0]
     if args.add_class is not None:
         if args.model is None or args.out is None:
             ap.error("--add-class needs --model DIR and --out DIR")
@@ -138,7 +157,7 @@ def _main(argv=None) -> int:
         (args.report / "jackknife.json").write_text(json.dumps(result, indent=1, default=float))
         print(f"jackknife: {len(result['workers'])} folds in {result['minutes']:.1f} min -> {args.report}")
     if args.out is not None:
-        path = train_full(args.data, args.out, args.config, args.seed, args.jobs, args.scheduler)
+        path = train_full(data, args.out, args.config, args.seed, args.jobs, args.scheduler)
         from agent.recognition.model_files import check_model_dir
 
         print(check_model_dir(path))

@@ -6,8 +6,10 @@ features -> segments. Shared by the training code and the benchmark scripts.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +18,7 @@ import numpy as np
 import yaml
 
 from agent.config import CellConfig, ConfigError, config_from_dict, load_config
+from agent.errors import InputError
 from agent.feature_stream import claw_points, features_from_postures, posture_arrays, postures_from_arrays
 from agent.labels import dataset_labels_path, segments_for
 from agent.recording import RecordingReader
@@ -229,6 +232,47 @@ def load_sessions(
     return sessions
 
 
+def as_dirs(data_dirs: Path | str | Sequence[Path | str]) -> tuple[Path, ...]:
+    """One dataset directory or several, as a tuple of paths."""
+    if isinstance(data_dirs, (str, Path)):
+        return (Path(data_dirs),)
+    return tuple(Path(d) for d in data_dirs)
+
+
+def load_datasets(
+    data_dirs: Path | str | Sequence[Path | str],
+    config_path=None,
+    jobs: int = 2,
+    progress=True,
+    fingerprint: str | None = None,
+) -> list[Session]:
+    """The sessions of every dataset of ``data_dirs`` (one directory or several), in order.
+
+    One dataset's are :func:`load_sessions`'s. With several, each worker id is qualified by its
+    dataset's id (``workcell-7/w1``): two datasets' ``w1`` are two workers to every fold and
+    cache. Datasets with the same id, or frame rates that differ (a model's features and
+    durations are per frame), are refused with one line (:class:`agent.errors.InputError`).
+    """
+    dirs = as_dirs(data_dirs)
+    if len(dirs) == 1:
+        return load_sessions(dirs[0], config_path, jobs, progress, fingerprint)
+    ids = [dataset_identity(d)[0] for d in dirs]
+    for k, name in enumerate(ids):
+        if name in ids[:k]:
+            raise InputError(f"{dirs[ids.index(name)]} and {dirs[k]} are both dataset {name!r}")
+    sessions = []
+    for d, name in zip(dirs, ids):
+        for s in load_sessions(d, config_path, jobs, progress, fingerprint):
+            sessions.append(dataclasses.replace(s, worker_id=f"{name}/{s.worker_id}"))
+    rates = sorted({s.fps for s in sessions})
+    if len(rates) > 1:
+        raise InputError(
+            f"the datasets' frame rates differ ({', '.join(f'{r:g}' for r in rates)} fps): "
+            "a model is trained at one rate"
+        )
+    return sessions
+
+
 def training_segments(data_dir: Path, entry: dict, cached: np.ndarray, has_truth: bool) -> np.ndarray:
     """The segments a recording trains on: its labels file's when ``dataset.yaml`` names one
     (checked against the recording), else its ground truth as perception cached it.
@@ -251,8 +295,6 @@ def session_gun_detector(session: Session, cfg: CellConfig | None = None):
     The live agent keeps the last ``gun_motion.history_s`` (300 s) of decisions, plenty for a
     gesture that just ended; offline we ask about any segment of a session, so keep them all.
     """
-    import dataclasses
-
     from agent.fusion import GunMotionDetector
 
     cfg = cfg or session.config or load_config()

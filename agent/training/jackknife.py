@@ -57,14 +57,15 @@ _PROCESS_CACHE: dict = {}
 
 def spotting_pair(args) -> tuple:
     """One (candidate, seed, workers held out) of :func:`spotting_pair_tasks` or
-    :func:`spotting_fold_tasks`: the spotter trained on every other worker of the dataset,
-    decoding each held-out one."""
+    :func:`spotting_fold_tasks`: the spotter trained on every other worker of the dataset (or of
+    the datasets, :func:`agent.training.dataset.load_datasets`), decoding each held-out one."""
     data_dir, fingerprint, i, seed, pair = args
-    key = (str(data_dir), fingerprint)
+    dirs = dataset.as_dirs(data_dir)
+    key = (tuple(map(str, dirs)), fingerprint)
     if key not in _PROCESS_SESSIONS:  # once per process: the pairs share sessions and features
         _PROCESS_SESSIONS.clear()
         _PROCESS_CACHE.clear()
-        _PROCESS_SESSIONS[key] = dataset.load_sessions(data_dir, progress=False, fingerprint=fingerprint)
+        _PROCESS_SESSIONS[key] = dataset.load_datasets(dirs, progress=False, fingerprint=fingerprint)
     sessions = _PROCESS_SESSIONS[key]
     train = [s.worker_id for s in sessions if s.worker_id not in pair]
     counts = spotting_counts(sessions, train, pair, SPOTTING_CANDIDATES[i], seed, _PROCESS_CACHE)
@@ -141,13 +142,13 @@ def choice_from_folds(workers, seed: int, counts: dict) -> tuple[dict, list]:
 
 
 def parallel_select_for_spotting(
-    data_dir: Path, sessions, seed: int, cache, jobs: int = 1, scheduler: str | None = None
+    data_dirs, sessions, seed: int, cache, jobs: int = 1, scheduler: str | None = None
 ) -> tuple[dict, list]:
     """:func:`agent.training.fitting.select_for_spotting` on ``sessions`` (every session of
-    ``data_dir``, as :func:`agent.training.dataset.load_sessions` gives them), its out-of-fold
-    scores computed on ``jobs`` processes or on ``scheduler``'s cluster
-    (:func:`agent.training.executors.open_executor`). The same choice and record, bit for bit,
-    whatever ``jobs`` and ``scheduler``.
+    ``data_dirs``, one dataset directory or several, as :func:`agent.training.dataset.load_datasets`
+    gives them), its out-of-fold scores computed on ``jobs`` processes or on ``scheduler``'s
+    cluster (:func:`agent.training.executors.open_executor`). The same choice and record, bit
+    for bit, whatever ``jobs`` and ``scheduler``.
 
     One process (``jobs`` 1, no scheduler) runs it in this process with ``cache``, which then
     holds the features the model is fitted on next; so does a dataset of a single worker, scored
@@ -156,7 +157,8 @@ def parallel_select_for_spotting(
     if (jobs <= 1 and scheduler is None) or len(set(workers)) < 2:
         return select_for_spotting(sessions, seed, cache)
     fp = sessions[0].fingerprint
-    tasks = [(data_dir, fp, *t) for t in spotting_fold_tasks(dict.fromkeys(workers), seed)]
+    dirs = dataset.as_dirs(data_dirs)
+    tasks = [(dirs, fp, *t) for t in spotting_fold_tasks(dict.fromkeys(workers), seed)]
     with open_executor(scheduler, jobs) as pool:
         counts = dict(pool.map(spotting_pair, tasks))
     return choice_from_folds(workers, seed, counts)
