@@ -240,8 +240,6 @@ def variants(cfg: CellConfig) -> dict:
                 step_weight_mm_per_px=0,
                 penalised_jumps=False,
                 bent_over_step=False,
-                upright_step=False,
-                hand_band=False,
                 **previous,
             ),
             "the paper as written, on models/cell.yaml: |d depth| weights, jumps cut, two largest far blobs",
