@@ -76,7 +76,8 @@ NULL_QUANTILE = 0.01  # null rejection: keep a span if it scores above this quan
 #: floor. With the gun in the spotter, 7 folds: event F1 0.910 at 0.5, 0.915 at 1.5, 0.912 with
 #: no rejection at all (only w7 changes)
 NULL_MARGIN = 1.5
-#: states of its ergodic filler model (4: event F1 -0.05, 10: -0.04 on two folds)
+#: states of its ergodic filler model (4: event F1 -0.05, 10: -0.04 on two folds), or the gesture
+#: HMMs' if fewer: the stream decodes every model padded to the gestures' states
 SPOTTING_NULL_STATES = 6
 GESTURES = (1, 2, 3, 4, 5)
 #: an assembly cycle ends with boxing (its first gesture may be either take: swapped cycles)

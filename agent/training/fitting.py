@@ -327,7 +327,7 @@ def segmental_spotting(sessions, clf, X, seed: int = 0, cache=None) -> dict:
     null_hmm, hold_hmm = (
         fit_hmm(
             pieces[h],
-            SPOTTING_NULL_STATES,
+            min(SPOTTING_NULL_STATES, clf.bank_.n_states),
             clf.bank_.n_symbols,
             topology="ergodic",
             n_restarts=N_RESTARTS,
