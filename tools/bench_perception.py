@@ -229,8 +229,8 @@ def variants(cfg: CellConfig) -> dict:
             chosen_cfg,
             chosen,
             "per-arm farthest blobs in the hand search region (3.4 cm opening, not behind the head), "
-            "|d depth| weights plus a one-footprint in-plane step (6 mm/px), penalised jumps near the torso, "
-            "hand point = centroid of the arm's last 12 cm, velocity gate",
+            "|d depth| weights (a 6 mm/px step when bent over), penalised jumps near the torso, blob centroid, "
+            "velocity gate",
         ),
         "paper": (
             cfg,
@@ -271,20 +271,15 @@ def variants(cfg: CellConfig) -> dict:
             r(chosen, bent_over_step=False, upright_step=False),
             "chosen, |d depth| weights upright and bent over",
         ),
-        "no_upright_step": (
+        "upright_step_band": (
             chosen_cfg,
-            r(chosen, upright_step=False),
-            "chosen, |d depth| weights upright (the step only when bent over)",
+            r(chosen, upright_step=True, hand_band=True),
+            "chosen, the in-plane step upright too, hand point = centroid of the arm's last 12 cm",
         ),
-        "no_hand_band": (
+        "upright_step": (
             chosen_cfg,
-            r(chosen, hand_band=False),
-            "chosen, hand point = the far blob's centroid",
-        ),
-        "before_upright_step": (
-            chosen_cfg,
-            r(chosen, upright_step=False, hand_band=False),
-            "chosen without the upright step and the hand band (the chosen method before them)",
+            r(chosen, upright_step=True),
+            "chosen, the in-plane step upright too (hand point = the far blob's centroid)",
         ),
         "no_body_scale": (
             chosen_cfg,
@@ -308,8 +303,8 @@ def variants(cfg: CellConfig) -> dict:
         ),
         "with_step_weight": (
             chosen_cfg,
-            r(chosen, upright_step=False, step_weight_mm_per_px=6),
-            "chosen, upright a fixed 6 mm/px in-plane step (not the camera's pixel footprint)",
+            r(chosen, step_weight_mm_per_px=6),
+            "chosen, plus a 6 mm/px in-plane step on every edge (flat regions not free)",
         ),
         "farthest_point": (
             chosen_cfg,

@@ -117,7 +117,8 @@ class PerceptionParams:
     #: The same step upright: a forearm level with its elbow, or a hand raised to a claw, is
     #: otherwise a plateau whose settling order is noise, and the far blob lands on the elbow
     #: sticking out. The far blob is then the hand's far end, so the hand point needs hand_band.
-    upright_step: bool = _f(True)
+    #: Off until the models are trained on it (docs/decisions/perception-upright-step.md).
+    upright_step: bool = _f(False)
     #: The bent-over step is this many pixel footprints (mm), taken at the arms' height
     #: bent_arm_above_bench_m over the bench from the camera model: one footprint weighs a pixel
     #: step like a depth step of its own length, at any camera height, pose and resolution.
@@ -189,7 +190,7 @@ class PerceptionParams:
     #: hand_band_m along the body of the blob's farthest pixel and within hand_band_radius_m of
     #: the blob's centre: with in-plane steps the far blob is the end of the hand, and the hand
     #: is the last hand length of the arm (0.108 x stature, docs/perception.md "Body scale").
-    hand_band: bool = _f(True)
+    hand_band: bool = _f(False)
     hand_band_m: float = _f(0.12, 0.0, lo_open=True)
     hand_band_radius_m: float = _f(0.15, 0.0, lo_open=True)
     #: A hand blob covers at least this (a hand from above is ~0.008 m^2) ...

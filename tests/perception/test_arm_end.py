@@ -92,7 +92,7 @@ def test_a_forearm_level_with_its_hand_has_the_hand_at_its_end(cfg):
     fig = _level_forearms()
     depth = fig.scene().render(cfg)
     p = PerceptionParams.from_config(cfg)
-    post = _last_posture(cfg, p, depth)
+    post = _last_posture(cfg, dataclasses.replace(p, upright_step=True, hand_band=True), depth)
     flat = _last_posture(cfg, dataclasses.replace(p, upright_step=False, hand_band=False), depth)
     for side in ("left", "right"):
         truth = fig.hand_m(side)

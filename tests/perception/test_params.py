@@ -94,7 +94,10 @@ def test_switches_are_fields_not_sentinel_values():
         "velocity_gate",
         "arm_labels_decide",
     ]
-    assert all(getattr(p, s) for s in switches)  # every rule is on by default
+    # every rule is on by default but the two the bundled model has not been trained with
+    candidates = {"upright_step", "hand_band"}
+    assert all(getattr(p, s) for s in switches if s not in candidates)
+    assert not any(getattr(p, s) for s in candidates)
     assert p.geodesic_jumps_mm == (p.max_jump_mm, p.jump_penalty_mm)
     assert dataclasses.replace(p, penalised_jumps=False).geodesic_jumps_mm == (0, 0)
 
