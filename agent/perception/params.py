@@ -7,9 +7,10 @@ tools/bench_perception.py, a test) is ``dataclasses.replace(params, field=value)
 is validated like the original.
 
 The corrective rules have a boolean switch each (``hand_core``, ``hand_core_step_edges``,
-``behind_head_limit``, ``bent_over_step``, ``upright_step``, ``hand_band``,
-``short_arm_rule``, ``velocity_gate``, ``penalised_jumps``): the benchmark's ablation rows turn them off one at a time. Values were
-chosen on the virtual cell with tools/bench_perception.py; docs/decisions/perception-*.md say why.
+``behind_head_limit``, ``bent_over_step``, ``short_arm_rule``, ``velocity_gate``,
+``penalised_jumps``): the benchmark's ablation rows turn them off one at a time. Two candidates,
+``upright_step`` and ``hand_band``, are off; their rows turn them on. Values were chosen on the
+virtual cell with tools/bench_perception.py; docs/decisions/perception-*.md say why.
 """
 
 from __future__ import annotations
