@@ -1,8 +1,11 @@
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from agent.training import dataset
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -25,6 +28,25 @@ def quick_dataset(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def perception_cache(tmp_path_factory):
     return tmp_path_factory.mktemp("cache")
+
+
+@pytest.fixture(scope="module")
+def cached(perception_cache):
+    """Perception cached in ``perception_cache``, in this process and in pool processes."""
+    mp = pytest.MonkeyPatch()
+    mp.setattr(dataset, "CACHE_DIR", perception_cache)
+    mp.setenv("GESTURE_AGENT_CACHE", str(perception_cache))
+    yield
+    mp.undo()
+
+
+@pytest.fixture(scope="module")
+def tool():
+    """tools/train_offline.py as a module (its ``main`` takes argv)."""
+    spec = importlib.util.spec_from_file_location("train_offline", ROOT / "tools" / "train_offline.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 @pytest.fixture(scope="session")

@@ -17,14 +17,6 @@ from agent.training.fitting import train_model
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.fixture(scope="module")
-def cached(perception_cache):
-    mp = pytest.MonkeyPatch()
-    mp.setattr(dataset, "CACHE_DIR", perception_cache)
-    yield
-    mp.undo()
-
-
 def _subset(data: Path, out: Path, workers) -> Path:
     m = yaml.safe_load((data / "dataset.yaml").read_text())
     m["recordings"] = [r for r in m["recordings"] if r["worker_id"] in workers]
@@ -98,12 +90,9 @@ def test_adapting_on_one_cycle_fits_the_workers_next_cycle_better(base, w2, cach
     assert own(out) > own(base)
 
 
-def test_adapt_refuses_a_dataset_of_two_workers_with_one_line(base, quick_dataset, cached, tmp_path, capsys):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("train_offline", ROOT / "tools" / "train_offline.py")
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
+def test_adapt_refuses_a_dataset_of_two_workers_with_one_line(
+    base, quick_dataset, cached, tool, tmp_path, capsys
+):
     rc = tool.main(
         ["--adapt", str(base), "--data", str(quick_dataset), "--out", str(tmp_path / "x"), "--jobs", "1"]
     )

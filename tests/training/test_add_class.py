@@ -29,14 +29,6 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
-def cached(perception_cache):
-    mp = pytest.MonkeyPatch()
-    mp.setattr(dataset, "CACHE_DIR", perception_cache)
-    yield
-    mp.undo()
-
-
-@pytest.fixture(scope="module")
 def base(quick_dataset, cached, tmp_path_factory) -> Path:
     """A five-class model of the quick dataset (no inspection in it)."""
     sessions = dataset.load_sessions(quick_dataset, jobs=1, progress=False)

@@ -3,7 +3,6 @@ each dataset's workers are their own, the manifest names every dataset, one --da
 
 import dataclasses
 import hashlib
-import importlib.util
 import json
 from pathlib import Path
 
@@ -22,15 +21,6 @@ TWIN = "workcell-7-quick-twin"
 
 
 @pytest.fixture(scope="module")
-def cached(perception_cache):
-    mp = pytest.MonkeyPatch()
-    mp.setattr(dataset, "CACHE_DIR", perception_cache)
-    mp.setenv("GESTURE_AGENT_CACHE", str(perception_cache))
-    yield
-    mp.undo()
-
-
-@pytest.fixture(scope="module")
 def twin(quick_dataset, tmp_path_factory) -> Path:
     """Another dataset whose one worker is also "w1" (the quick dataset's w1 recording)."""
     out = tmp_path_factory.mktemp("data") / "wc-twin"
@@ -42,14 +32,6 @@ def twin(quick_dataset, tmp_path_factory) -> Path:
     (out / "dataset.yaml").write_text(yaml.safe_dump(m, sort_keys=False))
     (out / "w1.garec").symlink_to(quick_dataset / "w1.garec")
     return out
-
-
-@pytest.fixture(scope="module")
-def tool():
-    spec = importlib.util.spec_from_file_location("train_offline", ROOT / "tools" / "train_offline.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_each_datasets_w1_is_a_worker_of_its_own(quick_dataset, twin, cached):

@@ -15,14 +15,6 @@ from agent.training.relabel import labelled_copy, same_model, strip_truth
 
 
 @pytest.fixture(scope="module")
-def cached(perception_cache):
-    mp = pytest.MonkeyPatch()
-    mp.setattr(dataset, "CACHE_DIR", perception_cache)
-    yield
-    mp.undo()
-
-
-@pytest.fixture(scope="module")
 def labelled(quick_dataset, tmp_path_factory) -> Path:
     return labelled_copy(quick_dataset, tmp_path_factory.mktemp("labelled") / "wc-quick")
 

@@ -1,33 +1,12 @@
 """The seed paper's configuration (tools/train_offline.py --config paper) trains a model the agent
 loads: its gesture HMMs (4 states) are smaller than the spotter's usual filler."""
 
-import importlib.util
 from pathlib import Path
 
-import pytest
-
 from agent.recognition.model_files import load_model
-from agent.training import dataset
 from agent.training.configs import PAPER, SPOTTING_NULL_STATES
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture(scope="module")
-def cached(perception_cache):
-    mp = pytest.MonkeyPatch()
-    mp.setattr(dataset, "CACHE_DIR", perception_cache)
-    mp.setenv("GESTURE_AGENT_CACHE", str(perception_cache))
-    yield
-    mp.undo()
-
-
-@pytest.fixture(scope="module")
-def tool():
-    spec = importlib.util.spec_from_file_location("train_offline", ROOT / "tools" / "train_offline.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _filler_states(model) -> dict:
