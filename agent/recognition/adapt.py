@@ -9,7 +9,8 @@
   under its conjugate normal-inverse-gamma prior centred on the existing mean and variance,
   worth ``tau`` observations.
 - :func:`add_class`: one more class in a fitted :class:`SequenceClassifier`, its HMM trained on
-  the existing codebook; the other classes' models are untouched.
+  the existing codebook with its emissions' floor matched to the existing classes'
+  (:func:`matched_emission_pseudocount`); the other classes' models are untouched.
 
 ``tau -> inf`` leaves every model as it is; ``tau -> 0`` gives the maximum-likelihood estimate
 from the new data alone (``docs/recognition.md``, section "Adaptation").
@@ -170,12 +171,33 @@ def adapt_classifier(clf: SequenceClassifier, X: Sequence, y, tau: float, *, n_i
     )
 
 
+def matched_emission_pseudocount(clf: SequenceClassifier, symbols: Sequence) -> float:
+    """The emission pseudocount that gives a class trained on ``symbols`` the existing classes'
+    emission floor.
+
+    A state's floor (the probability of a symbol it never saw) is ``c / (n + K c)`` for
+    pseudocount ``c``, ``n`` frames in the state and ``K`` symbols, so with one pseudocount a
+    class learned from fewer frames has a higher floor: it explains the frames no class saw
+    better than the classes learned from more, and takes the new worker's unusual repetitions of
+    them. The floor ``f`` is the median over the existing classes' states of their smallest
+    emission; the new class, ``n`` its frames per state, gets ``c = f n / (1 - K f)``.
+    """
+    floors = np.concatenate([h.emissionprob.min(axis=1) for h in clf.hmms_])
+    f = float(np.median(floors))
+    k = clf.hmms_[0].n_symbols
+    n = sum(len(s) for s in symbols) / clf.get_params()["n_states"]
+    if not 0.0 < f * k < 1.0:
+        return float(clf.get_params()["emission_pseudocount"])
+    return f * n / (1.0 - k * f)
+
+
 def add_class(clf: SequenceClassifier, X: Sequence, label, *, seed: int = 0) -> SequenceClassifier:
     """A copy of ``clf`` with one more class learned from its examples ``X``.
 
     The new class's HMM is trained with ``clf``'s hyper-parameters on the existing codebook
-    (its frames are quantised by the existing scaler and centres); every existing class keeps
-    its HMM, so its scores are unchanged.
+    (its frames are quantised by the existing scaler and centres), but for its emission
+    pseudocount (:func:`matched_emission_pseudocount`); every existing class keeps its HMM, so
+    its scores are unchanged.
     """
     clf._fitted()
     seqs = _check_sequences(X, clf.n_features_in_)
@@ -187,15 +209,16 @@ def add_class(clf: SequenceClassifier, X: Sequence, label, *, seed: int = 0) -> 
     if clf.classes_.dtype.kind in "iu" and not isinstance(label, int | np.integer):
         raise ValueError(f"the model's classes are integers; label must be one too, got {label!r}")
     p = clf.get_params()
+    symbols = clf.quantize(seqs)
     res = fit_hmm(
-        clf.quantize(seqs),
+        symbols,
         p["n_states"],
         p["n_clusters"],
         topology=p["topology"],
         n_restarts=p["n_restarts"],
         max_iter=p["max_iter"],
         tol=p["tol"],
-        emission_pseudocount=p["emission_pseudocount"],
+        emission_pseudocount=matched_emission_pseudocount(clf, symbols),
         transition_pseudocount=p["transition_pseudocount"],
         seed=seed,
     )

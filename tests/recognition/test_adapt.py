@@ -15,6 +15,7 @@ from agent.recognition.adapt import (
     map_adapt_duration,
     map_adapt_emissions,
     map_adapt_gaussian,
+    matched_emission_pseudocount,
 )
 
 from .synthetic import gesture_sequences
@@ -168,6 +169,32 @@ def test_adapt_classifier_keeps_codebook_and_unseen_classes():
     assert not np.array_equal(ad.hmms_[0].emissionprob, clf.hmms_[0].emissionprob)
     same = adapt_classifier(clf, [X[i] for i in keep], y[keep], math.inf)
     assert np.array_equal(same.log_likelihoods(X), clf.log_likelihoods(X))
+
+
+def _levels(levels, rng):
+    """A 1-D sequence holding each (value, n_frames) in turn, with a little noise."""
+    x = np.concatenate([np.full(n, v, float) for v, n in levels])
+    return (x + rng.normal(0.0, 0.02, x.shape))[:, None]
+
+
+def test_added_class_from_few_examples_does_not_take_frames_nobody_saw():
+    # class 1 is learned from 30 examples, the added class 7 from 3 sharing its start; the
+    # test sequence is a class-1 repetition ending in a symbol neither saw (class 9's)
+    rng = np.random.default_rng(0)
+    X = [_levels([(0, 10), (1, 10)], rng) for _ in range(30)]
+    X += [_levels([(4, 10), (5, 10)], rng) for _ in range(30)] + [_levels([(3, 20)], rng) for _ in range(2)]
+    y = np.array([1] * 30 + [2] * 30 + [9] * 2)
+    base = SequenceClassifier(n_clusters=6, n_states=2, topology="left-right", n_restarts=1, seed=0).fit(X, y)
+    new = [_levels([(0, 10), (4, 10)], rng) for _ in range(3)]
+    grown = add_class(base, new, 7, seed=0)
+    floors = np.concatenate([h.emissionprob.min(axis=1) for h in base.hmms_])
+    added = grown.hmms_[grown.classes_.tolist().index(7)].emissionprob.min(axis=1)
+    # one pseudocount for 3 examples as for 30 would give the added class a ten times higher floor
+    assert np.all(added < 2.0 * np.median(floors)) and np.all(added > 0.5 * np.median(floors))
+    assert matched_emission_pseudocount(base, base.quantize(new)) < 0.2 * base.emission_pseudocount
+    assert grown.predict([_levels([(0, 14), (1, 3), (3, 9)], rng)])[0] != 7
+    # and its own examples are still its
+    assert (grown.predict(new) == 7).all()
 
 
 def test_add_class_leaves_existing_scores_bit_identical():
