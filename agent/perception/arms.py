@@ -21,11 +21,13 @@ def geodesics_from_head(
     step_mm_per_px: int,
     cell: CellFrame,
     p: PerceptionParams,
+    free_jumps: bool = False,
 ) -> GeodesicField:
     """Dijkstra from the head pixel over the body's 8-neighbour graph, ``|delta depth| + step``.
 
     Penalised jumps are allowed only near the torso, where the body's own depth edges are (a
     forearm seen below a hanging upper arm); farther out a jump is to a tool, a part or the box.
+    ``free_jumps``: those jumps cost their depth step alone, without the penalty.
     """
     h, w = cell.shape
     jump_ok = np.zeros(h * w, np.uint8)
@@ -33,6 +35,8 @@ def geodesics_from_head(
     hx, hy = head.point_m[0] * 1000.0, head.point_m[1] * 1000.0
     jump_ok[px.index[(px.x_mm - hx) ** 2 + (px.y_mm - hy) ** 2 <= r2]] = 1
     max_jump, penalty = p.geodesic_jumps_mm
+    if free_jumps:
+        penalty = 0
     return geodesic_field(
         depth,
         body.mask,

@@ -8,9 +8,10 @@ is validated like the original.
 
 The corrective rules have a boolean switch each (``hand_core``, ``hand_core_step_edges``,
 ``behind_head_limit``, ``bent_over_step``, ``short_arm_rule``, ``velocity_gate``,
-``penalised_jumps``): the benchmark's ablation rows turn them off one at a time. Two candidates,
-``upright_step`` and ``hand_band``, are off; their rows turn them on. Values were chosen on the
-virtual cell with tools/bench_perception.py; docs/decisions/perception-*.md say why.
+``penalised_jumps``): the benchmark's ablation rows turn them off one at a time. Three
+candidates, ``upright_step``, ``hand_band`` and ``climb_sides``, are off; the rows of the first
+two turn them on. Values were chosen on the virtual cell with tools/bench_perception.py;
+docs/decisions/perception-*.md say why.
 """
 
 from __future__ import annotations
@@ -120,6 +121,15 @@ class PerceptionParams:
     #: sticking out. The far blob is then the hand's far end, so the hand point needs hand_band.
     #: Off until the models are trained on it (docs/decisions/perception-upright-step.md).
     upright_step: bool = _f(False)
+    #: With path length counted (either step), which arm a pixel hangs from is taken from the
+    #: geodesics of the paper's |delta depth| weights, the torso's depth jumps at their depth
+    #: step alone (no penalty), and the distances from the stepped ones. Where the hands touch,
+    #: the stepped geodesics of the arm with the shorter way there run on over the other hand
+    #: and what it holds (the gun in G4), which then pass for that arm's hand; the other arm
+    #: gets there with less climbing. With the penalty an upper arm seen across the shoulder's
+    #: depth edge is reached more cheaply over the other arm's hand, and the whole arm changes
+    #: sides. Off: the stepped geodesics' sides (docs/decisions/perception-upright-step.md).
+    climb_sides: bool = _f(False)
     #: The bent-over step is this many pixel footprints (mm), taken at the arms' height
     #: bent_arm_above_bench_m over the bench from the camera model: one footprint weighs a pixel
     #: step like a depth step of its own length, at any camera height, pose and resolution.

@@ -186,7 +186,12 @@ class Perceiver:
         self.upright.add(head_m[2])
         fld = geodesics_from_head(depth, body, px, head, step, cell, p)
         self._check(SURFACE_CHECKS, reached_area_m2(depth, fld, cell))
-        side = arm_sides(fld, body, head_m, torso, p)
+        if p.climb_sides and step != p.step_weight_mm_per_px:
+            # path length counted: the arms' sides by the climb, the paper's weights (free jumps)
+            climb = geodesics_from_head(depth, body, px, head, p.step_weight_mm_per_px, cell, p, True)
+            side = arm_sides(climb, body, head_m, torso, p)
+        else:
+            side = arm_sides(fld, body, head_m, torso, p)
         if dbg is not None:
             dbg.geodesic = fld
             dbg.side = side.reshape(cell.shape)

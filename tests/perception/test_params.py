@@ -84,6 +84,7 @@ def test_switches_are_fields_not_sentinel_values():
         "penalised_jumps",
         "bent_over_step",
         "upright_step",
+        "climb_sides",
         "body_scale",
         "hand_core",
         "hand_core_border_inside",
@@ -94,8 +95,8 @@ def test_switches_are_fields_not_sentinel_values():
         "velocity_gate",
         "arm_labels_decide",
     ]
-    # every rule is on by default but the two the bundled model has not been trained with
-    candidates = {"upright_step", "hand_band"}
+    # every rule is on by default but the three the bundled model has not been trained with
+    candidates = {"upright_step", "hand_band", "climb_sides"}
     assert all(getattr(p, s) for s in switches if s not in candidates)
     assert not any(getattr(p, s) for s in candidates)
     assert p.geodesic_jumps_mm == (p.max_jump_mm, p.jump_penalty_mm)
