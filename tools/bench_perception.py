@@ -276,6 +276,11 @@ def variants(cfg: CellConfig) -> dict:
             r(chosen, upright_step=True, hand_band=True),
             "chosen, the in-plane step upright too, hand point = centroid of the arm's last 12 cm",
         ),
+        "upright_step_band_climb": (
+            chosen_cfg,
+            r(chosen, upright_step=True, hand_band=True, climb_sides=True),
+            "chosen, the in-plane step upright, the arm's last 12 cm, arms' sides by the climb",
+        ),
         "upright_step": (
             chosen_cfg,
             r(chosen, upright_step=True),
