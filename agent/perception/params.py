@@ -9,8 +9,8 @@ is validated like the original.
 The corrective rules have a boolean switch each (``hand_core``, ``hand_core_step_edges``,
 ``behind_head_limit``, ``bent_over_step``, ``short_arm_rule``, ``velocity_gate``,
 ``penalised_jumps``): the benchmark's ablation rows turn them off one at a time. Three
-candidates, ``upright_step``, ``hand_band`` and ``climb_sides``, are off; the rows of the first
-two turn them on. Values were chosen on the virtual cell with tools/bench_perception.py;
+candidates, ``upright_step``, ``hand_band`` and ``climb_sides``, are off; their rows turn them
+on. Values were chosen on the virtual cell with tools/bench_perception.py;
 docs/decisions/perception-*.md say why.
 """
 

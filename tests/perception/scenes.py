@@ -8,6 +8,7 @@ tests know exactly where the head top and the hands are, whatever the simulator 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -293,3 +294,15 @@ def right_arm_crossing_under_the_head() -> Figure:
         right=Arm((0.0, -0.05, 1.19), (-0.02, 0.10, 1.12), (-0.40, 0.18, 1.16), (-0.50, 0.26, 1.16)),
         head_skirt_to_z=1.17,
     )
+
+
+def settled_posture(cfg, depth, n: int = 35, fps: float = 15.0, **overrides):
+    """The posture of the ``n``-th frame of one depth image repeated (tracks and head heights
+    settled), perceived with ``cfg``'s parameters and ``overrides``."""
+    from agent.perception import Perceiver, PerceptionParams
+    from agent.records import DepthFrame
+
+    per = Perceiver(cfg, dataclasses.replace(PerceptionParams.from_config(cfg), **overrides))
+    for k in range(n):
+        post = per.process(DepthFrame(k, k / fps, depth))
+    return post

@@ -8,16 +8,13 @@ import numpy as np
 import pytest
 
 from agent.config import load_config
-from agent.perception import Perceiver, PerceptionParams
+from agent.perception import PerceptionParams
 from agent.perception.geodesic import GeodesicField
 from agent.perception.hands import Hand, hand_at_arm_end
 from agent.perception.segment import UpperBody
 from agent.perception.tree_kernels import LEFT, RIGHT
-from agent.records import DepthFrame
 
-from .scenes import UPRIGHT, Arm, Figure
-
-FPS = 15.0
+from .scenes import UPRIGHT, Arm, Figure, settled_posture
 
 
 @pytest.fixture(scope="module")
@@ -81,19 +78,11 @@ def _level_forearms() -> Figure:
     return Figure(UPRIGHT.head_top, left, right)
 
 
-def _last_posture(cfg, params, depth, n=35):
-    per = Perceiver(cfg, params)
-    for k in range(n):
-        post = per.process(DepthFrame(k, k / FPS, depth))
-    return post
-
-
 def test_a_forearm_level_with_its_hand_has_the_hand_at_its_end(cfg):
     fig = _level_forearms()
     depth = fig.scene().render(cfg)
-    p = PerceptionParams.from_config(cfg)
-    post = _last_posture(cfg, dataclasses.replace(p, upright_step=True, hand_band=True), depth)
-    flat = _last_posture(cfg, dataclasses.replace(p, upright_step=False, hand_band=False), depth)
+    post = settled_posture(cfg, depth, upright_step=True, hand_band=True)
+    flat = settled_posture(cfg, depth, upright_step=False, hand_band=False)
     for side in ("left", "right"):
         truth = fig.hand_m(side)
         assert np.linalg.norm(getattr(post, f"{side}_hand_m") - truth) < 0.035, side

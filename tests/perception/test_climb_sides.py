@@ -12,11 +12,9 @@ from agent.perception import Perceiver, PerceptionParams
 from agent.perception.arms import geodesics_from_head
 from agent.perception.head import head_top
 from agent.perception.scene import BodyPixels
-from agent.records import DepthFrame
 
-from .scenes import UPRIGHT, Arm, Figure, Worker
+from .scenes import UPRIGHT, Arm, Figure, Worker, settled_posture
 
-FPS = 15.0
 ON = dict(upright_step=True, hand_band=True)
 
 
@@ -34,26 +32,18 @@ def _touching_hands() -> Figure:
     return Figure(UPRIGHT.head_top, left, right)
 
 
-def _last_posture(cfg, depth, n=35, **kw):
-    per = Perceiver(cfg, dataclasses.replace(PerceptionParams.from_config(cfg), **kw))
-    for k in range(n):
-        post = per.process(DepthFrame(k, k / FPS, depth))
-    return post
-
-
 def test_the_arm_with_the_shorter_way_does_not_take_the_other_hand(cfg):
     fig = _touching_hands()
     depth = fig.scene().render(cfg)
-    err = {}
+    err, posts = {}, {}
     for name, kw in (("on", ON), ("climb", {**ON, "climb_sides": True})):
-        post = _last_posture(cfg, depth, **kw)
+        post = posts[name] = settled_posture(cfg, depth, **kw)
         err[name] = {
             s: float(np.linalg.norm(getattr(post, f"{s}_hand_m") - fig.hand_m(s))) for s in ("left", "right")
         }
     # the stepped sides: the left arm's geodesics run on into the right hand, its hand lands there
     assert err["on"]["left"] > 0.10
-    left_pt = _last_posture(cfg, depth, **ON).left_hand_m
-    assert np.linalg.norm(left_pt - fig.hand_m("right")) < 0.05
+    assert np.linalg.norm(posts["on"].left_hand_m - fig.hand_m("right")) < 0.05
     # by the climb the right hand is the right arm's: each hand at its own arm's end
     assert err["climb"]["left"] < 0.035 and err["climb"]["right"] < 0.035
 
@@ -62,8 +52,8 @@ def test_without_path_length_the_switch_changes_nothing(cfg):
     # the paper's weights (upright, no upright step): the sides are the geodesics' own already
     fig = _touching_hands()
     depth = fig.scene().render(cfg)
-    a = _last_posture(cfg, depth)
-    b = _last_posture(cfg, depth, climb_sides=True)
+    a = settled_posture(cfg, depth)
+    b = settled_posture(cfg, depth, climb_sides=True)
     for f in ("head_m", "left_hand_m", "right_hand_m"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
 
@@ -86,6 +76,6 @@ def test_free_jumps_cost_their_depth_step_alone(cfg):
             int(free.dist[int(round(v)), int(round(u))]),
         )
         assert d_free >= 0 and d_pen - d_free == p.jump_penalty_mm
-    post = _last_posture(cfg, depth, **ON, climb_sides=True)
+    post = settled_posture(cfg, depth, **ON, climb_sides=True)
     for s in ("left", "right"):
         assert np.linalg.norm(getattr(post, f"{s}_hand_m") - w.hand_m(s)) < 0.05, s
